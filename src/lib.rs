@@ -6,10 +6,12 @@
 pub mod cli;
 pub mod diagnostic;
 pub mod estimate;
+pub mod exec;
 pub mod lsp;
 pub mod map;
 pub mod mission;
 pub mod plan;
+pub mod report;
 pub mod source;
 pub mod tsum;
 pub mod world;

@@ -1,0 +1,96 @@
+//! Targets: where the executor's commands go and where its sensing comes
+//! from. `sim` is the world of `crate::world` in-process; `asv` is a boat
+//! (or `guidec vehicle`) over MAVLink 2. A target knows nothing of the
+//! mission language: it takes shielded actions and returns what the
+//! vehicle's sensors said over one decision step.
+
+use crate::world::collision::Collision;
+use crate::world::sensors::{GpsFix, ImuSample};
+use crate::world::{Action, Pose, VesselState};
+use serde::Serialize;
+
+/// What the executor asks of the vehicle for the next decision step. The
+/// action has already passed the safety shield.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Command {
+    /// Throttle, heading setpoint and whether to take an exact fix.
+    pub action: Action,
+    /// Stop and hold position (throttle 0) instead of executing `action`'s
+    /// motion; a requested fix is still taken.
+    pub hold: bool,
+}
+
+/// The autopilot mode the vehicle reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VehicleMode {
+    /// Accepting setpoints (ArduPilot GUIDED).
+    Guided,
+    /// Stopped by the vehicle itself (ArduPilot HOLD, e.g. its failsafe).
+    Hold,
+    /// Anything else (MANUAL, AUTO, ...): the executor does not command it.
+    Other,
+}
+
+/// The state of the link to the vehicle over the last step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum LinkState {
+    /// Everything expected arrived.
+    Ok,
+    /// Some samples were lost; the estimator dead-reckoned over the gap.
+    Degraded { lost_samples: u32 },
+    /// Nothing heard from the vehicle for `silence_s` seconds (wall time).
+    Lost { silence_s: f64 },
+}
+
+/// What one decision step sensed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Sensed {
+    /// Vehicle time at the end of the step (s since the run started).
+    pub t: f64,
+    /// IMU / heading / water-speed samples that arrived, oldest first.
+    /// Each sample's `dt` covers the time since the previous one, so a
+    /// lost sample widens the next one's window.
+    pub samples: Vec<ImuSample>,
+    /// The exact fix, when one was requested and arrived.
+    pub gps: Option<GpsFix>,
+    /// Collisions that began in the step (known to the simulator only).
+    pub collisions: Vec<Collision>,
+    /// The true state at the end of the step (simulator only).
+    pub truth: Option<VesselState>,
+    /// The vehicle's mode.
+    pub mode: VehicleMode,
+    /// Link health.
+    pub link: LinkState,
+}
+
+/// Why a target failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TargetError {
+    /// It could not start: bad address, no vehicle, refused mode change.
+    #[error("cannot start: {0}")]
+    Start(String),
+    /// The link is gone for longer than the abort timeout.
+    #[error("link lost: {0}")]
+    LinkLost(String),
+    /// Anything else on the way.
+    #[error("{0}")]
+    Io(String),
+}
+
+/// A vehicle the executor can drive.
+pub trait Target {
+    /// `sim` or `asv`.
+    fn name(&self) -> &'static str;
+    /// Connects and makes the vehicle ready to take setpoints (GUIDED).
+    /// Returns the vehicle's own idea of its start pose when it has one
+    /// (e.g. from a first fix); the executor otherwise starts from the
+    /// plan's start pose.
+    fn start(&mut self) -> Result<Option<Pose>, TargetError>;
+    /// Sends `cmd` and returns what was sensed over the next decision step
+    /// (1 s of vehicle time).
+    fn step(&mut self, cmd: &Command) -> Result<Sensed, TargetError>;
+    /// Stops the vehicle (throttle 0, hold) at the end of a run or on abort.
+    fn stop(&mut self) -> Result<(), TargetError>;
+}
