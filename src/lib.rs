@@ -11,6 +11,7 @@ pub mod lsp;
 pub mod map;
 pub mod mission;
 pub mod plan;
+pub mod policy;
 pub mod report;
 pub mod source;
 pub mod tsum;

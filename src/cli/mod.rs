@@ -5,6 +5,7 @@
 pub mod check;
 pub mod compile;
 pub mod map;
+pub mod run;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -26,6 +27,8 @@ pub enum Command {
     Check(check::CheckArgs),
     /// Compile a mission into a plan artifact (IR, legs, TSUM, hashes) and a TSUM heatmap.
     Compile(compile::CompileArgs),
+    /// Run a mission or plan on the simulator or a boat; write the log, summary, plots and report.
+    Run(run::RunArgs),
     /// Generate procedural lakes and draw maps.
     #[command(subcommand)]
     Map(map::MapCommand),
@@ -53,6 +56,7 @@ pub fn run() -> ExitCode {
         Command::Lsp => crate::lsp::run_stdio(),
         Command::Map(cmd) => map::run(&cmd),
         Command::Compile(args) => compile::run(&args),
+        Command::Run(args) => run::run(&args),
         Command::Explain { code } => match crate::diagnostic::Code::from_name(&code) {
             Some(c) => {
                 println!(

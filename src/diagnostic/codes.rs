@@ -111,6 +111,15 @@ codes! {
     MisplacedClause = "misplaced-clause", Warning,
         "an objective was written in the constraints list",
         "What: an item of `constraints:` is an objective (go to, visit, explore ...).\nWhy: constraints are checked, objectives are pursued; it is treated as an objective after the task's.\nExample: `constraints: [visit the dock]`.\nFix: move it into `task:`.";
+    ObjectiveUnmet = "objective-unmet", Error,
+        "a run ended without meeting an objective of the mission",
+        "What: `guidec run` judged the trajectory against the objective and it was not met (a goal not reached within its tolerance, a path left its 3.5 m corridor or was not covered).\nWhy: the vehicle did not do what the mission text asked; the label says where and when it failed.\nExample: `go around the left fountain` not met: left the 3.5 m corridor at t = 88 s.\nFix: look at the trajectory plot and the log around that time: a larger time budget, another policy, or a mission the vehicle can fly (more clearance, fewer goals).";
+    ConstraintViolated = "constraint-violated", Error,
+        "a run broke a constraint of the mission",
+        "What: during `guidec run` the trajectory broke a constraint (entered an avoided area, came too close, left a stay-within region, took a fix in a no-GPS zone, went over budget, speed or time).\nWhy: constraints are the mission's safety and stealth rules; one broken is a failed run whatever the objectives did.\nExample: `avoid the top-right quadrant` violated at t = 41 s, (85.2, 90.1).\nFix: check the plan's route and the policy's behaviour near the cited place; tighten the constraint's distance or pick a policy that respects it.";
+    RunAborted = "run-aborted", Error,
+        "a run was stopped by a failsafe before it finished",
+        "What: the executor stopped the run early: the link to the vehicle was lost past the abort timeout, or the vehicle could not be commanded.\nWhy: an unsupervised boat must not go on without its ground station; the vehicle holds position.\nExample: `link lost: nothing heard for 10.0 s`.\nFix: check the radio link or the `--link` address; the log shows the last state the executor knew.";
 }
 
 impl Serialize for Code {

@@ -1,0 +1,337 @@
+//! `guidec run MISSION|PLAN --target sim|asv`: compile (or load) a plan,
+//! drive it on a target through the executor, write the run's outputs and
+//! end with a report on the mission text. Exit codes: 0 every criterion
+//! met, 1 the run finished with any unmet, 2 it could not start (bad
+//! input), 3 a failsafe aborted it.
+
+use crate::diagnostic::render::{self, FileReport};
+use crate::diagnostic::{Code, Diagnostic};
+use crate::exec::sim::SimTarget;
+use crate::exec::target::Target;
+use crate::exec::{self, EXIT_ABORTED, EXIT_BAD_INPUT, RunOptions, RunOutput};
+use crate::map::Map;
+use crate::mission::{self, CheckOptions, MapCache};
+use crate::plan::{Plan, TsumSource};
+use crate::report::log::{EventKind, JsonlWriter};
+use crate::world::WorldConfig;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+/// Where the run goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum TargetKind {
+    /// The simulator, in-process.
+    Sim,
+    /// A boat (or `guidec vehicle`) over MAVLink 2.
+    Asv,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// A mission (.yaml / .mission, compiled on the fly) or a plan (.guide).
+    pub input: PathBuf,
+    /// Where to run it.
+    #[arg(long, value_enum, default_value = "sim")]
+    pub target: TargetKind,
+    /// The policy (a shipped name); default: the mission's `policy:`.
+    #[arg(long)]
+    pub policy: Option<String>,
+    /// Seed of the simulator.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (default: runs/NAME-TIMESTAMP).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Map to use when the mission names none.
+    #[arg(long)]
+    pub map: Option<String>,
+    /// Pace the simulator to real time.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Stop after this many seconds of vehicle time (default: the mission's
+    /// time limit, else from the route length).
+    #[arg(long)]
+    pub max_time: Option<f64>,
+    /// Calm water: no current, out-flow or turbulence (simulator only).
+    #[arg(long)]
+    pub calm: bool,
+    /// MAVLink link for `--target asv`: udpin:HOST:PORT, udpout:HOST:PORT,
+    /// tcpout:HOST:PORT or serial:DEVICE:BAUD.
+    #[arg(long)]
+    pub link: Option<String>,
+    /// MAVLink 2 signing key file (signing is on by default for asv).
+    #[arg(long)]
+    pub signing_key: Option<PathBuf>,
+    /// Turn MAVLink signing off (explicitly insecure).
+    #[arg(long)]
+    pub insecure: bool,
+    /// No progress bar and no report on stdout.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// What a run needs before it starts.
+struct Prepared {
+    plan: Plan,
+    map: Arc<Map>,
+    /// The mission file as the report shows it.
+    report: FileReport,
+}
+
+fn prepare(args: &RunArgs) -> Result<Prepared, String> {
+    let is_plan = args.input.extension().is_some_and(|e| e == "guide");
+    if is_plan {
+        let plan = Plan::load(&args.input).map_err(|e| e.to_string())?;
+        let map = Map::load(Path::new(&plan.mission.map.path)).map_err(|e| e.to_string())?;
+        plan.check_map(&args.input.display().to_string(), &map)
+            .map_err(|e| e.to_string())?;
+        let report = FileReport {
+            path: plan.mission.source.path.clone(),
+            text: plan.mission.source.text.clone(),
+            diagnostics: Vec::new(),
+        };
+        return Ok(Prepared {
+            plan,
+            map: Arc::new(map),
+            report,
+        });
+    }
+    let opts = CheckOptions {
+        map_override: args.map.clone(),
+        ..CheckOptions::default()
+    };
+    let mut maps = MapCache::default();
+    let checked = mission::check_file(&args.input, &opts, &mut maps)
+        .map_err(|e| format!("cannot read {}: {e}", args.input.display()))?;
+    let mut msgs = Vec::new();
+    for r in std::iter::once(&checked.report).chain(&checked.related) {
+        for d in &r.diagnostics {
+            msgs.push(render::human(r, d, false));
+        }
+    }
+    match (checked.mission, checked.map) {
+        (Some(m), Some(map)) => {
+            for m in msgs {
+                eprintln!("{m}");
+            }
+            let plan = Plan::compile(m, &map, TsumSource::Reference);
+            let report = FileReport {
+                path: checked.report.path.clone(),
+                text: checked.report.text.clone(),
+                diagnostics: Vec::new(),
+            };
+            Ok(Prepared { plan, map, report })
+        }
+        _ => Err(msgs.join("\n")),
+    }
+}
+
+fn default_out(name: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from("runs").join(format!("{name}-{secs}"))
+}
+
+fn make_target(args: &RunArgs, prepared: &Prepared) -> Result<Box<dyn Target>, String> {
+    match args.target {
+        TargetKind::Sim => {
+            let start = exec::start_pose(&prepared.plan, &prepared.map);
+            let config = if args.calm {
+                WorldConfig::calm()
+            } else {
+                WorldConfig::default()
+            };
+            let t =
+                SimTarget::new(&prepared.map, start, args.seed, config, args.realtime).map_err(|e| e.to_string())?;
+            Ok(Box::new(t))
+        }
+        TargetKind::Asv => Err("`--target asv` needs the MAVLink target, which this build does not have yet".into()),
+    }
+}
+
+/// The end-of-run report: one diagnostic per unmet criterion, on the
+/// mission text, labelled where and when it failed.
+pub fn run_diagnostics(out: &RunOutput) -> Vec<Diagnostic> {
+    let mut v = Vec::new();
+    for c in &out.summary.criteria {
+        if c.met {
+            continue;
+        }
+        let code = if c.role == "objective" {
+            Code::ObjectiveUnmet
+        } else {
+            Code::ConstraintViolated
+        };
+        let (what, label) = match c.at {
+            Some((t, p)) => (
+                if c.role == "objective" { "not met" } else { "violated" },
+                format!(
+                    "{} at t = {t:.0} s, ({:.1}, {:.1})",
+                    if c.role == "objective" { "missed" } else { "violated" },
+                    p.x,
+                    p.y
+                ),
+            ),
+            None => (
+                if c.role == "objective" { "not met" } else { "violated" },
+                c.detail.clone(),
+            ),
+        };
+        v.push(
+            Diagnostic::new(code, c.span, format!("{} {what}: {}", c.kind, c.detail))
+                .label(label)
+                .help(code.summary()),
+        );
+    }
+    if out.summary.exit_code == EXIT_ABORTED {
+        let span = out.summary.criteria.first().map(|c| c.span).unwrap_or_default();
+        v.push(Diagnostic::new(Code::RunAborted, span, out.summary.ended.clone()).label("the run stopped here"));
+    }
+    v
+}
+
+pub fn run(args: &RunArgs) -> ExitCode {
+    let prepared = match prepare(args) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
+    let policy_name = args
+        .policy
+        .clone()
+        .unwrap_or_else(|| prepared.plan.mission.policy.value.clone());
+    let mut policy = match crate::policy::by_name(&policy_name) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out(&prepared.plan.mission.name));
+    if let Err(e) = std::fs::create_dir_all(&dir) {
+        eprintln!("error: cannot create {}: {e}", dir.display());
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
+    let mut log = match JsonlWriter::create(&dir.join("log.jsonl")) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("error: cannot write {}: {e}", dir.join("log.jsonl").display());
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
+    let mut target = match make_target(args, &prepared) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
+    let opts = RunOptions {
+        seed: args.seed,
+        max_time_s: args.max_time,
+        ..RunOptions::default()
+    };
+    let budget = opts.max_time_s.unwrap_or_else(|| {
+        exec::default_time_budget(&prepared.plan, exec::start_pose(&prepared.plan, &prepared.map).position)
+    });
+    let bar = if args.quiet || !std::io::stderr().is_terminal() {
+        ProgressBar::with_draw_target(Some(budget.ceil() as u64), ProgressDrawTarget::hidden())
+    } else {
+        let b = ProgressBar::new(budget.ceil() as u64);
+        b.set_style(
+            ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} s vehicle time")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b.set_message(format!("{} on {}", prepared.plan.mission.name, target.name()));
+        b
+    };
+    let mut sink = |line: &crate::report::log::LogLine| {
+        bar.set_position(line.t.max(0.0) as u64);
+        for e in &line.events {
+            if matches!(
+                e.kind,
+                EventKind::ObjectiveMet
+                    | EventKind::ConstraintViolated
+                    | EventKind::Collision
+                    | EventKind::LinkLost
+                    | EventKind::LinkRestored
+                    | EventKind::Abort
+            ) {
+                bar.println(format!("t = {:>5.0} s  {}", line.t, e.message));
+            }
+        }
+        log.write(line)
+    };
+    let out = exec::execute(
+        &prepared.plan,
+        &prepared.map,
+        target.as_mut(),
+        policy.as_mut(),
+        &opts,
+        &mut sink,
+    );
+    bar.finish_and_clear();
+    let out = match out {
+        Ok(o) => o,
+        Err(exec::ExecError::Target(e)) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_ABORTED);
+        }
+    };
+    if let Err(e) = write_outputs(&dir, &prepared, &out) {
+        eprintln!("error: {e}");
+    }
+    if !args.quiet {
+        let diags = run_diagnostics(&out);
+        for d in &diags {
+            eprintln!(
+                "{}",
+                render::human(&prepared.report, d, std::io::stderr().is_terminal())
+            );
+        }
+        let s = &out.summary;
+        println!(
+            "{}: {} on {} with {} — TCR {:.0} %, {} fix(es), {} collision(s), reward {:.1}, {:.0} s ({:.2} s wall); outputs in {}",
+            s.mission,
+            if s.success {
+                "met"
+            } else if s.exit_code == EXIT_ABORTED {
+                "aborted"
+            } else {
+                "not met"
+            },
+            s.target,
+            s.policy,
+            s.tcr * 100.0,
+            s.fixes,
+            s.collisions,
+            s.reward,
+            s.duration_s,
+            s.wall_s,
+            dir.display()
+        );
+    }
+    ExitCode::from(out.summary.exit_code)
+}
+
+fn write_outputs(dir: &Path, prepared: &Prepared, out: &RunOutput) -> Result<(), String> {
+    let summary = serde_json::to_vec_pretty(&out.summary).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join("summary.json"), summary)
+        .map_err(|e| format!("cannot write {}: {e}", dir.join("summary.json").display()))?;
+    let _ = (&prepared.plan, &prepared.map);
+    Ok(())
+}

@@ -1,0 +1,114 @@
+//! The monitor: judges every objective and constraint while the run goes
+//! and at its end, with the one completion evaluator
+//! ([`crate::world::completion::evaluate`]) — there is no second copy of
+//! the criteria. After each decision it re-judges the trajectory so far and
+//! turns changes into events that cite the IR span: an objective met for
+//! the first time, a constraint broken for the first time. At the end every
+//! verdict is final; unmet objectives become events too.
+//!
+//! In the simulator it judges the true trajectory; on a boat, where there
+//! is no truth, the estimated one (the log says which).
+
+use crate::map::Map;
+use crate::mission::ir::Mission;
+use crate::report::log::{Event, EventKind};
+use crate::world::completion::{Completion, Sample, Verdict, evaluate};
+
+/// Re-judging every decision is O(n²) over a run; beyond this many samples
+/// the monitor re-judges every `stride` decisions.
+const DENSE_SAMPLES: usize = 400;
+
+/// The monitor of one run.
+pub struct Monitor<'a> {
+    mission: &'a Mission,
+    map: &'a Map,
+    samples: Vec<Sample>,
+    /// Reported already (met objective / broken constraint), per verdict.
+    reported: Vec<bool>,
+    since: usize,
+}
+
+impl<'a> Monitor<'a> {
+    pub fn new(mission: &'a Mission, map: &'a Map) -> Monitor<'a> {
+        let n = mission.objectives.len() + mission.constraints.len();
+        Monitor {
+            mission,
+            map,
+            samples: Vec::new(),
+            reported: vec![false; n],
+            since: 0,
+        }
+    }
+
+    /// The trajectory so far.
+    pub fn samples(&self) -> &[Sample] {
+        &self.samples
+    }
+
+    /// Adds a sample; returns the events it caused.
+    pub fn observe(&mut self, sample: Sample) -> Vec<Event> {
+        self.samples.push(sample);
+        self.since += 1;
+        let stride = (self.samples.len() / DENSE_SAMPLES).max(1);
+        if self.since < stride {
+            return Vec::new();
+        }
+        self.since = 0;
+        let c = evaluate(self.mission, self.map, &self.samples);
+        let mut events = Vec::new();
+        for (i, v) in c.verdicts.iter().enumerate() {
+            let Some(done) = self.reported.get_mut(i) else { continue };
+            if *done {
+                continue;
+            }
+            let news = match v.role {
+                "objective" => v.met && v.kind != "end",
+                _ => !v.met,
+            };
+            if news {
+                *done = true;
+                events.push(verdict_event(self.mission, v, false));
+            }
+        }
+        events
+    }
+
+    /// The final verdicts, and events for objectives still unmet and
+    /// constraints broken but not yet reported.
+    pub fn finish(&self) -> (Completion, Vec<Event>) {
+        let c = evaluate(self.mission, self.map, &self.samples);
+        let mut events = Vec::new();
+        for (i, v) in c.verdicts.iter().enumerate() {
+            let reported = self.reported.get(i).copied().unwrap_or(false);
+            let report = match v.role {
+                "objective" => !v.met || (v.kind == "end" && !reported),
+                _ => !v.met && !reported,
+            };
+            if report {
+                events.push(verdict_event(self.mission, v, true));
+            }
+        }
+        (c, events)
+    }
+}
+
+/// An event for a verdict, citing its text: "`avoid the top-right
+/// quadrant` violated at t = 41 s, (85.2, 90.1): …".
+pub fn verdict_event(mission: &Mission, v: &Verdict, at_end: bool) -> Event {
+    let text = mission.text_of(v.span).trim();
+    let (kind, what) = match (v.role, v.met) {
+        ("objective", true) => (EventKind::ObjectiveMet, "met"),
+        ("objective", false) => (EventKind::ObjectiveMissed, if at_end { "not met" } else { "missed" }),
+        (_, false) => (EventKind::ConstraintViolated, "violated"),
+        (_, true) => (EventKind::ObjectiveMet, "kept"),
+    };
+    let place =
+        v.at.map(|(t, p)| format!(" at t = {t:.0} s, ({:.1}, {:.1})", p.x, p.y))
+            .unwrap_or_default();
+    Event {
+        kind,
+        message: format!("`{text}` {what}{place}: {}", v.detail),
+        span: Some(v.span),
+        at: v.at.map(|(_, p)| [p.x, p.y]),
+    }
+}

@@ -1,0 +1,387 @@
+//! The one observation builder, shared by training, evaluation and
+//! execution (DESIGN §6, paper §V). It sees only what the vehicle knows —
+//! the estimator's belief and the plan — never the true state.
+//!
+//! Leg tracking: each leg of the plan becomes one route (its A* approach,
+//! then its goal point or reference path). Progress is the arc length of
+//! the estimate's projection on the route, searched only a little behind
+//! and ahead of the last progress so a looping path is followed in order.
+//! The goal the policy steers for is the point [`LOOKAHEAD_M`] ahead of the
+//! projection (the goal point itself on a goal leg's last stretch).
+//!
+//! The numeric state (paper: s_num = [x̂, ŷ, ψ̂, v̂, ω̂, d_goal, θ_goal, u,
+//! U^τ]) is normalised for the networks: positions by the map's extent
+//! (0..1), the heading as (cos ψ̂, sin ψ̂), the speed by 2 m/s, the yaw rate
+//! by 0.5 rad/s, distances by 20 m (capped at 5), the goal bearing relative
+//! to ψ̂ as (cos, sin), u and U^τ by U_MAX (15 m, capped at 2). The TSUM
+//! crop is [`CROP_N`]² samples every [`CROP_STEP_M`] around (x̂, ŷ), in the
+//! world frame (row 0 to the north), normalised like U^τ.
+
+use crate::estimate::Estimate;
+use crate::map::geometry::{Vec2, segment_closest};
+use crate::plan::Plan;
+use crate::plan::legs::LegKind;
+use crate::tsum::{TsumGrid, U_MAX_M};
+use crate::world::wrap_pi;
+use serde::Serialize;
+
+/// How far ahead of the projection the steering goal lies (m).
+pub const LOOKAHEAD_M: f64 = 4.0;
+/// Width of the local TSUM crop (samples per side).
+pub const CROP_N: usize = 5;
+/// Spacing of the crop's samples (m).
+pub const CROP_STEP_M: f64 = 4.0;
+/// How far behind / ahead of the last progress the projection may land (m).
+const SEARCH_BACK_M: f64 = 5.0;
+const SEARCH_AHEAD_M: f64 = 20.0;
+/// A goal leg is done when the estimate is within this fraction of the
+/// goal's tolerance: the estimate is off by up to u, so aim for the middle.
+pub const GOAL_AIM: f64 = 0.5;
+/// A path leg is done when its progress is this close to its end (m).
+pub const PATH_END_SLACK_M: f64 = 2.0;
+
+/// What each method may see (DESIGN §6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObsVariant {
+    /// G-SAC, G-PPO: s̃ = [s, u, U^τ] and the TSUM crop.
+    Guided,
+    /// SAC-P: s and u, no TSUM.
+    WithUncertainty,
+    /// SAC and the other baselines: the original state s only.
+    StateOnly,
+}
+
+impl ObsVariant {
+    /// Length of the feature vector.
+    pub fn len(self) -> usize {
+        match self {
+            ObsVariant::Guided => STATE_LEN + 2 + CROP_N * CROP_N,
+            ObsVariant::WithUncertainty => STATE_LEN + 1,
+            ObsVariant::StateOnly => STATE_LEN,
+        }
+    }
+
+    /// Never empty (kept for clippy's len-without-is-empty).
+    pub fn is_empty(self) -> bool {
+        false
+    }
+}
+
+/// Features of the original state s: x, y, cos ψ, sin ψ, v, ω, d_goal,
+/// cos θ_goal, sin θ_goal, leg progress fraction, goal-leg flag.
+pub const STATE_LEN: usize = 11;
+
+/// One leg as a route to follow.
+#[derive(Clone, Debug)]
+struct Route {
+    points: Vec<Vec2>,
+    /// Cumulative arc length at each point.
+    cum: Vec<f64>,
+    /// Goal legs end at a point with a tolerance; path legs at the end.
+    goal: Option<(Vec2, f64)>,
+}
+
+impl Route {
+    fn new(points: Vec<Vec2>, goal: Option<(Vec2, f64)>) -> Route {
+        let mut pts: Vec<Vec2> = Vec::with_capacity(points.len());
+        for p in points {
+            if p.is_finite() && pts.last().is_none_or(|q: &Vec2| q.dist(p) > 1e-6) {
+                pts.push(p);
+            }
+        }
+        let mut cum = Vec::with_capacity(pts.len());
+        let mut s = 0.0;
+        for (i, p) in pts.iter().enumerate() {
+            if i > 0 {
+                s += pts[i - 1].dist(*p);
+            }
+            cum.push(s);
+        }
+        Route { points: pts, cum, goal }
+    }
+
+    fn length(&self) -> f64 {
+        self.cum.last().copied().unwrap_or(0.0)
+    }
+
+    /// The point at arc length `s` (clamped).
+    fn at(&self, s: f64) -> Vec2 {
+        match self.points.len() {
+            0 => Vec2::default(),
+            1 => self.points[0],
+            n => {
+                let s = s.clamp(0.0, self.length());
+                let i = self.cum.partition_point(|c| *c <= s).clamp(1, n - 1);
+                let (a, b) = (self.points[i - 1], self.points[i]);
+                let seg = self.cum[i] - self.cum[i - 1];
+                let f = if seg > 0.0 { (s - self.cum[i - 1]) / seg } else { 0.0 };
+                a + (b - a) * f
+            }
+        }
+    }
+
+    /// Arc length of the closest point to `p` with arc length in [lo, hi].
+    fn project(&self, p: Vec2, lo: f64, hi: f64) -> f64 {
+        let n = self.points.len();
+        if n < 2 {
+            return 0.0;
+        }
+        let mut best = (f64::INFINITY, lo.clamp(0.0, self.length()));
+        for i in 1..n {
+            if self.cum[i] < lo || self.cum[i - 1] > hi {
+                continue;
+            }
+            let (a, b) = (self.points[i - 1], self.points[i]);
+            let (d, q) = segment_closest(p, a, b);
+            if d < best.0 {
+                let s = (self.cum[i - 1] + a.dist(q)).clamp(lo, hi);
+                best = (d, s);
+            }
+        }
+        best.1
+    }
+}
+
+/// Where the vehicle is in the plan.
+#[derive(Clone, Debug)]
+pub struct LegTracker {
+    routes: Vec<Route>,
+    current: usize,
+    progress: f64,
+}
+
+impl LegTracker {
+    /// Routes for every leg of `plan`; the first leg's approach (empty in
+    /// plans) starts wherever the vehicle is.
+    pub fn new(plan: &Plan) -> LegTracker {
+        let routes = plan
+            .legs
+            .iter()
+            .map(|leg| {
+                let mut pts = leg.approach.clone();
+                match &leg.kind {
+                    LegKind::Goal { point, tolerance_m } => {
+                        pts.push(*point);
+                        Route::new(pts, Some((*point, *tolerance_m)))
+                    }
+                    LegKind::Follow { path, closed } => {
+                        pts.extend(path.iter().copied());
+                        if *closed && let Some(f) = path.first() {
+                            pts.push(*f);
+                        }
+                        Route::new(pts, None)
+                    }
+                    LegKind::Cover { path } => {
+                        pts.extend(path.iter().copied());
+                        Route::new(pts, None)
+                    }
+                }
+            })
+            .collect();
+        LegTracker {
+            routes,
+            current: 0,
+            progress: 0.0,
+        }
+    }
+
+    /// Index of the leg being worked on (= number of legs when done).
+    pub fn current(&self) -> usize {
+        self.current
+    }
+
+    /// Number of legs.
+    pub fn len(&self) -> usize {
+        self.routes.len()
+    }
+
+    /// Whether the plan has no legs.
+    pub fn is_empty(&self) -> bool {
+        self.routes.is_empty()
+    }
+
+    /// Every leg done.
+    pub fn done(&self) -> bool {
+        self.current >= self.routes.len()
+    }
+
+    /// Fraction of the current leg's route covered.
+    pub fn fraction(&self) -> f64 {
+        match self.routes.get(self.current) {
+            Some(r) if r.length() > 0.0 => (self.progress / r.length()).clamp(0.0, 1.0),
+            _ => 0.0,
+        }
+    }
+
+    /// Whether the current leg ends at a goal point.
+    pub fn on_goal_leg(&self) -> bool {
+        self.routes.get(self.current).is_some_and(|r| r.goal.is_some())
+    }
+
+    /// Advances progress to the estimate `p`; returns the legs completed by
+    /// this update (in order). A goal leg completes when `p` is within its
+    /// tolerance of the goal, a path leg when its progress reaches the end.
+    pub fn update(&mut self, p: Vec2) -> Vec<usize> {
+        let mut done = Vec::new();
+        while let Some(r) = self.routes.get(self.current) {
+            let s = r.project(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M);
+            self.progress = self.progress.max(s);
+            let complete = match r.goal {
+                Some((g, tol)) => p.dist(g) <= tol * GOAL_AIM,
+                None => r.points.len() < 2 || self.progress >= r.length() - PATH_END_SLACK_M,
+            };
+            if !complete {
+                break;
+            }
+            done.push(self.current);
+            self.current += 1;
+            self.progress = 0.0;
+            if let Some(next) = self.routes.get(self.current) {
+                // start the next leg from where the vehicle is now
+                self.progress = next.project(p, 0.0, SEARCH_AHEAD_M);
+            }
+        }
+        done
+    }
+
+    /// The point to steer for: [`LOOKAHEAD_M`] ahead on the current route,
+    /// the goal itself near a goal leg's end; the last leg's end when done.
+    pub fn goal(&self) -> Option<Vec2> {
+        let r = self.routes.get(self.current).or_else(|| self.routes.last())?;
+        if self.done() {
+            return Some(r.at(r.length()));
+        }
+        Some(r.at(self.progress + LOOKAHEAD_M))
+    }
+
+    /// Route length covered so far over all legs (m): the reward's
+    /// progress measure.
+    pub fn distance_along(&self) -> f64 {
+        let done: f64 = self.routes.iter().take(self.current).map(Route::length).sum();
+        done + if self.done() { 0.0 } else { self.progress }
+    }
+
+    /// Remaining route length of the current leg (m).
+    pub fn remaining(&self) -> f64 {
+        self.routes
+            .get(self.current)
+            .map(|r| (r.length() - self.progress).max(0.0))
+            .unwrap_or(0.0)
+    }
+}
+
+/// What the policy sees at one decision.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Observation {
+    /// The estimator's belief.
+    pub estimate: Estimate,
+    /// u(s_t): the estimate's r95 (m).
+    pub u: f64,
+    /// U^τ(x̂): the TSUM at the estimate (m).
+    pub u_tau: f64,
+    /// The point to steer for.
+    pub goal: Vec2,
+    /// Distance to it (m).
+    pub d_goal: f64,
+    /// Its bearing relative to the estimated heading (rad, (−π, π]).
+    pub theta_goal: f64,
+    /// Current leg and how far along it (0..1).
+    pub leg: usize,
+    pub leg_fraction: f64,
+    /// Whether the current leg ends at a goal point.
+    pub goal_leg: bool,
+    /// The TSUM crop around the estimate, row-major from the south-west.
+    pub crop: Vec<f32>,
+    /// Map extent (m), for normalisation.
+    pub extent: Vec2,
+}
+
+impl Observation {
+    /// The feature vector a network of `variant` consumes.
+    pub fn features(&self, variant: ObsVariant) -> Vec<f32> {
+        let e = &self.estimate;
+        let norm_u = |v: f64| (v / U_MAX_M).clamp(0.0, 2.0) as f32;
+        let mut f = Vec::with_capacity(variant.len());
+        f.extend([
+            (e.pose.position.x / self.extent.x.max(1.0)) as f32,
+            (e.pose.position.y / self.extent.y.max(1.0)) as f32,
+            e.pose.heading.cos() as f32,
+            e.pose.heading.sin() as f32,
+            (e.speed / 2.0) as f32,
+            (e.yaw_rate / 0.5) as f32,
+            (self.d_goal / 20.0).min(5.0) as f32,
+            self.theta_goal.cos() as f32,
+            self.theta_goal.sin() as f32,
+            self.leg_fraction as f32,
+            if self.goal_leg { 1.0 } else { 0.0 },
+        ]);
+        match variant {
+            ObsVariant::Guided => {
+                f.push(norm_u(self.u));
+                f.push(norm_u(self.u_tau));
+                f.extend(self.crop.iter().map(|v| (*v as f64 / U_MAX_M).clamp(0.0, 2.0) as f32));
+            }
+            ObsVariant::WithUncertainty => f.push(norm_u(self.u)),
+            ObsVariant::StateOnly => {}
+        }
+        for v in f.iter_mut() {
+            if !v.is_finite() {
+                *v = 0.0;
+            }
+        }
+        f
+    }
+}
+
+/// Builds observations for one run of a plan.
+#[derive(Clone, Debug)]
+pub struct ObservationBuilder {
+    tracker: LegTracker,
+    tsum: TsumGrid,
+    extent: Vec2,
+}
+
+impl ObservationBuilder {
+    /// A builder for `plan`, whose map has extent `extent` (m).
+    pub fn new(plan: &Plan, extent: Vec2) -> ObservationBuilder {
+        ObservationBuilder {
+            tracker: LegTracker::new(plan),
+            tsum: plan.tsum.clone(),
+            extent,
+        }
+    }
+
+    /// The leg tracker.
+    pub fn tracker(&self) -> &LegTracker {
+        &self.tracker
+    }
+
+    /// Updates leg progress from `estimate` and returns the legs it
+    /// completed, with the observation.
+    pub fn observe(&mut self, estimate: &Estimate) -> (Vec<usize>, Observation) {
+        let p = estimate.pose.position;
+        let completed = self.tracker.update(p);
+        let goal = self.tracker.goal().unwrap_or(p);
+        let d = goal - p;
+        let theta = if d.norm() > 1e-9 {
+            wrap_pi(d.y.atan2(d.x) - estimate.pose.heading)
+        } else {
+            0.0
+        };
+        let obs = Observation {
+            estimate: *estimate,
+            u: estimate.r95,
+            u_tau: self.tsum.at(p),
+            goal,
+            d_goal: d.norm(),
+            theta_goal: theta,
+            leg: self.tracker.current(),
+            leg_fraction: self.tracker.fraction(),
+            goal_leg: self.tracker.on_goal_leg(),
+            crop: self.tsum.crop(p, CROP_N, CROP_STEP_M),
+            extent: self.extent,
+        };
+        (completed, obs)
+    }
+}

@@ -1,0 +1,108 @@
+//! The reward R_τ (DESIGN §6), one function for training, evaluation and
+//! the run log: progress along the current leg, leg and task completion
+//! bonuses, a collision penalty (terminal in training), a time cost, the
+//! mission's GPS cost per exact fix, and penalties for breaking
+//! constraints — all measured on the true state where there is one.
+
+use serde::Serialize;
+
+/// Every weight of the reward.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RewardConfig {
+    /// Per metre of progress along the current leg's route.
+    pub progress_per_m: f64,
+    /// Per leg completed.
+    pub leg_bonus: f64,
+    /// When the last leg completes.
+    pub task_bonus: f64,
+    /// Per collision that begins.
+    pub collision_penalty: f64,
+    /// Per second.
+    pub time_cost: f64,
+    /// Per constraint newly broken.
+    pub violation_penalty: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig {
+            progress_per_m: 1.0,
+            leg_bonus: 10.0,
+            task_bonus: 50.0,
+            collision_penalty: 100.0,
+            time_cost: 0.1,
+            violation_penalty: 20.0,
+        }
+    }
+}
+
+/// What happened in one decision step, as the reward needs it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepFacts {
+    /// Metres of route progress (negative when going back).
+    pub progress_m: f64,
+    /// Legs completed in the step.
+    pub legs_completed: usize,
+    /// The whole task completed in the step.
+    pub task_completed: bool,
+    /// Collisions that began.
+    pub collisions: usize,
+    /// Length of the step (s).
+    pub dt: f64,
+    /// An exact fix was taken.
+    pub fix: bool,
+    /// Constraints newly broken.
+    pub violations: usize,
+}
+
+impl RewardConfig {
+    /// R_τ for one step; `gps_cost` is the mission's cost per exact fix.
+    pub fn reward(&self, f: &StepFacts, gps_cost: f64) -> f64 {
+        self.progress_per_m * f.progress_m
+            + self.leg_bonus * f.legs_completed as f64
+            + if f.task_completed { self.task_bonus } else { 0.0 }
+            - self.collision_penalty * f.collisions as f64
+            - self.time_cost * f.dt
+            - if f.fix { gps_cost } else { 0.0 }
+            - self.violation_penalty * f.violations as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_term_has_its_sign() {
+        let r = RewardConfig::default();
+        let base = StepFacts {
+            dt: 1.0,
+            ..StepFacts::default()
+        };
+        let b = r.reward(&base, 2.0);
+        assert!((b + 0.1).abs() < 1e-12);
+        assert!(
+            r.reward(
+                &StepFacts {
+                    progress_m: 2.0,
+                    ..base
+                },
+                2.0
+            ) > b
+        );
+        assert!(r.reward(&StepFacts { fix: true, ..base }, 2.0) < b);
+        assert!((r.reward(&StepFacts { fix: true, ..base }, 2.0) - (b - 2.0)).abs() < 1e-12);
+        assert!(r.reward(&StepFacts { collisions: 1, ..base }, 2.0) < b - 99.0);
+        assert!(r.reward(&StepFacts { violations: 1, ..base }, 2.0) < b);
+        assert!(
+            r.reward(
+                &StepFacts {
+                    legs_completed: 1,
+                    task_completed: true,
+                    ..base
+                },
+                2.0
+            ) > b + 59.0
+        );
+    }
+}
