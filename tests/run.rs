@@ -1,0 +1,221 @@
+//! The executor on the simulator: every paper mission runs and writes its
+//! outputs, exit codes, determinism, the shield against a hostile policy,
+//! and a log that survives SIGKILL.
+
+use guidec::exec::sim::SimTarget;
+use guidec::exec::{self, RunOptions};
+use guidec::mission::{self, CheckOptions, MapCache};
+use guidec::plan::{Plan, TsumSource};
+use guidec::policy::{Observation, Policy};
+use guidec::report::log::{EventKind, LogLine};
+use guidec::world::{Action, WorldConfig};
+use std::path::Path;
+use std::process::Command;
+
+fn guidec(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args(args)
+        .output()
+        .expect("binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("guidec-run-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn read_lines(path: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("bad log line {l:?}: {e}")))
+        .collect()
+}
+
+#[test]
+fn every_paper_mission_runs_in_sim_and_writes_its_outputs() {
+    for f in mission::collect_files(Path::new("missions/paper")).unwrap() {
+        let dir = tmp(&f.file_stem().unwrap().to_string_lossy());
+        let (code, out, err) = guidec(&[
+            "run",
+            f.to_str().unwrap(),
+            "--target",
+            "sim",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(code == 0 || code == 1, "{}: exit {code}\n{out}\n{err}", f.display());
+        let lines = read_lines(&dir.join("log.jsonl"));
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["decisions"].as_u64().unwrap() as usize, lines.len());
+        assert_eq!(summary["exit_code"].as_i64().unwrap() as i32, code, "{}", f.display());
+        let fixes = lines.iter().filter(|l| l["fix"].as_bool().unwrap()).count();
+        assert_eq!(summary["fixes"].as_u64().unwrap() as usize, fixes);
+        for l in &lines {
+            assert!(l["truth"].is_object(), "sim lines carry the truth");
+        }
+        assert!(out.contains("TCR"), "{out}");
+        if code == 1 {
+            assert!(
+                err.contains("objective-unmet") || err.contains("constraint-violated"),
+                "{err}"
+            );
+        }
+    }
+}
+
+#[test]
+fn exit_codes() {
+    // unreadable input, unknown policy: 2
+    let (code, _, err) = guidec(&["run", "missions/paper/nope.yaml"]);
+    assert_eq!(code, 2, "{err}");
+    let dir = tmp("badpolicy");
+    let (code, _, err) = guidec(&[
+        "run",
+        "missions/paper/waypoint.yaml",
+        "--policy",
+        "trackr",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("did you mean `tracker`"), "{err}");
+    // an invalid mission: its diagnostics, exit 2
+    let (code, _, err) = guidec(&["run", "missions/invalid/unknown-landmark.yaml"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("unknown-landmark"), "{err}");
+    // out of time: unmet, exit 1, with a diagnostic on the mission text
+    let dir = tmp("short");
+    let (code, _, err) = guidec(&[
+        "run",
+        "missions/paper/multi-goal.yaml",
+        "--max-time",
+        "20",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("objective-unmet"), "{err}");
+    assert!(err.contains("go around the right fountain"), "{err}");
+}
+
+fn plan_of(path: &str) -> (Plan, std::sync::Arc<guidec::map::Map>) {
+    let mut maps = MapCache::default();
+    let c = mission::check_file(Path::new(path), &CheckOptions::default(), &mut maps).unwrap();
+    let map = c.map.unwrap();
+    (Plan::compile(c.mission.unwrap(), &map, TsumSource::Reference), map)
+}
+
+fn run_with(plan: &Plan, map: &guidec::map::Map, policy: &mut dyn Policy, seed: u64, max: f64) -> exec::RunOutput {
+    let start = exec::start_pose(plan, map);
+    let mut target = SimTarget::new(map, start, seed, WorldConfig::default(), false).unwrap();
+    let opts = RunOptions {
+        seed,
+        max_time_s: Some(max),
+        ..RunOptions::default()
+    };
+    exec::execute(plan, map, &mut target, policy, &opts, &mut |_: &LogLine| Ok(())).unwrap()
+}
+
+#[test]
+fn a_run_is_deterministic_for_its_seed() {
+    let (plan, map) = plan_of("missions/paper/fig3-fountains.yaml");
+    let a = run_with(
+        &plan,
+        &map,
+        guidec::policy::by_name("tracker").unwrap().as_mut(),
+        7,
+        400.0,
+    );
+    let b = run_with(
+        &plan,
+        &map,
+        guidec::policy::by_name("tracker").unwrap().as_mut(),
+        7,
+        400.0,
+    );
+    assert_eq!(a.lines, b.lines);
+    assert_eq!(a.completion, b.completion);
+    let c = run_with(
+        &plan,
+        &map,
+        guidec::policy::by_name("tracker").unwrap().as_mut(),
+        8,
+        400.0,
+    );
+    assert_ne!(a.lines, c.lines, "another seed, another run");
+}
+
+/// A policy that wants to drive full throttle into the north shore,
+/// never asking for a fix.
+struct Rammer;
+
+impl Policy for Rammer {
+    fn name(&self) -> &str {
+        "rammer"
+    }
+    fn reset(&mut self, _: &Plan) {}
+    fn act(&mut self, _: &Observation) -> Action {
+        Action::new(85.0, std::f64::consts::FRAC_PI_2, false)
+    }
+}
+
+#[test]
+fn the_shield_keeps_a_hostile_policy_off_the_shore() {
+    let (plan, map) = plan_of("missions/paper/waypoint.yaml");
+    for seed in 0..3 {
+        let out = run_with(&plan, &map, &mut Rammer, seed, 240.0);
+        let shield_events = out
+            .lines
+            .iter()
+            .flat_map(|l| &l.events)
+            .filter(|e| e.kind == EventKind::Shield)
+            .count();
+        assert!(shield_events > 0, "the shield had to act");
+        assert_eq!(
+            out.summary.collisions, 0,
+            "seed {seed}: the shield let the hull hit something"
+        );
+        let forced = out.lines.iter().filter(|l| l.fix).count();
+        assert!(forced > 0, "u grows while it presses on the fence: fixes are forced");
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn a_run_killed_with_sigkill_leaves_a_log_whose_every_line_parses() {
+    let dir = tmp("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args([
+            "run",
+            "missions/paper/multi-goal.yaml",
+            "--realtime",
+            "-q",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .spawn()
+        .unwrap();
+    let log = dir.join("log.jsonl");
+    let t0 = std::time::Instant::now();
+    // wait until a few lines are out, then kill without warning
+    while t0.elapsed().as_secs_f64() < 20.0 {
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        if std::fs::read_to_string(&log).map(|t| t.lines().count()).unwrap_or(0) >= 3 {
+            break;
+        }
+    }
+    child.kill().unwrap(); // SIGKILL on unix
+    child.wait().unwrap();
+    let lines = read_lines(&log);
+    assert!(lines.len() >= 3, "{} lines", lines.len());
+    let back = guidec::report::log::read_log(&log).unwrap();
+    assert_eq!(back.len(), lines.len());
+    assert!(!dir.join("summary.json").exists(), "killed before the end");
+}
