@@ -149,3 +149,30 @@ fn sweeps_and_circles_have_the_right_shape() {
     let area: f64 = (0..path.len()).map(|i| path[i].cross(path[(i + 1) % path.len()])).sum();
     assert!(area < 0.0, "clockwise");
 }
+
+/// Regression: the perimeter's samples inside the dock were dropped and the
+/// path jumped 6 m straight through it; gaps are now bridged by routes.
+#[test]
+fn a_perimeter_past_the_dock_never_passes_through_it() {
+    let plan = compile_file(Path::new("missions/paper/fig4-perimeter-visit.yaml"));
+    let map = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
+    let follow = plan
+        .legs
+        .iter()
+        .find_map(|l| match &l.kind {
+            LegKind::Follow { path, .. } => Some(path.clone()),
+            _ => None,
+        })
+        .unwrap();
+    let n = follow.len();
+    for i in 0..n {
+        let (a, b) = (follow[i], follow[(i + 1) % n]);
+        for k in 0..=10 {
+            let p = a + (b - a) * (k as f64 / 10.0);
+            assert!(
+                map.is_navigable(p),
+                "segment {i} {a:?} → {b:?} leaves open water at {p:?}"
+            );
+        }
+    }
+}

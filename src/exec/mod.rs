@@ -80,9 +80,10 @@ pub struct RunOutput {
     pub completion: Completion,
 }
 
-/// Where a plan's vessel starts: the mission's start point, else the
-/// map's first dock berth, else the first leg's entry; heading toward the
-/// first point of the route more than 3 m away.
+/// Where a plan's vessel starts in the simulator: the mission's start
+/// point, else the most open water of the map (largest clearance, on a
+/// 2 m grid) — so "navigate to the dock" does not start at the dock;
+/// heading toward the first point of the route more than 3 m away.
 pub fn start_pose(plan: &Plan, map: &Map) -> Pose {
     let start = plan
         .mission
@@ -92,8 +93,7 @@ pub fn start_pose(plan: &Plan, map: &Map) -> Pose {
             ObjectiveKind::Start { at } => Some(at.point),
             _ => None,
         })
-        .or_else(|| map.features.iter().find_map(|f| f.berth))
-        .or_else(|| plan.legs.first().map(|l| l.entry()))
+        .or_else(|| open_water(map))
         .unwrap_or_else(|| map.extent() * 0.5);
     let ahead = plan
         .legs
@@ -110,6 +110,18 @@ pub fn start_pose(plan: &Plan, map: &Map) -> Pose {
         .unwrap_or_else(|| map.extent() * 0.5);
     let d = ahead - start;
     Pose::new(start.x, start.y, d.y.atan2(d.x))
+}
+
+/// The open-water point farthest from any obstacle or shore (2 m grid).
+fn open_water(map: &Map) -> Option<Vec2> {
+    let e = map.extent();
+    let (nx, ny) = ((e.x / 2.0) as usize, (e.y / 2.0) as usize);
+    (0..nx)
+        .flat_map(|i| (0..ny).map(move |j| Vec2::new(1.0 + 2.0 * i as f64, 1.0 + 2.0 * j as f64)))
+        .map(|p| (map.clearance(p), p))
+        .filter(|(c, _)| *c > 0.0)
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, p)| p)
 }
 
 /// The default time budget: the mission's time limit when it has one

@@ -225,6 +225,39 @@ fn route(g: &FreeGrid, a: Vec2, b: Vec2) -> Option<Vec<Vec2>> {
     Some(out)
 }
 
+/// Samples of a reference path further apart than this are joined by a
+/// route (m).
+const BRIDGE_GAP_M: f64 = 3.0;
+
+/// Joins the gaps of a filtered path (samples dropped where the path
+/// crossed an obstacle or a keep-out, e.g. a perimeter passing a dock) with
+/// A* routes around what is in the way, so a path never jumps through an
+/// obstacle. For a closed path the closing gap is bridged too (the route
+/// ends just before the first sample).
+fn bridge(g: &FreeGrid, path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
+    let n = path.len();
+    if n < 2 {
+        return path;
+    }
+    let mut out = Vec::with_capacity(n);
+    let pairs = if closed { n } else { n - 1 };
+    for i in 0..n {
+        let a = path[i];
+        out.push(a);
+        if i >= pairs {
+            continue;
+        }
+        let b = path[(i + 1) % n];
+        if (a.dist(b) > BRIDGE_GAP_M || !g.line_free(a, b))
+            && let Some(r) = route(g, a, b)
+            && r.len() > 2
+        {
+            out.extend(r[1..r.len() - 1].iter().copied());
+        }
+    }
+    out
+}
+
 fn rotate_to_nearest(mut path: Vec<Vec2>, from: Option<Vec2>) -> Vec<Vec2> {
     if let Some(f) = from
         && let Some((k, _)) = path
@@ -303,7 +336,7 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
                     .filter(|p| g.is_free(*p))
                     .collect();
                 LegKind::Follow {
-                    path: rotate_to_nearest(oriented(path, *direction), at),
+                    path: bridge(&g, rotate_to_nearest(oriented(path, *direction), at), true),
                     closed: true,
                 }
             }
