@@ -23,7 +23,10 @@ fn plan_of(path: &Path) -> (Plan, std::sync::Arc<guidec::map::Map>) {
     let mut maps = MapCache::default();
     let c = mission::check_file(path, &CheckOptions::default(), &mut maps).expect("mission reads");
     let map = c.map.expect("map");
-    (Plan::compile(c.mission.expect("mission resolves"), &map, TsumSource::Reference), map)
+    (
+        Plan::compile(c.mission.expect("mission resolves"), &map, TsumSource::Reference),
+        map,
+    )
 }
 
 /// Circles in open water: costs nothing to decide.
@@ -47,7 +50,7 @@ const DECISIONS: u64 = 60;
 fn bench(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let (plan, map) = plan_of(&root.join("missions/paper/waypoint.yaml"));
-    let start = exec::start_pose(&plan, &map);
+    let start = plan.start_pose(&map);
     let mut g = c.benchmark_group("decision");
     g.throughput(Throughput::Elements(DECISIONS));
     g.bench_function("executor_with_null_policy", |b| {
@@ -57,9 +60,7 @@ fn bench(c: &mut Criterion) {
                 max_time_s: Some(DECISIONS as f64),
                 ..RunOptions::default()
             };
-            let mut sink = |l: &LogLine| {
-                black_box(serde_json::to_vec(l).map(|_| ()).map_err(std::io::Error::other))
-            };
+            let mut sink = |l: &LogLine| black_box(serde_json::to_vec(l).map(|_| ()).map_err(std::io::Error::other));
             black_box(exec::execute(&plan, &map, &mut target, &mut Null(0), &opts, &mut sink).expect("runs"))
         })
     });
@@ -79,18 +80,27 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     for f in mission::collect_files(&root.join("missions/paper")).expect("missions") {
         let (plan, map) = plan_of(&f);
-        let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let start = exec::start_pose(&plan, &map);
+        let name = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let start = plan.start_pose(&map);
         g.bench_function(name, |b| {
             b.iter(|| {
                 let mut target = SimTarget::new(&map, start, 1, WorldConfig::default(), false).expect("start");
                 let mut policy = guidec::policy::by_name("tracker").expect("shipped");
-                let mut sink = |l: &LogLine| {
-                    black_box(serde_json::to_vec(l).map(|_| ()).map_err(std::io::Error::other))
-                };
+                let mut sink =
+                    |l: &LogLine| black_box(serde_json::to_vec(l).map(|_| ()).map_err(std::io::Error::other));
                 black_box(
-                    exec::execute(&plan, &map, &mut target, policy.as_mut(), &RunOptions::default(), &mut sink)
-                        .expect("runs"),
+                    exec::execute(
+                        &plan,
+                        &map,
+                        &mut target,
+                        policy.as_mut(),
+                        &RunOptions::default(),
+                        &mut sink,
+                    )
+                    .expect("runs"),
                 )
             })
         });

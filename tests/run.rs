@@ -113,7 +113,7 @@ fn plan_of(path: &str) -> (Plan, std::sync::Arc<guidec::map::Map>) {
 }
 
 fn run_with(plan: &Plan, map: &guidec::map::Map, policy: &mut dyn Policy, seed: u64, max: f64) -> exec::RunOutput {
-    let start = exec::start_pose(plan, map);
+    let start = plan.start_pose(map);
     let mut target = SimTarget::new(map, start, seed, WorldConfig::default(), false).unwrap();
     let opts = RunOptions {
         seed,

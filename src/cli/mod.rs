@@ -4,6 +4,7 @@
 
 pub mod check;
 pub mod compile;
+pub mod eval;
 pub mod map;
 pub mod run;
 
@@ -29,6 +30,8 @@ pub enum Command {
     Compile(compile::CompileArgs),
     /// Run a mission or plan on the simulator or a boat; write the log, summary, plots and report.
     Run(run::RunArgs),
+    /// Evaluate methods on the seven task types of Table I; write table.md, table.json, chart.png.
+    Eval(eval::EvalArgs),
     /// Generate procedural lakes and draw maps.
     #[command(subcommand)]
     Map(map::MapCommand),
@@ -57,6 +60,7 @@ pub fn run() -> ExitCode {
         Command::Map(cmd) => map::run(&cmd),
         Command::Compile(args) => compile::run(&args),
         Command::Run(args) => run::run(&args),
+        Command::Eval(args) => eval::run(&args),
         Command::Explain { code } => match crate::diagnostic::Code::from_name(&code) {
             Some(c) => {
                 println!(

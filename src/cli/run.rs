@@ -140,7 +140,7 @@ fn default_out(name: &str) -> PathBuf {
 fn make_target(args: &RunArgs, prepared: &Prepared) -> Result<Box<dyn Target>, String> {
     match args.target {
         TargetKind::Sim => {
-            let start = exec::start_pose(&prepared.plan, &prepared.map);
+            let start = prepared.plan.start_pose(&prepared.map);
             let config = if args.calm {
                 WorldConfig::calm()
             } else {
@@ -241,9 +241,9 @@ pub fn run(args: &RunArgs) -> ExitCode {
         max_time_s: args.max_time,
         ..RunOptions::default()
     };
-    let budget = opts.max_time_s.unwrap_or_else(|| {
-        exec::default_time_budget(&prepared.plan, exec::start_pose(&prepared.plan, &prepared.map).position)
-    });
+    let budget = opts
+        .max_time_s
+        .unwrap_or_else(|| exec::default_time_budget(&prepared.plan, prepared.plan.start_pose(&prepared.map).position));
     let bar = if args.quiet || !std::io::stderr().is_terminal() {
         ProgressBar::with_draw_target(Some(budget.ceil() as u64), ProgressDrawTarget::hidden())
     } else {

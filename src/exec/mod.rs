@@ -19,7 +19,7 @@ pub mod target;
 use crate::estimate::{Ekf, EkfConfig};
 use crate::map::Map;
 use crate::map::geometry::Vec2;
-use crate::mission::ir::{ConstraintKind, ObjectiveKind};
+use crate::mission::ir::ConstraintKind;
 use crate::plan::Plan;
 use crate::plan::legs::LegKind;
 use crate::policy::reward::{RewardConfig, StepFacts};
@@ -43,6 +43,10 @@ pub const EXIT_ABORTED: u8 = 3;
 pub struct RunOptions {
     /// Seed of the run (the simulator's; recorded in the summary).
     pub seed: u64,
+    /// Where the vessel starts when the target does not report it
+    /// (default: [`Plan::start_pose`]). The simulator must be started at
+    /// the same pose.
+    pub start: Option<Pose>,
     /// Stop after this much vehicle time (default: from the mission's time
     /// limit, else from the plan's route length, see [`default_time_budget`]).
     pub max_time_s: Option<f64>,
@@ -55,6 +59,7 @@ impl Default for RunOptions {
     fn default() -> Self {
         RunOptions {
             seed: 0,
+            start: None,
             max_time_s: None,
             reward: RewardConfig::default(),
             shield: ShieldConfig::default(),
@@ -78,50 +83,6 @@ pub struct RunOutput {
     pub summary: Summary,
     pub lines: Vec<LogLine>,
     pub completion: Completion,
-}
-
-/// Where a plan's vessel starts in the simulator: the mission's start
-/// point, else the most open water of the map (largest clearance, on a
-/// 2 m grid) — so "navigate to the dock" does not start at the dock;
-/// heading toward the first point of the route more than 3 m away.
-pub fn start_pose(plan: &Plan, map: &Map) -> Pose {
-    let start = plan
-        .mission
-        .objectives
-        .iter()
-        .find_map(|o| match &o.kind {
-            ObjectiveKind::Start { at } => Some(at.point),
-            _ => None,
-        })
-        .or_else(|| open_water(map))
-        .unwrap_or_else(|| map.extent() * 0.5);
-    let ahead = plan
-        .legs
-        .iter()
-        .flat_map(|l| {
-            let mut pts = l.approach.clone();
-            match &l.kind {
-                LegKind::Goal { point, .. } => pts.push(*point),
-                LegKind::Follow { path, .. } | LegKind::Cover { path } => pts.extend(path.iter().copied()),
-            }
-            pts
-        })
-        .find(|p| p.dist(start) > 3.0)
-        .unwrap_or_else(|| map.extent() * 0.5);
-    let d = ahead - start;
-    Pose::new(start.x, start.y, d.y.atan2(d.x))
-}
-
-/// The open-water point farthest from any obstacle or shore (2 m grid).
-fn open_water(map: &Map) -> Option<Vec2> {
-    let e = map.extent();
-    let (nx, ny) = ((e.x / 2.0) as usize, (e.y / 2.0) as usize);
-    (0..nx)
-        .flat_map(|i| (0..ny).map(move |j| Vec2::new(1.0 + 2.0 * i as f64, 1.0 + 2.0 * j as f64)))
-        .map(|p| (map.clearance(p), p))
-        .filter(|(c, _)| *c > 0.0)
-        .max_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, p)| p)
 }
 
 /// The default time budget: the mission's time limit when it has one
@@ -192,7 +153,7 @@ pub fn execute(
     sink: &mut dyn FnMut(&LogLine) -> std::io::Result<()>,
 ) -> Result<RunOutput, ExecError> {
     let wall = Instant::now();
-    let planned = start_pose(plan, map);
+    let planned = opts.start.unwrap_or_else(|| plan.start_pose(map));
     let start = target.start()?.unwrap_or(planned);
     let max_time = opts
         .max_time_s

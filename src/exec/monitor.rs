@@ -1,7 +1,7 @@
 //! The monitor: judges every objective and constraint while the run goes
 //! and at its end, with the one completion evaluator
 //! ([`crate::world::completion::evaluate`]) — there is no second copy of
-//! the criteria. After each decision it re-judges the trajectory so far and
+//! the criteria. Every few decisions it re-judges the trajectory so far and
 //! turns changes into events that cite the IR span: an objective met for
 //! the first time, a constraint broken for the first time. At the end every
 //! verdict is final; unmet objectives become events too.
@@ -14,9 +14,12 @@ use crate::mission::ir::Mission;
 use crate::report::log::{Event, EventKind};
 use crate::world::completion::{Completion, Sample, Verdict, evaluate};
 
-/// Re-judging every decision is O(n²) over a run; beyond this many samples
-/// the monitor re-judges every `stride` decisions.
-const DENSE_SAMPLES: usize = 400;
+/// Re-judging after every decision is O(n²) over a run (explore coverage
+/// is the costly part), so the monitor re-judges every [`MIN_STRIDE`]
+/// decisions, and every n / [`REJUDGE_COUNT`] on long runs. Events are late
+/// by at most the stride but carry the exact time and place of the verdict.
+const MIN_STRIDE: usize = 5;
+const REJUDGE_COUNT: usize = 80;
 
 /// The monitor of one run.
 pub struct Monitor<'a> {
@@ -49,7 +52,7 @@ impl<'a> Monitor<'a> {
     pub fn observe(&mut self, sample: Sample) -> Vec<Event> {
         self.samples.push(sample);
         self.since += 1;
-        let stride = (self.samples.len() / DENSE_SAMPLES).max(1);
+        let stride = (self.samples.len() / REJUDGE_COUNT).max(MIN_STRIDE);
         if self.since < stride {
             return Vec::new();
         }

@@ -186,6 +186,7 @@ impl Analyzer {
         CheckOptions {
             map_override: self.settings.map_override.clone(),
             map_search: search,
+            map: None,
         }
     }
 

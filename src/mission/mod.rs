@@ -33,6 +33,9 @@ pub struct CheckOptions {
     pub map_override: Option<String>,
     /// Folders searched for maps by name.
     pub map_search: Vec<PathBuf>,
+    /// A map already in memory (a generated lake for training or
+    /// evaluation): used when the file names no map, before the override.
+    pub map: Option<Arc<Map>>,
 }
 
 impl Default for CheckOptions {
@@ -40,6 +43,7 @@ impl Default for CheckOptions {
         CheckOptions {
             map_override: None,
             map_search: map::default_search_path(),
+            map: None,
         }
     }
 }
@@ -214,61 +218,67 @@ pub fn check_source(
     };
     let mut related = Vec::new();
     let mut map_arc = None;
-    match map::locate(&map_name, base_dir, &opts.map_search) {
-        None => {
-            let names = map::available(&opts.map_search);
-            let mut d = Diagnostic::new(
-                Code::MissingMap,
-                map_span.unwrap_or_default(),
-                format!("no map `{map_name}` was found"),
-            )
-            .label("unknown map")
-            .suggest(did_you_mean(&map_name, names.iter().map(String::as_str)));
-            if d.help.is_none() {
-                d = d.help(if names.is_empty() {
-                    "give a map folder with `--map PATH`".to_string()
-                } else {
-                    format!("maps found: {}; or give a path", names.join(", "))
-                });
+    // A map in memory (a generated lake) serves a file that names none.
+    let preloaded = opts.map.as_ref().filter(|_| doc.map.is_none());
+    if let Some(m) = preloaded {
+        map_arc = Some(m.clone());
+    } else {
+        match map::locate(&map_name, base_dir, &opts.map_search) {
+            None => {
+                let names = map::available(&opts.map_search);
+                let mut d = Diagnostic::new(
+                    Code::MissingMap,
+                    map_span.unwrap_or_default(),
+                    format!("no map `{map_name}` was found"),
+                )
+                .label("unknown map")
+                .suggest(did_you_mean(&map_name, names.iter().map(String::as_str)));
+                if d.help.is_none() {
+                    d = d.help(if names.is_empty() {
+                        "give a map folder with `--map PATH`".to_string()
+                    } else {
+                        format!("maps found: {}; or give a path", names.join(", "))
+                    });
+                }
+                diags.push(d);
             }
-            diags.push(d);
-        }
-        Some(file) => match maps.load(&file) {
-            Ok(m) => map_arc = Some(m),
-            Err(e) => {
-                let span = map_span.unwrap_or_default();
-                match &*e {
-                    MapError::Io { error, .. } => diags.push(
-                        Diagnostic::new(
-                            Code::MissingMap,
-                            span,
-                            format!("map `{map_name}` cannot be read: {error}"),
-                        )
-                        .label("unreadable map"),
-                    ),
-                    MapError::Invalid { source, diagnostics } => {
-                        diags.push(
+            Some(file) => match maps.load(&file) {
+                Ok(m) => map_arc = Some(m),
+                Err(e) => {
+                    let span = map_span.unwrap_or_default();
+                    match &*e {
+                        MapError::Io { error, .. } => diags.push(
                             Diagnostic::new(
-                                Code::InvalidMap,
+                                Code::MissingMap,
                                 span,
-                                format!(
-                                    "map `{map_name}` is invalid ({} problems in {})",
-                                    diagnostics.len(),
-                                    source.path
-                                ),
+                                format!("map `{map_name}` cannot be read: {error}"),
                             )
-                            .label("this map")
-                            .help("fix the map file; its diagnostics are listed separately"),
-                        );
-                        related.push(FileReport {
-                            path: source.path.clone(),
-                            text: source.text.clone(),
-                            diagnostics: diagnostics.clone(),
-                        });
+                            .label("unreadable map"),
+                        ),
+                        MapError::Invalid { source, diagnostics } => {
+                            diags.push(
+                                Diagnostic::new(
+                                    Code::InvalidMap,
+                                    span,
+                                    format!(
+                                        "map `{map_name}` is invalid ({} problems in {})",
+                                        diagnostics.len(),
+                                        source.path
+                                    ),
+                                )
+                                .label("this map")
+                                .help("fix the map file; its diagnostics are listed separately"),
+                            );
+                            related.push(FileReport {
+                                path: source.path.clone(),
+                                text: source.text.clone(),
+                                diagnostics: diagnostics.clone(),
+                            });
+                        }
                     }
                 }
-            }
-        },
+            },
+        }
     }
 
     let mut references = Vec::new();

@@ -11,9 +11,13 @@
 pub mod legs;
 
 use crate::map::Map;
+use crate::map::geometry::Vec2;
 use crate::mission::ir::Mission;
+use crate::mission::ir::ObjectiveKind;
 use crate::tsum::TsumGrid;
+use crate::world::Pose;
 use legs::Leg;
+use legs::LegKind;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -94,6 +98,39 @@ impl Plan {
             tsum,
             hashes,
         }
+    }
+
+    /// Where a plan's vessel starts in the simulator: the mission's start
+    /// point, else the most open water of the map (largest clearance, on a
+    /// 2 m grid) — so "navigate to the dock" does not start at the dock;
+    /// heading toward the first point of the route more than 3 m away.
+    pub fn start_pose(&self, map: &Map) -> Pose {
+        let plan = self;
+        let start = plan
+            .mission
+            .objectives
+            .iter()
+            .find_map(|o| match &o.kind {
+                ObjectiveKind::Start { at } => Some(at.point),
+                _ => None,
+            })
+            .or_else(|| open_water(map))
+            .unwrap_or_else(|| map.extent() * 0.5);
+        let ahead = plan
+            .legs
+            .iter()
+            .flat_map(|l| {
+                let mut pts = l.approach.clone();
+                match &l.kind {
+                    LegKind::Goal { point, .. } => pts.push(*point),
+                    LegKind::Follow { path, .. } | LegKind::Cover { path } => pts.extend(path.iter().copied()),
+                }
+                pts
+            })
+            .find(|p| p.dist(start) > 3.0)
+            .unwrap_or_else(|| map.extent() * 0.5);
+        let d = ahead - start;
+        Pose::new(start.x, start.y, d.y.atan2(d.x))
     }
 
     /// The plan as bytes (safetensors).
@@ -201,4 +238,16 @@ impl Plan {
         }
         Ok(())
     }
+}
+
+/// The open-water point farthest from any obstacle or shore (2 m grid).
+pub fn open_water(map: &Map) -> Option<Vec2> {
+    let e = map.extent();
+    let (nx, ny) = ((e.x / 2.0) as usize, (e.y / 2.0) as usize);
+    (0..nx)
+        .flat_map(|i| (0..ny).map(move |j| Vec2::new(1.0 + 2.0 * i as f64, 1.0 + 2.0 * j as f64)))
+        .map(|p| (map.clearance(p), p))
+        .filter(|(c, _)| *c > 0.0)
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, p)| p)
 }

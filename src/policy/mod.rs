@@ -9,6 +9,8 @@
 //! fix whenever u(s) exceeds the TSUM's U^τ(x̂), within the mission's GPS
 //! budget and outside its no-GPS zones).
 
+pub mod episode;
+pub mod eval;
 pub mod observation;
 pub mod reward;
 pub mod tracker;

@@ -3,4 +3,5 @@
 //! (`html`). The executor fills the log types; everything here only reads
 //! them.
 
+pub mod chart;
 pub mod log;

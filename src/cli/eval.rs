@@ -1,0 +1,130 @@
+//! `guidec eval`: the paper's Table I reproduced in our simulator — every
+//! method on the seven task types, the same episodes for each — printed in
+//! the paper's layout and written to `DIR/table.md`, `DIR/table.json` and
+//! `DIR/chart.png`.
+
+use crate::map::Map;
+use crate::policy::eval::{EvalConfig, EvalMaps, evaluate};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+/// Which maps to evaluate on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalMapKind {
+    /// The paper's lake (`maps/lake`).
+    Lake,
+    /// Procedural lakes (see `--lakes`, `--lake-seed`).
+    Generated,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// Methods, comma-separated (default: every shipped method).
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Option<Vec<String>>,
+    /// Trials per task type.
+    #[arg(long, default_value_t = 50)]
+    pub trials: usize,
+    #[arg(long, value_enum, default_value = "lake")]
+    pub map: EvalMapKind,
+    /// Number of generated lakes (with `--map generated`).
+    #[arg(long, default_value_t = 20)]
+    pub lakes: usize,
+    /// Seed of the first generated lake; lakes 0..10000 are the training range.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub lake_seed: u64,
+    /// Seed of the episodes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "eval")]
+    pub out: PathBuf,
+    /// Worker threads (default: the machine's cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+pub fn run(args: &EvalArgs) -> ExitCode {
+    let methods = args
+        .methods
+        .clone()
+        .unwrap_or_else(|| crate::policy::POLICY_NAMES.iter().map(|s| s.to_string()).collect());
+    let maps = match args.map {
+        EvalMapKind::Lake => {
+            let path = crate::map::locate("lake", None, &crate::map::default_search_path());
+            match path.map(|p| Map::load(&p)) {
+                Some(Ok(m)) => EvalMaps::Lake(Arc::new(m)),
+                Some(Err(e)) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+                None => {
+                    eprintln!("error: the lake map was not found (maps/lake)");
+                    return ExitCode::from(2);
+                }
+            }
+        }
+        EvalMapKind::Generated => EvalMaps::Generated {
+            count: args.lakes.max(1),
+            first_seed: args.lake_seed,
+        },
+    };
+    let cfg = EvalConfig {
+        methods,
+        trials: args.trials.max(1),
+        seed: args.seed,
+        maps,
+        threads: args
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)),
+    };
+    let bar = if std::io::stderr().is_terminal() {
+        let b = ProgressBar::new(0);
+        b.set_style(
+            ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes ({eta})")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b.set_message("eval");
+        b
+    } else {
+        ProgressBar::with_draw_target(None, ProgressDrawTarget::hidden())
+    };
+    let progress = |done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    };
+    let table = match evaluate(&cfg, &|m| crate::policy::by_name(m), &progress) {
+        Ok(t) => t,
+        Err(e) => {
+            bar.finish_and_clear();
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    bar.finish_and_clear();
+    let md = table.markdown();
+    println!("{md}");
+    match write(&args.out, &table, &md) {
+        Ok(()) => {
+            println!("wrote {0}/table.md, {0}/table.json, {0}/chart.png", args.out.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn write(dir: &Path, table: &crate::policy::eval::Table, md: &str) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    std::fs::write(dir.join("table.md"), md).map_err(|e| format!("cannot write table.md: {e}"))?;
+    let json = serde_json::to_vec_pretty(table).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join("table.json"), json).map_err(|e| format!("cannot write table.json: {e}"))?;
+    crate::report::chart::tcr_chart(table)
+        .save(dir.join("chart.png"))
+        .map_err(|e| format!("cannot write chart.png: {e}"))
+}

@@ -1,0 +1,269 @@
+//! The evaluation of Table I (DESIGN §6): every method on the seven task
+//! types, the same episodes (missions, start poses, world seeds) for every
+//! method, through the one executor on the one simulator. Deterministic
+//! for a seed, whatever the number of threads: each trial's episode and
+//! world come from its own seed and results are put back in trial order.
+
+use super::episode::{Episode, episode};
+use super::{Policy, PolicyError};
+use crate::exec::sim::SimTarget;
+use crate::exec::{self, RunOptions};
+use crate::map::Map;
+use crate::mission::generate::TaskType;
+use crate::report::log::LogLine;
+use crate::world::WorldConfig;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Which maps the episodes use.
+#[derive(Clone, Debug)]
+pub enum EvalMaps {
+    /// The lake of the paper.
+    Lake(Arc<Map>),
+    /// Procedural lakes `first_seed .. first_seed + count`, trial `k` on lake `k % count`.
+    Generated { count: usize, first_seed: u64 },
+}
+
+/// What to evaluate.
+#[derive(Clone, Debug)]
+pub struct EvalConfig {
+    pub methods: Vec<String>,
+    pub trials: usize,
+    pub seed: u64,
+    pub maps: EvalMaps,
+    pub threads: usize,
+}
+
+/// One cell group of the table: a method on a task type.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    pub method: String,
+    pub task_type: String,
+    /// Task completion rate, a fraction.
+    pub tcr: f64,
+    /// Mean reward per episode.
+    pub reward: f64,
+    /// Mean exact fixes per episode.
+    pub gps_fixes: f64,
+    /// Mean collisions per episode.
+    pub collisions: f64,
+    pub trials: usize,
+}
+
+/// The table (`table.json` is exactly this).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Table {
+    pub rows: Vec<Row>,
+}
+
+/// The result of one trial.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Trial {
+    tcr: f64,
+    reward: f64,
+    fixes: f64,
+    collisions: f64,
+}
+
+/// Why an evaluation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    #[error("no valid {task} mission could be generated for trial {trial}")]
+    NoEpisode { task: &'static str, trial: usize },
+    #[error("trial {trial} of {task} could not run: {why}")]
+    Run {
+        task: &'static str,
+        trial: usize,
+        why: String,
+    },
+}
+
+fn mix(a: u64, b: u64) -> u64 {
+    // splitmix64 of a combined key: independent streams per (seed, task, trial)
+    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The episode of trial `trial` of `task` (retrying other seeds when the
+/// generator finds no mission of that type on the map).
+pub fn trial_episode(cfg: &EvalConfig, task_index: usize, trial: usize) -> Result<Episode, EvalError> {
+    let task = TaskType::ALL[task_index];
+    let map = match &cfg.maps {
+        EvalMaps::Lake(m) => m.clone(),
+        EvalMaps::Generated { count, first_seed } => Arc::new(crate::map::generate::lake(
+            first_seed + (trial % (*count).max(1)) as u64,
+        )),
+    };
+    for attempt in 0..20u64 {
+        let s = mix(mix(cfg.seed, task_index as u64 + 1), (trial as u64) << 8 | attempt);
+        if let Some(e) = episode(&map, task, s) {
+            return Ok(e);
+        }
+    }
+    Err(EvalError::NoEpisode {
+        task: task.as_str(),
+        trial,
+    })
+}
+
+fn run_trial(ep: &Episode, policy: &mut dyn Policy) -> Result<Trial, String> {
+    let mut target =
+        SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false).map_err(|e| e.to_string())?;
+    let mut sink = |_: &LogLine| Ok(());
+    let opts = RunOptions {
+        seed: ep.world_seed,
+        start: Some(ep.start),
+        ..RunOptions::default()
+    };
+    let out = exec::execute(&ep.plan, &ep.map, &mut target, policy, &opts, &mut sink).map_err(|e| e.to_string())?;
+    Ok(Trial {
+        tcr: out.summary.tcr,
+        reward: out.summary.reward,
+        fixes: out.summary.fixes as f64,
+        collisions: out.summary.collisions as f64,
+    })
+}
+
+/// Runs the evaluation. `make` builds a fresh policy by method name;
+/// `progress(done, total)` is called after each trial.
+pub fn evaluate(
+    cfg: &EvalConfig,
+    make: &(dyn Fn(&str) -> Result<Box<dyn Policy>, PolicyError> + Sync),
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Table, EvalError> {
+    for m in &cfg.methods {
+        make(m)?;
+    }
+    let jobs: Vec<(usize, usize, usize)> = (0..cfg.methods.len())
+        .flat_map(|m| (0..TaskType::ALL.len()).flat_map(move |t| (0..cfg.trials).map(move |k| (m, t, k))))
+        .collect();
+    let results: Mutex<Vec<Option<Result<Trial, EvalError>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    std::thread::scope(|s| {
+        for _ in 0..cfg.threads.max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(m, t, k)) = jobs.get(i) else { break };
+                    let task = TaskType::ALL[t].as_str();
+                    let r = trial_episode(cfg, t, k).and_then(|ep| {
+                        let mut p = make(&cfg.methods[m])?;
+                        run_trial(&ep, p.as_mut()).map_err(|why| EvalError::Run { task, trial: k, why })
+                    });
+                    if let Ok(mut v) = results.lock() {
+                        v[i] = Some(r);
+                    }
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, jobs.len());
+                }
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap_or_default();
+    let mut rows = Vec::new();
+    for (m, method) in cfg.methods.iter().enumerate() {
+        for (t, task) in TaskType::ALL.iter().enumerate() {
+            let mut sum = Trial::default();
+            for k in 0..cfg.trials {
+                let i = (m * TaskType::ALL.len() + t) * cfg.trials + k;
+                let r = results.get_mut(i).and_then(Option::take).unwrap_or_else(|| {
+                    Err(EvalError::Run {
+                        task: task.as_str(),
+                        trial: k,
+                        why: "not run".into(),
+                    })
+                })?;
+                sum.tcr += r.tcr;
+                sum.reward += r.reward;
+                sum.fixes += r.fixes;
+                sum.collisions += r.collisions;
+            }
+            let n = cfg.trials.max(1) as f64;
+            rows.push(Row {
+                method: method.clone(),
+                task_type: task.as_str().to_string(),
+                tcr: sum.tcr / n,
+                reward: sum.reward / n,
+                gps_fixes: sum.fixes / n,
+                collisions: sum.collisions / n,
+                trials: cfg.trials,
+            });
+        }
+    }
+    Ok(Table { rows })
+}
+
+/// The paper's Table I for reference (TCR %, DESIGN §6), by method and
+/// task type.
+pub const PAPER_TCR: &[(&str, [f64; 7])] = &[
+    ("sac", [67.2, 68.9, 71.3, 44.3, 88.6, 70.8, 31.3]),
+    ("sac-p", [82.1, 84.3, 83.2, 51.6, 92.4, 82.1, 42.9]),
+    ("b-sac", [75.9, 74.2, 79.6, 56.3, 87.6, 78.4, 37.7]),
+    ("cvar", [68.8, 66.8, 78.4, 41.6, 84.9, 71.2, 30.9]),
+    ("raa", [35.3, 32.7, 51.3, 39.8, 71.3, 51.1, 19.5]),
+    ("heu", [71.3, 73.5, 62.4, 49.6, 88.7, 63.9, 42.1]),
+    ("g-ppo", [83.8, 81.7, 89.6, 74.9, 93.8, 90.0, 72.8]),
+    ("g-sac", [95.7, 91.5, 87.4, 85.6, 97.3, 88.6, 81.7]),
+];
+
+impl Table {
+    /// The table in the paper's layout: task types down, methods across,
+    /// each cell "TCR % / mean reward"; then fixes and collisions.
+    pub fn markdown(&self) -> String {
+        let methods: Vec<&str> = {
+            let mut v: Vec<&str> = Vec::new();
+            for r in &self.rows {
+                if !v.contains(&r.method.as_str()) {
+                    v.push(&r.method);
+                }
+            }
+            v
+        };
+        let cell = |m: &str, t: &str| self.rows.iter().find(|r| r.method == m && r.task_type == t);
+        let mut s = String::new();
+        let header = |s: &mut String, title: &str| {
+            s.push_str(&format!("| {title} |"));
+            for m in &methods {
+                s.push_str(&format!(" {m} |"));
+            }
+            s.push('\n');
+            s.push_str("|---|");
+            for _ in &methods {
+                s.push_str("---|");
+            }
+            s.push('\n');
+        };
+        let trials = self.rows.first().map(|r| r.trials).unwrap_or(0);
+        s.push_str(&format!("TCR % / mean reward ({trials} trials per task type)\n\n"));
+        header(&mut s, "task type");
+        for t in TaskType::ALL {
+            s.push_str(&format!("| {} |", t.as_str()));
+            for m in &methods {
+                match cell(m, t.as_str()) {
+                    Some(r) => s.push_str(&format!(" {:.1} / {:.1} |", r.tcr * 100.0, r.reward)),
+                    None => s.push_str(" – |"),
+                }
+            }
+            s.push('\n');
+        }
+        s.push_str("\nMean GPS fixes / collisions per episode\n\n");
+        header(&mut s, "task type");
+        for t in TaskType::ALL {
+            s.push_str(&format!("| {} |", t.as_str()));
+            for m in &methods {
+                match cell(m, t.as_str()) {
+                    Some(r) => s.push_str(&format!(" {:.1} / {:.2} |", r.gps_fixes, r.collisions)),
+                    None => s.push_str(" – |"),
+                }
+            }
+            s.push('\n');
+        }
+        s
+    }
+}
