@@ -36,7 +36,7 @@ impl Policy for Null {
     fn name(&self) -> &str {
         "null"
     }
-    fn reset(&mut self, _: &Plan) {
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map) {
         self.0 = 0;
     }
     fn act(&mut self, _: &Observation) -> Action {

@@ -160,7 +160,7 @@ impl Policy for Rammer {
     fn name(&self) -> &str {
         "rammer"
     }
-    fn reset(&mut self, _: &Plan) {}
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map) {}
     fn act(&mut self, _: &Observation) -> Action {
         Action::new(85.0, std::f64::consts::FRAC_PI_2, false)
     }

@@ -164,7 +164,7 @@ pub fn execute(
     let mut truth_tracker = crate::policy::LegTracker::new(plan);
     let mut shield = Shield::new(map, opts.shield, start.heading);
     let mut monitor = Monitor::new(&plan.mission, map);
-    policy.reset(plan);
+    policy.reset(plan, map);
     let gps_cost = plan.mission.localization.gps_cost;
     let mut lines = Vec::new();
     let (mut fixes, mut collisions, mut reward_sum) = (0u64, 0u64, 0.0);

@@ -250,13 +250,12 @@ mod tests {
     fn heading_into_the_shore_is_turned_away_and_never_reaches_it() {
         let map = lake();
         let mut s = Shield::new(&map, ShieldConfig::default(), 0.0);
-        // find a point 6 m from the shore, heading straight at it
-        let e = est(56.0, 104.0, std::f64::consts::FRAC_PI_2, 2.0);
-        let c = map.clearance(e.pose.position);
-        assert!(
-            c > 0.0 && c < 10.0,
-            "test point should be near the north shore, clearance {c}"
-        );
+        // the point 5 m from the north shore on x = 56, heading straight at it
+        let y = (0..400)
+            .map(|k| 111.0 - k as f64 * 0.25)
+            .find(|y| map.clearance(Vec2::new(56.0, *y)) >= 5.0)
+            .expect("open water south of the north shore");
+        let e = est(56.0, y, std::f64::consts::FRAC_PI_2, 2.0);
         let out = s.filter(&e, Action::new(85.0, std::f64::consts::FRAC_PI_2, false), false);
         assert!(out.hold || (out.action.heading - std::f64::consts::FRAC_PI_2).abs() > 0.1);
         assert!(out.events.iter().any(|ev| ev.kind == EventKind::Shield));
@@ -266,7 +265,11 @@ mod tests {
     fn large_uncertainty_near_the_fence_forces_a_fix() {
         let map = lake();
         let mut s = Shield::new(&map, ShieldConfig::default(), 0.0);
-        let e = est(56.0, 104.0, 0.0, 8.0);
+        let y = (0..400)
+            .map(|k| 111.0 - k as f64 * 0.25)
+            .find(|y| map.clearance(Vec2::new(56.0, *y)) >= 4.0)
+            .expect("open water south of the north shore");
+        let e = est(56.0, y, 0.0, 8.0);
         let out = s.filter(&e, Action::new(30.0, 0.0, false), false);
         assert!(out.action.exact_fix);
         assert!(out.events.iter().any(|ev| ev.kind == EventKind::ForcedFix));

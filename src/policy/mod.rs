@@ -12,9 +12,11 @@
 pub mod episode;
 pub mod eval;
 pub mod observation;
+pub mod raa;
 pub mod reward;
 pub mod tracker;
 
+use crate::map::Map;
 use crate::plan::Plan;
 use crate::world::Action;
 pub use observation::{LegTracker, ObsVariant, Observation, ObservationBuilder};
@@ -23,14 +25,15 @@ pub use observation::{LegTracker, ObsVariant, Observation, ObservationBuilder};
 pub trait Policy {
     /// Its name as the CLI and the logs spell it.
     fn name(&self) -> &str;
-    /// Prepares for a run of `plan` (budgets, zones, recurrent state).
-    fn reset(&mut self, plan: &Plan);
+    /// Prepares for a run of `plan` on `map` (budgets, zones, planning,
+    /// recurrent state).
+    fn reset(&mut self, plan: &Plan, map: &Map);
     /// The action for this decision.
     fn act(&mut self, obs: &Observation) -> Action;
 }
 
 /// The policies `guidec run` knows by name.
-pub const POLICY_NAMES: &[&str] = &["tracker"];
+pub const POLICY_NAMES: &[&str] = &["tracker", "raa"];
 
 /// Why a policy could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -45,6 +48,7 @@ pub enum PolicyError {
 pub fn by_name(name: &str) -> Result<Box<dyn Policy>, PolicyError> {
     match resolve_name(name) {
         Some("tracker") => Ok(Box::new(tracker::Tracker::new(tracker::TrackerConfig::default()))),
+        Some("raa") => Ok(Box::new(raa::Raa::new(raa::RaaConfig::default()))),
         _ => {
             let hint = crate::diagnostic::did_you_mean(name, POLICY_NAMES.iter().copied())
                 .first()
@@ -64,6 +68,7 @@ pub fn by_name(name: &str) -> Result<Box<dyn Policy>, PolicyError> {
 pub fn resolve_name(name: &str) -> Option<&'static str> {
     match name {
         "tracker" | "g-sac" => Some("tracker"),
+        "raa" => Some("raa"),
         _ => None,
     }
 }

@@ -26,7 +26,7 @@ use crate::world::wrap_pi;
 use serde::Serialize;
 
 /// How far ahead of the projection the steering goal lies (m).
-pub const LOOKAHEAD_M: f64 = 4.0;
+pub const LOOKAHEAD_M: f64 = 3.0;
 /// Width of the local TSUM crop (samples per side).
 pub const CROP_N: usize = 5;
 /// Spacing of the crop's samples (m).
@@ -37,6 +37,8 @@ const SEARCH_AHEAD_M: f64 = 20.0;
 /// A goal leg is done when the estimate is within this fraction of the
 /// goal's tolerance: the estimate is off by up to u, so aim for the middle.
 pub const GOAL_AIM: f64 = 0.5;
+/// A closed path's route runs this far past its start again (m).
+pub const CLOSED_OVERLAP_M: f64 = 4.0;
 /// A path leg is done when its progress is this close to its end (m).
 pub const PATH_END_SLACK_M: f64 = 2.0;
 
@@ -167,8 +169,19 @@ impl LegTracker {
                     }
                     LegKind::Follow { path, closed } => {
                         pts.extend(path.iter().copied());
-                        if *closed && let Some(f) = path.first() {
-                            pts.push(*f);
+                        if *closed {
+                            // close the loop and overlap its start a little,
+                            // so the whole path is covered before the leg ends
+                            let mut overlap = 0.0;
+                            let mut last = path.last().copied();
+                            for q in path.iter() {
+                                pts.push(*q);
+                                overlap += last.map_or(0.0, |l| l.dist(*q));
+                                last = Some(*q);
+                                if overlap >= CLOSED_OVERLAP_M {
+                                    break;
+                                }
+                            }
                         }
                         Route::new(pts, None)
                     }

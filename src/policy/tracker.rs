@@ -40,7 +40,7 @@ impl Default for TrackerConfig {
             min_throttle: 20.0,
             turn_slowdown_rad: 1.2,
             arrive_m: 6.0,
-            fix_fraction: 0.8,
+            fix_fraction: 0.6,
         }
     }
 }
@@ -70,7 +70,7 @@ impl Policy for Tracker {
         "tracker"
     }
 
-    fn reset(&mut self, plan: &Plan) {
+    fn reset(&mut self, plan: &Plan, _map: &crate::map::Map) {
         self.budget = plan.mission.max_fixes();
         self.used = 0;
         self.no_gps = plan
