@@ -36,7 +36,7 @@ fn compile() -> (Plan, Map) {
     );
     let m = c.mission.unwrap_or_else(|| panic!("{:#?}", c.report.diagnostics));
     let map = c.map.unwrap();
-    (Plan::compile(m, &map, TsumSource::Reference), map)
+    (Plan::compile(m, &map, TsumSource::Reference), (*map).clone())
 }
 
 fn line(t: f64, p: Vec2, fix: bool, events: Vec<Event>) -> LogLine {

@@ -873,7 +873,7 @@ fn legend_svg(s: &mut String, fig: &Figure) {
         }
         let _ = writeln!(
             s,
-            r#"<text x="{:.2}" y="{:.2}" fill="#f0f0f0" font-size="{:.0}">{}</text>"#,
+            r##"<text x="{:.2}" y="{:.2}" fill="#f0f0f0" font-size="{:.0}">{}</text>"##,
             x1 + l.pad,
             cy + 3.0 * ts,
             9.0 * ts,
