@@ -13,7 +13,7 @@ use guidec::mission::{self, CheckOptions, MapCache};
 use guidec::plan::{Plan, TsumSource};
 use guidec::report::log::{ActionRec, EstimateRec, Event, EventKind, LogLine, Summary, TruthRec};
 use guidec::report::plot::{self, COLLISION_RGB, FIX_RGB, PATH_RGB, PlotOptions};
-use guidec::report::{html, write_outputs};
+use guidec::report::{html, write_outputs, write_outputs_with};
 use guidec::world::completion::Verdict;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -115,16 +115,47 @@ fn synthetic(plan: &Plan) -> Run {
     }
 }
 
+/// The IR element's kind name ("visit", "avoid", ...), as the evaluator
+/// names it.
+fn kind_name<T: serde::Serialize>(k: &T) -> String {
+    serde_json::to_value(k).unwrap()["type"].as_str().unwrap().to_string()
+}
+
+/// Every objective met at the end, the constraint violated at the
+/// collision.
 fn summary(plan: &Plan, lines: &[LogLine]) -> Summary {
-    let goal = &plan.mission.objectives[0];
-    let avoid = &plan.mission.constraints[0];
+    let m = &plan.mission;
+    let mut criteria: Vec<Verdict> = m
+        .objectives
+        .iter()
+        .enumerate()
+        .map(|(i, o)| Verdict {
+            role: "objective",
+            index: i,
+            kind: kind_name(&o.kind),
+            span: o.span,
+            met: true,
+            detail: "reached within 0.8 m".into(),
+            at: Some((10.0, Vec2::new(75.0, 90.0))),
+        })
+        .collect();
+    criteria.extend(m.constraints.iter().enumerate().map(|(i, c)| Verdict {
+        role: "constraint",
+        index: i,
+        kind: kind_name(&c.kind),
+        span: c.span,
+        met: false,
+        detail: "came within 1.2 m (needed 3.0 m) <i>".into(),
+        at: Some((7.0, Vec2::new(60.0, 40.0))),
+    }));
+    let met = criteria.iter().filter(|v| v.met).count();
     Summary {
-        mission: plan.mission.name.clone(),
+        mission: m.name.clone(),
         target: "sim".into(),
         policy: "scripted".into(),
         seed: 7,
         success: false,
-        tcr: 0.5,
+        tcr: met as f64 / criteria.len() as f64,
         reward: -1.2,
         fixes: 1,
         collisions: 1,
@@ -133,26 +164,7 @@ fn summary(plan: &Plan, lines: &[LogLine]) -> Summary {
         wall_s: 0.02,
         ended: "time_limit".into(),
         exit_code: 1,
-        criteria: vec![
-            Verdict {
-                role: "objective",
-                index: 0,
-                kind: "visit".into(),
-                span: goal.span,
-                met: true,
-                detail: "reached within 0.8 m".into(),
-                at: Some((10.0, Vec2::new(75.0, 90.0))),
-            },
-            Verdict {
-                role: "constraint",
-                index: 0,
-                kind: "avoid".into(),
-                span: avoid.span,
-                met: false,
-                detail: "came within 1.2 m (needed 3.0 m) <i>".into(),
-                at: Some((7.0, Vec2::new(60.0, 40.0))),
-            },
-        ],
+        criteria,
     }
 }
 
@@ -178,13 +190,35 @@ fn outputs_are_written_and_markers_land_where_they_happened() {
         assert!(dir.join(f).is_file(), "{f} missing");
     }
     let img = image::open(dir.join("trajectory.png")).unwrap().to_rgb8();
+    // with the TSUM veil the same figure, darker where the task is strict
+    let tsum_dir = out_dir("markers-tsum");
+    let opts = PlotOptions { scale: 3, tsum: true };
+    write_outputs_with(&tsum_dir, &plan, &map, &summary(&plan, &run.lines), &run.lines, &opts).unwrap();
+    let veiled = image::open(tsum_dir.join("trajectory.png")).unwrap().to_rgb8();
+    assert_eq!(veiled.dimensions(), img.dimensions());
+    let fountain = pixel(&map, Vec2::new(56.0, 56.0 - 4.5), 3.0);
+    let lum = |p: [u8; 3]| p.iter().map(|&v| v as u32).sum::<u32>();
+    assert!(
+        lum(veiled.get_pixel(fountain.0, fountain.1).0) < lum(img.get_pixel(fountain.0, fountain.1).0),
+        "the TSUM veil does not darken the avoided fountain's surroundings"
+    );
+    assert_eq!(
+        veiled
+            .get_pixel(pixel(&map, run.fix_at, 3.0).0, pixel(&map, run.fix_at, 3.0).1)
+            .0,
+        FIX_RGB
+    );
     let k = PlotOptions::default().scale as f64;
     assert_eq!(img.dimensions(), (map.size_px.0 * 3, map.size_px.1 * 3));
     let at = |p: Vec2| img.get_pixel(pixel(&map, p, k).0, pixel(&map, p, k).1).0;
     assert_eq!(at(run.fix_at), FIX_RGB, "no red dot at the fix");
     assert_eq!(at(run.collision_at), COLLISION_RGB, "no pink diamond at the collision");
     // the path itself, half-way between two decisions without markers
-    assert_eq!(at(Vec2::new(40.0 + 2.0 * 9.5, 20.5 + 3.0 * 9.5)), PATH_RGB, "no path line");
+    assert_eq!(
+        at(Vec2::new(40.0 + 2.0 * 9.5, 20.5 + 3.0 * 9.5)),
+        PATH_RGB,
+        "no path line"
+    );
     // exactly one dot and one diamond: count the pixels of each colour in
     // connected blobs by their bounding boxes
     let bbox = |c: [u8; 3]| {
@@ -198,9 +232,17 @@ fn outputs_are_written_and_markers_land_where_they_happened() {
         b
     };
     let (x0, y0, x1, y1) = bbox(FIX_RGB);
-    assert!(x1 - x0 < 12 && y1 - y0 < 12, "red beyond one dot: {:?}", (x0, y0, x1, y1));
+    assert!(
+        x1 - x0 < 12 && y1 - y0 < 12,
+        "red beyond one dot: {:?}",
+        (x0, y0, x1, y1)
+    );
     let (x0, y0, x1, y1) = bbox(COLLISION_RGB);
-    assert!(x1 - x0 < 16 && y1 - y0 < 16, "pink beyond one diamond: {:?}", (x0, y0, x1, y1));
+    assert!(
+        x1 - x0 < 16 && y1 - y0 < 16,
+        "pink beyond one diamond: {:?}",
+        (x0, y0, x1, y1)
+    );
     // the dock is outlined in green
     let dock = map.features.iter().find(|f| f.name == "dock").unwrap();
     let c = pixel(&map, dock.shape.center(), k);
@@ -298,10 +340,16 @@ fn svg_is_self_contained_and_in_the_png_frame() {
     assert_eq!(polylines(&svg, "estimate")[0].split(' ').count(), run.lines.len());
     // the fix dot at the PNG's coordinates
     let (x, y) = to_pixel(&map, run.fix_at);
-    assert!(svg.contains(&format!(r#"<circle class="fix" cx="{:.2}" cy="{:.2}""#, x * 3.0, y * 3.0)));
+    assert!(svg.contains(&format!(
+        r#"<circle class="fix" cx="{:.2}" cy="{:.2}""#,
+        x * 3.0,
+        y * 3.0
+    )));
     assert_eq!(svg.matches(r#"class="collision""#).count(), 1);
     // no external references besides the XML namespaces
-    let without_ns = svg.replace("http://www.w3.org/2000/svg", "").replace("http://www.w3.org/1999/xlink", "");
+    let without_ns = svg
+        .replace("http://www.w3.org/2000/svg", "")
+        .replace("http://www.w3.org/1999/xlink", "");
     assert!(!without_ns.contains("http://") && !without_ns.contains("https://"));
 }
 
@@ -336,7 +384,10 @@ fn odd_logs_draw_without_panicking() {
         let svg = plot::trajectory_svg(&plan, &map, &lines, &opts);
         assert_balanced_xml(&svg);
         let plain = without_data(&svg);
-        assert!(!plain.contains("NaN") && !plain.contains("inf"), "a non-finite number in the SVG");
+        assert!(
+            !plain.contains("NaN") && !plain.contains("inf"),
+            "a non-finite number in the SVG"
+        );
         let html = html::report(&plan, &map, &summary(&plan, &lines), &lines, &[]);
         assert!(html.ends_with("</html>\n"));
     }
@@ -358,20 +409,31 @@ fn html_highlights_the_cited_spans_and_escapes_the_mission_text() {
     let s = summary(&plan, &run.lines);
     let html = html::report(&plan, &map, &s, &run.lines, b"\x89PNG fake");
     let text = &plan.mission.source.text;
-    let goal = plan.mission.text_of(plan.mission.objectives[0].span);
     let avoid = plan.mission.text_of(plan.mission.constraints[0].span);
-    assert!(!goal.is_empty() && !avoid.is_empty() && text.contains("<script>"));
+    assert!(!avoid.is_empty() && text.contains("<script>"));
+    assert_eq!(plan.mission.objectives.len(), 2, "start and visit");
     // the spans, each in a mark of its verdict's colour with the verdict as
     // its tooltip
-    let met = format!(">{goal}</mark>");
-    let i = html.find(&met).unwrap_or_else(|| panic!("no mark around {goal:?}"));
-    let open = &html[html[..i].rfind("<mark").unwrap()..i];
-    assert!(open.starts_with(r#"<mark class="met""#) && open.contains("objective 1 (visit): met"), "{open}");
+    for (i, o) in plan.mission.objectives.iter().enumerate() {
+        let words = plan.mission.text_of(o.span);
+        assert!(!words.is_empty());
+        let met = format!(">{words}</mark>");
+        let at = html.find(&met).unwrap_or_else(|| panic!("no mark around {words:?}"));
+        let open = &html[html[..at].rfind("<mark").unwrap()..at];
+        let title = format!("objective {} ({}): met", i + 1, kind_name(&o.kind));
+        assert!(
+            open.starts_with(r#"<mark class="met""#) && open.contains(&title),
+            "{open}"
+        );
+    }
     let bad = format!(">{avoid}</mark>");
     let i = html.find(&bad).unwrap_or_else(|| panic!("no mark around {avoid:?}"));
     let open = &html[html[..i].rfind("<mark").unwrap()..i];
     assert!(open.starts_with(r#"<mark class="unmet""#), "{open}");
-    assert!(open.contains("constraint 1 (avoid): violated at t = 7 s, (60.0, 40.0)"), "{open}");
+    assert!(
+        open.contains("constraint 1 (avoid): violated at t = 7 s, (60.0, 40.0)"),
+        "{open}"
+    );
     assert!(open.contains("&lt;i&gt;"), "the tooltip is not escaped: {open}");
     // the mission text is inert
     assert!(!html.contains("<script"), "a <script> came through");
@@ -384,13 +446,13 @@ fn html_highlights_the_cited_spans_and_escapes_the_mission_text() {
     // summary, criteria and events
     for want in [
         "task completion rate",
-        "50 % (1 of 2)",
+        "67 % (2 of 3)",
         "time_limit",
-        "1 of 2 criteria not met",
+        "1 of 3 criteria not met",
         r#"<span class="badge unmet">violated</span>"#,
         r#"<span class="badge bad">collision</span>"#,
         "<h2>Events (2)</h2>",
-        r##"<a href="#crit-1">"##,
+        r##"<a href="#crit-2">"##,
     ] {
         assert!(html.contains(want), "missing {want:?}");
     }
@@ -479,7 +541,11 @@ fn report_opens_in_headless_chromium_without_console_errors() {
 
     // the check can fail: a page that logs to the console is caught
     let control = dir.join("control.html");
-    std::fs::write(&control, "<!DOCTYPE html><title>c</title><script>console.error('control error')</script>").unwrap();
+    std::fs::write(
+        &control,
+        "<!DOCTYPE html><title>c</title><script>console.error('control error')</script>",
+    )
+    .unwrap();
     let (_, err) = run_chromium(&bin, &dir, &control, &["--dump-dom".into()]);
     assert!(
         console_lines(&err).iter().any(|l| l.contains("control error")),
@@ -491,7 +557,10 @@ fn report_opens_in_headless_chromium_without_console_errors() {
         &bin,
         &dir,
         &page,
-        &[format!("--screenshot={}", shot.display()), "--window-size=1200,1600".into()],
+        &[
+            format!("--screenshot={}", shot.display()),
+            "--window-size=1200,1600".into(),
+        ],
     );
     let console = console_lines(&err);
     assert!(console.is_empty(), "console messages:\n{}", console.join("\n"));
@@ -500,7 +569,11 @@ fn report_opens_in_headless_chromium_without_console_errors() {
         .to_rgb8();
     assert_eq!(img.dimensions(), (1200, 1600));
     let colours: std::collections::HashSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
-    assert!(colours.len() > 2000, "the screenshot looks blank: {} colours", colours.len());
+    assert!(
+        colours.len() > 2000,
+        "the screenshot looks blank: {} colours",
+        colours.len()
+    );
 
     // the DOM chromium built: every highlight a <mark>, no script element
     let (dom, err) = run_chromium(&bin, &dir, &page, &["--dump-dom".into()]);

@@ -32,9 +32,10 @@ pub fn escape(s: &str) -> String {
             '>' => out.push_str("&gt;"),
             '"' => out.push_str("&quot;"),
             '\'' => out.push_str("&#39;"),
-            // control characters are not allowed in XML 1.0 nor useful here
-            c if (c as u32) < 0x20 && c != '\n' && c != '\t' => out.push('\u{FFFD}'),
+            // CRLF files show as LF
             '\r' => {}
+            // other control characters are not allowed in XML 1.0
+            c if (c as u32) < 0x20 && c != '\n' && c != '\t' => out.push('\u{FFFD}'),
             c => out.push(c),
         }
     }
@@ -257,7 +258,11 @@ fn excerpt(text: &str, span: Span, max_chars: usize) -> String {
 }
 
 fn num(x: f64, digits: usize) -> String {
-    if x.is_finite() { format!("{x:.digits$}") } else { "—".to_string() }
+    if x.is_finite() {
+        format!("{x:.digits$}")
+    } else {
+        "—".to_string()
+    }
 }
 
 /// The whole report. `trajectory_png` is the plot's PNG bytes (embedded).
@@ -317,10 +322,9 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
         h.push_str("<p class=\"none\">No trajectory plot.</p>\n");
     } else {
         let b64 = base64::engine::general_purpose::STANDARD.encode(trajectory_png);
-        let _ = write!(
+        let _ = writeln!(
             h,
-            r#"<figure><img src="data:image/png;base64,{b64}" alt="trajectory of the run over the map"><figcaption>{} line over the overhead image; red dots: exact fixes; pink diamonds: collisions; green: the dock; faint white: the legs' reference paths.</figcaption></figure>
-"#,
+            r#"<figure><img src="data:image/png;base64,{b64}" alt="trajectory of the run over the map"><figcaption>{} line over the overhead image; red dots: exact fixes; pink diamonds: collisions; green: the dock; faint white: the legs' reference paths.</figcaption></figure>"#,
             if lines.iter().any(|l| l.truth.is_some()) {
                 "True path (yellow) and estimate (dashed blue)"
             } else {
@@ -332,7 +336,11 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
     let stat = |h: &mut String, k: &str, v: String| {
         let _ = writeln!(h, "<dt>{}</dt><dd>{}</dd>", escape(k), escape(&v));
     };
-    stat(&mut h, "success", if summary.success { "yes" } else { "no" }.to_string());
+    stat(
+        &mut h,
+        "success",
+        if summary.success { "yes" } else { "no" }.to_string(),
+    );
     stat(
         &mut h,
         "task completion rate",
@@ -347,7 +355,11 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
     stat(&mut h, "exact fixes", summary.fixes.to_string());
     stat(&mut h, "collisions", summary.collisions.to_string());
     stat(&mut h, "decisions", summary.decisions.to_string());
-    stat(&mut h, "duration (vehicle)", format!("{} s", num(summary.duration_s, 1)));
+    stat(
+        &mut h,
+        "duration (vehicle)",
+        format!("{} s", num(summary.duration_s, 1)),
+    );
     stat(&mut h, "wall time", format!("{} s", num(summary.wall_s, 2)));
     stat(&mut h, "ended", summary.ended.clone());
     stat(&mut h, "exit code", summary.exit_code.to_string());
@@ -384,7 +396,10 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
     let _ = writeln!(h, "<pre class=\"mission\">{}</pre>", marked_text(text, &marks));
 
     // events
-    let events: Vec<(f64, &Event)> = lines.iter().flat_map(|l| l.events.iter().map(move |e| (l.t, e))).collect();
+    let events: Vec<(f64, &Event)> = lines
+        .iter()
+        .flat_map(|l| l.events.iter().map(move |e| (l.t, e)))
+        .collect();
     let _ = writeln!(h, "<h2>Events ({})</h2>", events.len());
     if events.is_empty() {
         h.push_str("<p class=\"none\">No events.</p>\n");
@@ -394,10 +409,9 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
         );
         for (t, e) in events.iter().take(MAX_EVENTS) {
             let (label, class) = event_badge(e.kind);
-            let at = e
-                .at
-                .map(|[x, y]| format!("({}, {})", num(x, 1), num(y, 1)))
-                .unwrap_or_default();
+            let at =
+                e.at.map(|[x, y]| format!("({}, {})", num(x, 1), num(y, 1)))
+                    .unwrap_or_default();
             let cites = match e.span {
                 Some(span) => {
                     let s = span.clamp_to(text);

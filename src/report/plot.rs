@@ -77,7 +77,8 @@ pub fn base_image(map: &Map) -> RgbImage {
 /// PNG bytes of an image.
 pub fn png_bytes(img: &RgbImage) -> io::Result<Vec<u8>> {
     let mut out = io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png).map_err(io::Error::other)?;
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .map_err(io::Error::other)?;
     Ok(out.into_inner())
 }
 
@@ -360,7 +361,11 @@ fn dashes(lines: &[Vec<P>], on: f64, off: f64) -> Vec<Vec<P>> {
             let mut t = 0.0;
             while t < len {
                 let phase = s % period;
-                let (drawing, left) = if phase < on { (true, on - phase) } else { (false, period - phase) };
+                let (drawing, left) = if phase < on {
+                    (true, on - phase)
+                } else {
+                    (false, period - phase)
+                };
                 let step = left.min(len - t).max(1e-9);
                 let at = |u: f64| (a.0 + (b.0 - a.0) * u / len, a.1 + (b.1 - a.1) * u / len);
                 if drawing {
@@ -393,7 +398,11 @@ struct Mask {
 impl Mask {
     fn new(img: &RgbImage) -> Mask {
         let (w, h) = (img.width() as usize, img.height() as usize);
-        Mask { w, h, a: vec![0.0; w * h] }
+        Mask {
+            w,
+            h,
+            a: vec![0.0; w * h],
+        }
     }
 
     /// Visits the pixels of a box (clamped to the image) with their centres.
@@ -548,7 +557,9 @@ pub fn trajectory_png(plan: &Plan, map: &Map, lines: &[LogLine], opts: &PlotOpti
         }
     });
     if let Some(s) = fig.start {
-        draw(&mut img, [255, 255, 255], 1.0, |m| m.ring(s, fig.dot_radius() + 0.5, 0.35 * k));
+        draw(&mut img, [255, 255, 255], 1.0, |m| {
+            m.ring(s, fig.dot_radius() + 0.5, 0.35 * k)
+        });
     }
     // markers on top: fixes, then collisions
     for &c in &fig.fixes {
@@ -572,7 +583,12 @@ fn background(plan: &Plan, map: &Map, opts: &PlotOptions) -> RgbImage {
         if veiled.dimensions() == base.dimensions() || base.width() == 0 || base.height() == 0 {
             veiled
         } else {
-            image::imageops::resize(&veiled, base.width(), base.height(), image::imageops::FilterType::Triangle)
+            image::imageops::resize(
+                &veiled,
+                base.width(),
+                base.height(),
+                image::imageops::FilterType::Triangle,
+            )
         }
     } else {
         base
@@ -627,7 +643,9 @@ fn legend_png(img: &mut RgbImage, fig: &Figure) {
                 }
             }),
             Swatch::Dot => draw(img, FIX_RGB, 1.0, |m| m.disc(((x0 + x1) / 2.0, cy), 2.5 * ts as f64)),
-            Swatch::Diamond => draw(img, COLLISION_RGB, 1.0, |m| m.diamond(((x0 + x1) / 2.0, cy), 3.5 * ts as f64)),
+            Swatch::Diamond => draw(img, COLLISION_RGB, 1.0, |m| {
+                m.diamond(((x0 + x1) / 2.0, cy), 3.5 * ts as f64)
+            }),
         }
         text(
             img,
@@ -645,7 +663,9 @@ fn scale_bar_png(img: &mut RgbImage, fig: &Figure) {
     let (metres, len) = fig.bar;
     let x0 = 10.0;
     let y = fig.height as f64 - 10.0 * ts as f64;
-    draw(img, OUTLINE_RGB, 0.7, |m| m.rect(x0 - 3.0, y - 4.0 * ts as f64, x0 + len + 3.0, y + 3.0));
+    draw(img, OUTLINE_RGB, 0.7, |m| {
+        m.rect(x0 - 3.0, y - 4.0 * ts as f64, x0 + len + 3.0, y + 3.0)
+    });
     draw(img, [255, 255, 255], 1.0, |m| {
         m.segment((x0, y), (x0 + len, y), 2.0);
         m.segment((x0, y - 3.0 * ts as f64), (x0, y), 2.0);
@@ -686,7 +706,11 @@ pub fn trajectory_svg(plan: &Plan, map: &Map, lines: &[LogLine], opts: &PlotOpti
         s,
         r#"<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="monospace">"#
     );
-    let _ = writeln!(s, "<title>{}</title>", escape(&format!("{} on {}", plan.mission.name, map.name)));
+    let _ = writeln!(
+        s,
+        "<title>{}</title>",
+        escape(&format!("{} on {}", plan.mission.name, map.name))
+    );
     match png_bytes(&background(plan, map, opts)) {
         Ok(bytes) => {
             let b64 = base64::engine::general_purpose::STANDARD.encode(bytes);
@@ -696,7 +720,10 @@ pub fn trajectory_svg(plan: &Plan, map: &Map, lines: &[LogLine], opts: &PlotOpti
             );
         }
         Err(_) => {
-            let _ = writeln!(s, r##"<rect class="overhead" width="{w}" height="{h}" fill="#23404e"/>"##);
+            let _ = writeln!(
+                s,
+                r##"<rect class="overhead" width="{w}" height="{h}" fill="#23404e"/>"##
+            );
         }
     }
     let _ = writeln!(
@@ -891,7 +918,13 @@ mod tests {
 
     #[test]
     fn runs_break_at_missing_points_and_clip_at_the_frame() {
-        let pts = [Some((10.0, 10.0)), Some((20.0, 10.0)), None, Some((30.0, 30.0)), Some((40.0, 30.0))];
+        let pts = [
+            Some((10.0, 10.0)),
+            Some((20.0, 10.0)),
+            None,
+            Some((30.0, 30.0)),
+            Some((40.0, 30.0)),
+        ];
         assert_eq!(
             runs(&pts, R),
             vec![vec![(10.0, 10.0), (20.0, 10.0)], vec![(30.0, 30.0), (40.0, 30.0)]]
