@@ -52,9 +52,16 @@ impl Default for PlotOptions {
     }
 }
 
+/// Largest side of the figure (pixels): the scale is lowered for big maps.
+pub const MAX_SIDE_PX: u32 = 4096;
+
 impl PlotOptions {
-    fn k(&self) -> f64 {
-        self.scale.clamp(1, 8) as f64
+    /// The scale used for a map: `scale` clamped to 1..=8 and lowered (not
+    /// below 1) until the figure fits [`MAX_SIDE_PX`].
+    fn k(&self, map: &Map) -> f64 {
+        let side = map.size_px.0.max(map.size_px.1).max(1);
+        let fit = (MAX_SIDE_PX / side).max(1);
+        self.scale.clamp(1, 8).min(fit) as f64
     }
 }
 
@@ -111,7 +118,7 @@ struct Figure {
 
 impl Figure {
     fn new(plan: &Plan, map: &Map, lines: &[LogLine], opts: &PlotOptions) -> Figure {
-        let k = opts.k();
+        let k = opts.k(map);
         let width = map.size_px.0.saturating_mul(k as u32);
         let height = map.size_px.1.saturating_mul(k as u32);
         let px = |p: Vec2| -> Option<P> {
@@ -393,6 +400,8 @@ struct Mask {
     w: usize,
     h: usize,
     a: Vec<f32>,
+    /// The box touched so far (min x, min y, max x, max y), painted alone.
+    touched: Option<(usize, usize, usize, usize)>,
 }
 
 impl Mask {
@@ -402,6 +411,7 @@ impl Mask {
             w,
             h,
             a: vec![0.0; w * h],
+            touched: None,
         }
     }
 
@@ -415,8 +425,13 @@ impl Mask {
         if x1 < 0.0 || y1 < 0.0 || x0 >= self.w as f64 || y0 >= self.h as f64 {
             return;
         }
-        for j in cy(y0)..=cy(y1) {
-            for i in cx(x0)..=cx(x1) {
+        let (i0, j0, i1, j1) = (cx(x0), cy(y0), cx(x1), cy(y1));
+        self.touched = Some(match self.touched {
+            None => (i0, j0, i1, j1),
+            Some(t) => (t.0.min(i0), t.1.min(j0), t.2.max(i1), t.3.max(j1)),
+        });
+        for j in j0..=j1 {
+            for i in i0..=i1 {
                 let c = f(i as f64 + 0.5, j as f64 + 0.5).clamp(0.0, 1.0) as f32;
                 let v = &mut self.a[j * self.w + i];
                 *v = v.max(c);
@@ -483,10 +498,15 @@ impl Mask {
 
     /// Paints `c` with opacity `alpha` through the mask.
     fn paint(&self, img: &mut RgbImage, c: [u8; 3], alpha: f64) {
-        for (i, px) in img.pixels_mut().enumerate() {
-            let a = self.a.get(i).copied().unwrap_or(0.0) as f64 * alpha;
-            if a > 0.0 {
-                blend(px, c, a);
+        let Some((i0, j0, i1, j1)) = self.touched else { return };
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let a = self.a.get(j * self.w + i).copied().unwrap_or(0.0) as f64 * alpha;
+                if a > 0.0
+                    && let Some(px) = img.get_pixel_mut_checked(i as u32, j as u32)
+                {
+                    blend(px, c, a);
+                }
             }
         }
     }
@@ -562,14 +582,21 @@ pub fn trajectory_png(plan: &Plan, map: &Map, lines: &[LogLine], opts: &PlotOpti
         });
     }
     // markers on top: fixes, then collisions
-    for &c in &fig.fixes {
-        draw(&mut img, OUTLINE_RGB, 0.8, |m| m.disc(c, fig.dot_radius() + 1.0));
-        draw(&mut img, FIX_RGB, 1.0, |m| m.disc(c, fig.dot_radius()));
-    }
-    for &c in &fig.collisions {
-        draw(&mut img, OUTLINE_RGB, 0.8, |m| m.diamond(c, fig.diamond_radius() + 1.5));
-        draw(&mut img, COLLISION_RGB, 1.0, |m| m.diamond(c, fig.diamond_radius()));
-    }
+    // (one mask per layer, however many markers: a long run stays cheap)
+    draw(&mut img, OUTLINE_RGB, 0.8, |m| {
+        fig.fixes.iter().for_each(|&c| m.disc(c, fig.dot_radius() + 1.0))
+    });
+    draw(&mut img, FIX_RGB, 1.0, |m| {
+        fig.fixes.iter().for_each(|&c| m.disc(c, fig.dot_radius()))
+    });
+    draw(&mut img, OUTLINE_RGB, 0.8, |m| {
+        fig.collisions
+            .iter()
+            .for_each(|&c| m.diamond(c, fig.diamond_radius() + 1.5))
+    });
+    draw(&mut img, COLLISION_RGB, 1.0, |m| {
+        fig.collisions.iter().for_each(|&c| m.diamond(c, fig.diamond_radius()))
+    });
     legend_png(&mut img, &fig);
     scale_bar_png(&mut img, &fig);
     img
@@ -948,6 +975,19 @@ mod tests {
         let starts: Vec<f64> = d.iter().map(|l| l[0].0).collect();
         assert_eq!(starts, vec![0.0, 4.0, 8.0]);
         assert!(d.iter().all(|l| (l[l.len() - 1].0 - l[0].0 - 2.0).abs() < 1e-9));
+    }
+
+    #[test]
+    fn big_maps_get_a_smaller_scale() {
+        let mut map = Map::load(std::path::Path::new("maps/lake")).unwrap();
+        let opts = PlotOptions { scale: 6, tsum: false };
+        assert_eq!(opts.k(&map), 6.0);
+        map.size_px = (1000, 800);
+        assert_eq!(opts.k(&map), 4.0);
+        map.size_px = (9000, 10);
+        assert_eq!(opts.k(&map), 1.0);
+        map.size_px = (0, 0);
+        assert_eq!(PlotOptions { scale: 0, tsum: false }.k(&map), 1.0);
     }
 
     #[test]
