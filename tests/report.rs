@@ -583,3 +583,42 @@ fn report_opens_in_headless_chromium_without_console_errors() {
     let marks = dom.matches("<mark class=\"met").count() + dom.matches("<mark class=\"unmet").count();
     assert!(marks >= 2, "{marks} highlights in the DOM");
 }
+
+#[test]
+fn a_long_run_draws_every_decision() {
+    let (plan, map) = compile();
+    // 1000 decisions sweeping the lake, a fix every 20, a collision every 100
+    let lines: Vec<LogLine> = (0..1000)
+        .map(|i| {
+            let t = i as f64;
+            let p = Vec2::new(56.0 + 35.0 * (t / 37.0).sin(), 56.0 + 35.0 * (t / 101.0).cos());
+            let events = if i % 100 == 50 {
+                vec![Event {
+                    kind: EventKind::Collision,
+                    message: format!("collision {i}"),
+                    span: None,
+                    at: Some([p.x, p.y]),
+                }]
+            } else {
+                Vec::new()
+            };
+            line(t, p, i % 20 == 10, events)
+        })
+        .collect();
+    let started = Instant::now();
+    let opts = PlotOptions::default();
+    let png = plot::png_bytes(&plot::trajectory_png(&plan, &map, &lines, &opts)).unwrap();
+    let svg = plot::trajectory_svg(&plan, &map, &lines, &opts);
+    let html = html::report(&plan, &map, &summary(&plan, &lines), &lines, &png);
+    eprintln!(
+        "1000 decisions: PNG + SVG + HTML in {:.0} ms ({} + {} + {} bytes)",
+        started.elapsed().as_secs_f64() * 1e3,
+        png.len(),
+        svg.len(),
+        html.len()
+    );
+    assert_eq!(polylines(&svg, "path")[0].split(' ').count(), 1000);
+    assert_eq!(svg.matches(r#"class="fix""#).count(), 50);
+    assert_eq!(svg.matches(r#"class="collision""#).count(), 10);
+    assert!(html.contains("<h2>Events (10)</h2>"));
+}
