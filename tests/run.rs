@@ -60,6 +60,10 @@ fn every_paper_mission_runs_in_sim_and_writes_its_outputs() {
         for l in &lines {
             assert!(l["truth"].is_object(), "sim lines carry the truth");
         }
+        for f in ["trajectory.png", "trajectory.svg", "report.html"] {
+            let len = std::fs::metadata(dir.join(f)).map(|m| m.len()).unwrap_or(0);
+            assert!(len > 1000, "{}: {f} missing or empty", dir.display());
+        }
         assert!(out.contains("TCR"), "{out}");
         if code == 1 {
             assert!(

@@ -332,6 +332,6 @@ fn write_outputs(dir: &Path, prepared: &Prepared, out: &RunOutput) -> Result<(),
     let summary = serde_json::to_vec_pretty(&out.summary).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("summary.json"), summary)
         .map_err(|e| format!("cannot write {}: {e}", dir.join("summary.json").display()))?;
-    let _ = (&prepared.plan, &prepared.map);
-    Ok(())
+    crate::report::write_outputs(dir, &prepared.plan, &prepared.map, &out.summary, &out.lines)
+        .map_err(|e| format!("cannot write the report into {}: {e}", dir.display()))
 }
