@@ -138,9 +138,42 @@ fn sweeps_and_circles_have_the_right_shape() {
         panic!()
     };
     assert!(path.len() >= 6, "{path:?}");
-    for w in path.chunks(2).collect::<Vec<_>>().windows(2) {
-        let gap = (w[1][0].y - w[0][0].y).abs();
-        assert!((gap - 7.0).abs() < 1e-9, "lanes 7 m apart: {gap}");
+    // the lanes: horizontal runs longer than 5 m (bridges around the
+    // fountain are short and not horizontal)
+    let mut ys: Vec<f64> = path
+        .windows(2)
+        .filter(|w| (w[0].y - w[1].y).abs() < 1e-9 && (w[0].x - w[1].x).abs() > 5.0)
+        .map(|w| w[0].y)
+        .collect();
+    ys.sort_by(f64::total_cmp);
+    ys.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    assert!(ys.len() >= 3, "{ys:?}");
+    // a lane broken by the fountain's bridge has no long run: gaps are
+    // whole multiples of the spacing, most of them exactly one
+    let spacing = guidec::plan::legs::LANE_SPACING_M;
+    let gaps: Vec<f64> = ys.windows(2).map(|w| (w[1] - w[0]) / spacing).collect();
+    for g in &gaps {
+        assert!(
+            (g - g.round()).abs() < 1e-9 && *g >= 1.0,
+            "lanes {spacing} m apart: {gaps:?}"
+        );
+    }
+    assert!(
+        gaps.iter().filter(|g| (**g - 1.0).abs() < 1e-9).count() * 2 > gaps.len(),
+        "{gaps:?}"
+    );
+    // no step of the sweep passes through the fountain
+    let map = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
+    for w in path.windows(2) {
+        for k in 0..=10 {
+            let p = w[0] + (w[1] - w[0]) * (k as f64 / 10.0);
+            assert!(
+                map.is_navigable(p),
+                "sweep step {:?} → {:?} leaves open water",
+                w[0],
+                w[1]
+            );
+        }
     }
     let LegKind::Follow { path, closed } = &plan.legs[1].kind else {
         panic!()

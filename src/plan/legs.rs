@@ -15,8 +15,9 @@ use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-/// Lane spacing of a sweep: twice the 3.5 m corridor.
-pub const LANE_SPACING_M: f64 = 7.0;
+/// Lane spacing of a sweep: the 3.5 m corridor's full width less 1 m, so
+/// the water between two lanes is covered with 0.5 m of tracking slack.
+pub const LANE_SPACING_M: f64 = 6.0;
 
 /// What a leg asks of the vehicle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -347,7 +348,9 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
                 {
                     path.reverse();
                 }
-                LegKind::Cover { path }
+                LegKind::Cover {
+                    path: bridge(&g, path, false),
+                }
             }
         };
         let mut leg = Leg {
