@@ -44,7 +44,7 @@ impl Default for ShieldConfig {
         ShieldConfig {
             hull_radius: VesselParams::SURVEYOR.hull_radius,
             margin_m: 0.5,
-            horizon_s: 2.0,
+            horizon_s: 3.0,
             force_fix_min_u: 2.0,
             steerage_throttle: 15.0,
         }

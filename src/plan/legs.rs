@@ -18,6 +18,10 @@ use std::collections::BinaryHeap;
 /// Lane spacing of a sweep: the 3.5 m corridor's full width less 1 m, so
 /// the water between two lanes is covered with 0.5 m of tracking slack.
 pub const LANE_SPACING_M: f64 = 6.0;
+/// Sweep lanes end where the clearance falls below this (m): the hull, a
+/// fix's r95 and the shield's margin fit, and the 3.5 m corridor still
+/// reaches the water beyond.
+pub const SWEEP_CLEARANCE_M: f64 = 2.5;
 
 /// What a leg asks of the vehicle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -95,6 +99,11 @@ impl FreeGrid {
             }
         }
         FreeGrid { w, h, free, clearance }
+    }
+
+    /// Clearance (m) at the cell of `p`; 0 off the grid.
+    fn clearance_at(&self, p: Vec2) -> f64 {
+        self.cell(p).map_or(0.0, |(i, j)| self.clearance[j * self.w + i] as f64)
     }
 
     fn cell(&self, p: Vec2) -> Option<(usize, usize)> {
@@ -292,7 +301,7 @@ fn lawnmower(map: &Map, g: &FreeGrid, region: &crate::map::geometry::Shape) -> V
         let mut x = b.min.x;
         while x <= b.max.x {
             let p = Vec2::new(x, y);
-            if region.contains(p) && map.water.contains(p) && g.is_free(p) {
+            if region.contains(p) && map.water.contains(p) && g.is_free(p) && g.clearance_at(p) >= SWEEP_CLEARANCE_M {
                 xs.push(x);
             }
             x += 1.0;
