@@ -39,7 +39,8 @@ pub enum MapCommand {
     },
 }
 
-fn load(name: &str) -> Result<Map, ExitCode> {
+/// Loads a map by name or path, printing what is wrong (exit 2 or 1).
+pub(crate) fn load(name: &str) -> Result<Map, ExitCode> {
     let Some(file) = map::locate(name, None, &map::default_search_path()) else {
         eprintln!("error: no map `{name}` (a folder under maps/ or a path)");
         return Err(ExitCode::from(2));

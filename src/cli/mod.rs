@@ -5,6 +5,7 @@
 pub mod check;
 pub mod compile;
 pub mod map;
+pub mod vehicle;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -31,6 +32,8 @@ pub enum Command {
     Map(map::MapCommand),
     /// Run the language server on stdin/stdout (for editors; see docs/editors.md).
     Lsp,
+    /// Serve the simulator as a MAVLink 2 boat (ArduPilot Rover conventions) for `--target asv`.
+    Vehicle(vehicle::VehicleArgs),
     /// Explain a diagnostic code (what, why, example, fix).
     Explain {
         /// A code such as `unknown-landmark`.
@@ -53,6 +56,7 @@ pub fn run() -> ExitCode {
         Command::Lsp => crate::lsp::run_stdio(),
         Command::Map(cmd) => map::run(&cmd),
         Command::Compile(args) => compile::run(&args),
+        Command::Vehicle(args) => vehicle::run(&args),
         Command::Explain { code } => match crate::diagnostic::Code::from_name(&code) {
             Some(c) => {
                 println!(

@@ -3,3 +3,6 @@
 //! monitor judges every objective and constraint as the run goes.
 
 pub mod target;
+pub mod link;
+pub mod mavlink;
+pub mod vehicle;

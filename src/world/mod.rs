@@ -317,21 +317,47 @@ impl World {
         self.collisions.extend(new);
     }
 
+    /// Advances one IMU sample window ([`SUBSTEPS_PER_SAMPLE`] substeps,
+    /// 0.1 s) under the sanitised action `a`, appending new collisions to
+    /// `out`. The one code path of [`World::step`] and [`World::sense`].
+    fn sample_window(&mut self, a: Action, out: &mut Vec<Collision>) -> ImuSample {
+        for _ in 0..SUBSTEPS_PER_SAMPLE {
+            self.substep(a.throttle, a.heading, out);
+            self.sensors.accumulate(self.vessel.state(), PHYSICS_DT);
+        }
+        self.sensors.sample(self.t, self.vessel.state(), &mut self.rng_imu)
+    }
+
+    /// Advances one IMU sample window (0.1 s) under `action` and returns its
+    /// sample: the sub-step a vehicle served over MAVLink runs on, so a new
+    /// setpoint takes effect within 0.1 s. Ten calls with the same action
+    /// advance the world exactly as one [`World::step`] (same trajectory, same
+    /// samples); collisions are recorded as usual and a GPS request is
+    /// ignored (ask [`World::gps_fix`]). It does not count as a decision step.
+    pub fn sense(&mut self, action: Action) -> ImuSample {
+        let a = self.sanitize(action);
+        let mut new = Vec::new();
+        let s = self.sample_window(a, &mut new);
+        self.collisions.extend(new);
+        s
+    }
+
+    /// Takes (and counts) a GPS fix of the true position now.
+    pub fn gps_fix(&mut self) -> GpsFix {
+        let p = self.vessel.state().pose.position;
+        self.sensors.gps_fix(self.t, p, &mut self.rng_gps)
+    }
+
     /// Advances one decision step under `action` and reports what happened.
     pub fn step(&mut self, action: Action) -> StepOutcome {
         let a = self.sanitize(action);
         let mut new = Vec::new();
         let mut readings = SensorReadings::default();
         for sample in readings.samples.iter_mut() {
-            for _ in 0..SUBSTEPS_PER_SAMPLE {
-                self.substep(a.throttle, a.heading, &mut new);
-                self.sensors.accumulate(self.vessel.state(), PHYSICS_DT);
-            }
-            *sample = self.sensors.sample(self.t, self.vessel.state(), &mut self.rng_imu);
+            *sample = self.sample_window(a, &mut new);
         }
         if a.exact_fix {
-            let p = self.vessel.state().pose.position;
-            readings.gps = Some(self.sensors.gps_fix(self.t, p, &mut self.rng_gps));
+            readings.gps = Some(self.gps_fix());
         }
         self.steps += 1;
         if !new.is_empty() {

@@ -368,3 +368,22 @@ fn outflow_pushes_away_from_fountains_and_fades() {
     assert!(near > 0.1 && near < 0.6 && far < 0.01, "{near} {far}");
     assert!(d.outflow_at(Vec2::new(56.0, 61.0)).y > 0.0, "radially outward");
 }
+
+#[test]
+fn ten_sample_windows_are_one_decision_step() {
+    let map = lake();
+    let start = Pose::new(40.0, 22.0, FRAC_PI_2);
+    let mut a = World::new(&map, start, 11).expect("start is in open water");
+    let mut b = World::new(&map, start, 11).expect("start is in open water");
+    for k in 0..30 {
+        let act = Action::new(60.0, 1.0 + 0.1 * k as f64, k % 5 == 0);
+        let out = a.step(act);
+        let samples: Vec<ImuSample> = (0..SAMPLES_PER_STEP).map(|_| b.sense(act)).collect();
+        assert_eq!(out.readings.samples.to_vec(), samples, "step {k}");
+        if act.exact_fix {
+            assert_eq!(out.readings.gps, Some(b.gps_fix()), "step {k}");
+        }
+        assert_eq!(a.truth(), b.truth(), "step {k}");
+    }
+    assert_eq!(a.gps_fixes(), b.gps_fixes());
+}

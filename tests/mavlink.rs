@@ -1,0 +1,489 @@
+//! The MAVLink target against the software-in-the-loop vehicle over loopback
+//! UDP: a clean link, a fault-injecting relay (loss, reordering, duplicates,
+//! garbage, a 5 s silence), message signing, and bad addresses and keys.
+//! Every test runs the vehicle faster than real time and stops by itself.
+
+use guidec::exec::link::{self, LinkAddress};
+use guidec::exec::mavlink::{AsvOptions, AsvTarget};
+use guidec::exec::target::{Command, LinkState, Sensed, Target, TargetError, VehicleMode};
+use guidec::exec::vehicle::{self, Vehicle, VehicleOptions, VehicleStats};
+use guidec::map::Map;
+use guidec::world::{Action, wrap_pi};
+use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, MavMessage, MavType};
+use mavlink::{MavConnection, MavHeader, SigningConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+const KEY: [u8; 32] = *b"guidec-test-key-0123456789abcdef";
+
+fn lake() -> Map {
+    Map::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("maps/lake")).expect("the lake map loads")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("guidec-mavlink-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir.join(name)
+}
+
+struct Sitl {
+    port: u16,
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<(u64, Result<VehicleStats, String>)>>,
+    log: PathBuf,
+}
+
+impl Sitl {
+    fn spawn(key: Option<[u8; 32]>, speedup: f64, log: &str) -> Sitl {
+        let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
+        let port = socket.local_addr().expect("local addr").port();
+        let conn = link::udpin_on(socket).expect("udpin");
+        let map = lake();
+        let start = vehicle::default_start(&map).expect("the lake has a berth");
+        let log = tmp(log);
+        let options = VehicleOptions {
+            speedup,
+            key,
+            duration_s: Some(600.0),
+        };
+        let mut v = Vehicle::new(&map, start, 3, conn, options, Some(&log)).expect("vehicle");
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        let handle = std::thread::spawn(move || {
+            let r = v.run(&s).map_err(|e| e.to_string());
+            (v.fixes_served(), r)
+        });
+        Sitl {
+            port,
+            stop,
+            handle: Some(handle),
+            log,
+        }
+    }
+
+    fn finish(mut self) -> (VehicleStats, Vec<serde_json::Value>) {
+        self.stop.store(true, Ordering::Relaxed);
+        let (served, stats) = self.handle.take().expect("running").join().expect("vehicle thread");
+        let stats = stats.expect("the vehicle ran without error");
+        assert_eq!(served, stats.fixes_served);
+        (stats, read_log(&self.log))
+    }
+}
+
+impl Drop for Sitl {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+fn read_log(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .expect("command log")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("every log line is JSON"))
+        .collect()
+}
+
+fn target(port: u16, key: Option<[u8; 32]>) -> AsvTarget {
+    let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}")).expect("address");
+    let mut o = AsvOptions::new(address, key, lake().frame());
+    o.start_timeout = Duration::from_secs(5);
+    AsvTarget::new(o)
+}
+
+fn cmd(throttle: f64, heading: f64, fix: bool) -> Command {
+    Command {
+        action: Action::new(throttle, heading, fix),
+        hold: false,
+    }
+}
+
+#[test]
+fn clean_link_streams_samples_follows_heading_and_every_fix_is_served_once() {
+    let sitl = Sitl::spawn(Some(KEY), 20.0, "clean.jsonl");
+    let mut t = target(sitl.port, Some(KEY));
+    let pose = t.start().expect("start").expect("a start pose");
+    // The start fix is near the berth (σ = 0.5 m), facing north.
+    assert!(pose.position.dist(guidec::map::geometry::Vec2::new(40.0, 20.5)) < 2.5, "{pose:?}");
+    assert!(wrap_pi(pose.heading - std::f64::consts::FRAC_PI_2).abs() < 0.1, "{pose:?}");
+    let heading = 1.2;
+    let mut fixes = 0;
+    let mut last_t = 0.0;
+    let mut out: Vec<Sensed> = Vec::new();
+    for k in 0..12 {
+        let want_fix = k % 3 == 2;
+        let s = t.step(&cmd(60.0, heading, want_fix)).expect("step");
+        assert_eq!(s.link, LinkState::Ok, "step {k}");
+        assert_eq!(s.mode, VehicleMode::Guided, "step {k}");
+        assert_eq!(s.samples.len(), 10, "step {k}");
+        let span: f64 = s.samples.iter().map(|x| x.dt).sum();
+        assert!((span - 1.0).abs() < 1e-9, "step {k}: {span}");
+        assert!((s.t - last_t - 1.0).abs() < 1e-9, "step {k}: {} after {last_t}", s.t);
+        last_t = s.t;
+        assert_eq!(s.gps.is_some(), want_fix, "step {k}");
+        fixes += usize::from(want_fix);
+        out.push(s);
+    }
+    let last = out.last().and_then(|s| s.samples.last()).expect("samples");
+    assert!(wrap_pi(last.heading - heading).abs() < 0.1, "heading {} vs {heading}", last.heading);
+    assert!(last.water_speed > 1.0, "underway: {}", last.water_speed);
+    t.stop().expect("stop");
+    let (stats, log) = sitl.finish();
+    let served_in_log = log.iter().filter(|l| l.get("fix").is_some()).count() as u64;
+    assert_eq!(t.fix_requests(), 1 + fixes as u64);
+    assert_eq!(stats.fixes_served, t.fix_requests());
+    assert_eq!(served_in_log, stats.fixes_served);
+    assert_eq!(t.fixes_received(), stats.fixes_served);
+    assert!(log.iter().any(|l| l["command"] == "arm" && l["armed"] == true));
+    assert!(log.iter().any(|l| l["command"] == "mode" && l["mode"] == "guided"));
+    assert!(log.iter().any(|l| l["command"] == "mode" && l["mode"] == "hold"), "stop() holds");
+    assert!(
+        log.iter()
+            .any(|l| l["command"] == "setpoint" && l["obeyed"] == true && l["throttle"].as_f64().is_some_and(|x| (x - 60.0).abs() < 1e-3))
+    );
+}
+
+/// A UDP relay between the ground station and the vehicle that loses,
+/// reorders, duplicates and garbles datagrams, and falls silent on demand.
+struct Relay {
+    port: u16,
+    silent: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl Relay {
+    fn spawn(vehicle_port: u16, seed: u64) -> Relay {
+        let front = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let back = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        back.connect(("127.0.0.1", vehicle_port)).expect("connect");
+        front.set_nonblocking(true).expect("nonblocking");
+        back.set_nonblocking(true).expect("nonblocking");
+        let port = front.local_addr().expect("addr").port();
+        let silent = Arc::new(AtomicBool::new(false));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (si, st) = (silent.clone(), stop.clone());
+        let handle = std::thread::spawn(move || {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut gcs: Option<SocketAddr> = None;
+            let mut held: [Option<Vec<u8>>; 2] = [None, None];
+            let mut buf = [0u8; 2048];
+            while !st.load(Ordering::Relaxed) {
+                let mut idle = true;
+                for dir in 0..2 {
+                    let got = if dir == 0 {
+                        front.recv_from(&mut buf).map(|(n, a)| {
+                            gcs = Some(a);
+                            n
+                        })
+                    } else {
+                        back.recv(&mut buf)
+                    };
+                    let Ok(n) = got else { continue };
+                    idle = false;
+                    if si.load(Ordering::Relaxed) {
+                        continue;
+                    }
+                    let send = |d: &[u8]| {
+                        if dir == 0 {
+                            let _ = back.send(d);
+                        } else if let Some(a) = gcs {
+                            let _ = front.send_to(d, a);
+                        }
+                    };
+                    let p = buf[..n].to_vec();
+                    let r: f64 = rng.random();
+                    if r < 0.20 {
+                        continue; // lost
+                    }
+                    if rng.random::<f64>() < 0.05 {
+                        let junk: Vec<u8> = (0..rng.random_range(1..40)).map(|_| rng.random()).collect();
+                        send(&junk);
+                    }
+                    if rng.random::<f64>() < 0.08 && held[dir].is_none() {
+                        held[dir] = Some(p); // sent after the next one: reordered
+                        continue;
+                    }
+                    send(&p);
+                    if rng.random::<f64>() < 0.05 {
+                        send(&p); // duplicated
+                    }
+                    if let Some(h) = held[dir].take() {
+                        send(&h);
+                    }
+                }
+                if idle {
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+            }
+        });
+        Relay {
+            port,
+            silent,
+            stop,
+            handle: Some(handle),
+        }
+    }
+
+    /// Drops everything, both ways, for `d` from now (in the background).
+    fn silence(&self, d: Duration) {
+        self.silent.store(true, Ordering::Relaxed);
+        let s = self.silent.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(d);
+            s.store(false, Ordering::Relaxed);
+        });
+    }
+}
+
+impl Drop for Relay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+#[test]
+fn faulty_link_degrades_then_a_5_s_silence_trips_the_failsafe_and_the_run_resumes() {
+    let sitl = Sitl::spawn(Some(KEY), 20.0, "faulty.jsonl");
+    let relay = Relay::spawn(sitl.port, 7);
+    let mut t = target(relay.port, Some(KEY));
+    t.start().expect("start through a lossy link");
+    let heading = 1.0;
+    let mut out: Vec<Sensed> = Vec::new();
+    let mut wall = Vec::new();
+    for k in 0..16 {
+        if k == 6 {
+            relay.silence(Duration::from_secs(5));
+        }
+        let t0 = Instant::now();
+        let s = t.step(&cmd(50.0, heading, k % 2 == 0)).expect("the run survives a 5 s silence");
+        wall.push(t0.elapsed());
+        out.push(s);
+    }
+    let degraded = out.iter().filter(|s| matches!(s.link, LinkState::Degraded { .. })).count();
+    assert!(degraded > 0, "20 % loss shows as degraded steps");
+    let lost = out
+        .iter()
+        .position(|s| matches!(s.link, LinkState::Lost { silence_s } if silence_s >= 4.0))
+        .expect("the silence is reported as a lost link");
+    assert!(wall[lost] >= Duration::from_secs(4), "the step waited out the silence");
+    let hold = out.iter().position(|s| s.mode == VehicleMode::Hold).expect("the failsafe is reported");
+    assert!(hold >= lost);
+    assert!(
+        out[hold + 1..].iter().any(|s| s.mode == VehicleMode::Guided),
+        "GUIDED is restored after the silence"
+    );
+    // Dead reckoning still gets most of its samples, and time only moves on.
+    let n: usize = out.iter().map(|s| s.samples.len()).sum();
+    assert!(n > 16 * 5, "{n} samples");
+    for w in out.windows(2) {
+        assert!(w[1].t > w[0].t);
+    }
+    for s in &out {
+        for p in s.samples.windows(2) {
+            assert!(p[1].t > p[0].t && (p[1].dt - (p[1].t - p[0].t)).abs() < 1e-9);
+        }
+    }
+    // After the restore the boat follows the setpoint again.
+    let last = out.last().and_then(|s| s.samples.last()).expect("samples");
+    assert!(wrap_pi(last.heading - heading).abs() < 0.15, "{}", last.heading);
+    let _ = t.stop();
+    drop(relay);
+    let (stats, log) = sitl.finish();
+    let fs = log.iter().position(|l| l["event"] == "failsafe").expect("the vehicle logged its failsafe");
+    assert!(
+        log[fs..].iter().any(|l| l["command"] == "mode" && l["mode"] == "guided"),
+        "GUIDED was commanded after the failsafe"
+    );
+    // Each fix used was served; signing rejects duplicated requests as replays.
+    assert!(t.fixes_received() <= stats.fixes_served);
+    assert!(stats.fixes_served <= t.fix_requests());
+}
+
+#[test]
+fn a_silence_longer_than_the_abort_timeout_is_link_lost() {
+    let sitl = Sitl::spawn(Some(KEY), 20.0, "abort.jsonl");
+    let relay = Relay::spawn(sitl.port, 11);
+    let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{}", relay.port)).expect("address");
+    let mut o = AsvOptions::new(address, Some(KEY), lake().frame());
+    o.abort_timeout = Duration::from_secs(2);
+    let mut t = AsvTarget::new(o);
+    t.start().expect("start");
+    for _ in 0..2 {
+        t.step(&cmd(40.0, 1.5, false)).expect("step");
+    }
+    relay.silence(Duration::from_secs(5));
+    let t0 = Instant::now();
+    let err = loop {
+        match t.step(&cmd(40.0, 1.5, false)) {
+            Ok(_) => assert!(t0.elapsed() < Duration::from_secs(1), "steps go on only until the silence starts"),
+            Err(e) => break e,
+        }
+    };
+    let waited = t0.elapsed();
+    assert!(matches!(err, TargetError::LinkLost(_)), "{err}");
+    assert!(err.to_string().contains("abort timeout 2.0 s"), "{err}");
+    assert!(waited >= Duration::from_secs(2) && waited < Duration::from_secs(4), "{waited:?}");
+    assert!(t.stop().is_err(), "no vehicle answers while the link is silent");
+    drop(relay);
+    let (_, log) = sitl.finish();
+    assert!(log.iter().any(|l| l["event"] == "failsafe" && l["mode"] == "hold"));
+}
+
+fn rogue(port: u16, key: Option<[u8; 32]>) -> mavlink::Connection<MavMessage> {
+    let mut c = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}"))
+        .expect("address")
+        .open()
+        .expect("open");
+    if let Some(k) = key {
+        c.setup_signing(Some(SigningConfig::new(k, 2, true, false)));
+    }
+    c
+}
+
+fn send_arm(c: &mavlink::Connection<MavMessage>) {
+    let h = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        ..HEARTBEAT_DATA::DEFAULT
+    });
+    let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        param1: 1.0,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    });
+    for _ in 0..3 {
+        c.send(&h, &hb).expect("send");
+        c.send(&h, &arm).expect("send");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn with_signing_unsigned_and_wrongly_signed_commands_are_not_obeyed() {
+    let sitl = Sitl::spawn(Some(KEY), 20.0, "signing.jsonl");
+    send_arm(&rogue(sitl.port, None));
+    send_arm(&rogue(sitl.port, Some(*b"not-the-key-not-the-key-not-the!")));
+    std::thread::sleep(Duration::from_millis(300));
+    let before = read_log(&sitl.log);
+    assert!(before.is_empty(), "nothing unsigned or wrongly signed was obeyed: {before:?}");
+    send_arm(&rogue(sitl.port, Some(KEY)));
+    std::thread::sleep(Duration::from_millis(300));
+    let (stats, log) = sitl.finish();
+    assert!(log.iter().any(|l| l["command"] == "arm" && l["armed"] == true), "{log:?}");
+    assert!(stats.commands_obeyed >= 1);
+}
+
+#[test]
+fn a_target_with_the_wrong_key_never_finds_the_vehicle() {
+    let sitl = Sitl::spawn(Some(KEY), 20.0, "wrongkey.jsonl");
+    let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{}", sitl.port)).expect("address");
+    let mut o = AsvOptions::new(address, Some([7u8; 32]), lake().frame());
+    o.start_timeout = Duration::from_millis(600);
+    let err = AsvTarget::new(o).start().expect_err("no heartbeat verifies");
+    assert!(matches!(err, TargetError::Start(_)), "{err}");
+    assert!(err.to_string().contains("same signing key"), "{err}");
+    let (_, log) = sitl.finish();
+    assert!(log.is_empty(), "{log:?}");
+}
+
+#[test]
+fn bad_addresses_and_no_vehicle_are_clean_start_errors() {
+    for bad in ["udp:127.0.0.1:1", "udpout:127.0.0.1", "tcpout:127.0.0.1:port", "serial:/dev/null:x"] {
+        let e = LinkAddress::parse(bad).expect_err(bad);
+        assert!(e.to_string().contains("bad link address"), "{e}");
+    }
+    // Nothing listens on this TCP port: connecting fails at start.
+    let port = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+        l.local_addr().expect("addr").port()
+    };
+    let address = LinkAddress::parse(&format!("tcpout:127.0.0.1:{port}")).expect("address");
+    let err = AsvTarget::new(AsvOptions::new(address, None, lake().frame())).start().expect_err("refused");
+    assert!(matches!(err, TargetError::Start(_)) && err.to_string().contains("cannot open link"), "{err}");
+    // UDP out to nobody: no heartbeat within the start timeout.
+    let address = LinkAddress::parse("udpout:127.0.0.1:9").expect("address");
+    let mut o = AsvOptions::new(address, None, lake().frame());
+    o.start_timeout = Duration::from_millis(300);
+    let err = AsvTarget::new(o).start().expect_err("nobody there");
+    assert!(err.to_string().contains("no heartbeat from a vehicle"), "{err}");
+    // Stepping a target that never started is an error, not a panic.
+    let address = LinkAddress::parse("udpout:127.0.0.1:9").expect("address");
+    let mut t = AsvTarget::new(AsvOptions::new(address, None, lake().frame()));
+    assert!(t.step(&cmd(10.0, 0.0, false)).is_err());
+    assert!(t.stop().is_ok(), "nothing to stop");
+}
+
+fn guidec(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args(args)
+        .output()
+        .expect("run guidec")
+}
+
+#[test]
+fn the_vehicle_command_rejects_bad_addresses_keys_and_missing_signing() {
+    let key = tmp("empty.key");
+    std::fs::write(&key, "\n").expect("write");
+    let key = key.to_str().expect("utf-8 path");
+    for (args, says) in [
+        (vec!["--listen", "udpin:127.0.0.1", "--insecure"], "bad link address `udpin:127.0.0.1`"),
+        (vec!["--listen", "udpin:127.0.0.1:0"], "message signing is on by default"),
+        (
+            vec!["--listen", "udpin:127.0.0.1:0", "--signing-key", "/nonexistent.key"],
+            "bad signing key file /nonexistent.key",
+        ),
+        (vec!["--listen", "udpin:127.0.0.1:0", "--signing-key", key], "empty"),
+        (vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--start", "1,x"], "`x` is not a number"),
+        (vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--speedup", "0"], "speedup 0"),
+    ] {
+        let mut all = vec!["vehicle", "--map", "lake"];
+        all.extend(args.iter().copied());
+        let out = guidec(&all);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{all:?}: {err}");
+        assert!(err.contains(says), "{all:?}: {err}");
+    }
+}
+
+#[test]
+fn the_vehicle_binary_serves_a_short_unsigned_run() {
+    let port = UdpSocket::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port();
+    let log = tmp("binary.jsonl");
+    let listen = format!("udpin:127.0.0.1:{port}");
+    let log_s = log.to_str().expect("utf-8 path");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args(["vehicle", "--listen", &listen, "--map", "lake", "--insecure", "--speedup", "25"])
+        .args(["--duration", "12", "--log", log_s])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn guidec vehicle");
+    let mut t = target(port, None);
+    t.start().expect("start");
+    for k in 0..4 {
+        let s = t.step(&cmd(30.0, 2.0, k == 1)).expect("step");
+        assert!(!s.samples.is_empty());
+    }
+    let out = child.wait_with_output().expect("the vehicle stops after --duration");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stats: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stats JSON");
+    assert_eq!(stats["fixes_served"].as_u64(), Some(t.fix_requests()));
+    assert_eq!(t.fix_requests(), 2);
+    assert_eq!(read_log(&log).iter().filter(|l| l.get("fix").is_some()).count(), 2);
+}
