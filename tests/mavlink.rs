@@ -110,8 +110,14 @@ fn clean_link_streams_samples_follows_heading_and_every_fix_is_served_once() {
     let mut t = target(sitl.port, Some(KEY));
     let pose = t.start().expect("start").expect("a start pose");
     // The start fix is near the berth (σ = 0.5 m), facing north.
-    assert!(pose.position.dist(guidec::map::geometry::Vec2::new(40.0, 20.5)) < 2.5, "{pose:?}");
-    assert!(wrap_pi(pose.heading - std::f64::consts::FRAC_PI_2).abs() < 0.1, "{pose:?}");
+    assert!(
+        pose.position.dist(guidec::map::geometry::Vec2::new(40.0, 20.5)) < 2.5,
+        "{pose:?}"
+    );
+    assert!(
+        wrap_pi(pose.heading - std::f64::consts::FRAC_PI_2).abs() < 0.1,
+        "{pose:?}"
+    );
     let heading = 1.2;
     let mut fixes = 0;
     let mut last_t = 0.0;
@@ -131,7 +137,11 @@ fn clean_link_streams_samples_follows_heading_and_every_fix_is_served_once() {
         out.push(s);
     }
     let last = out.last().and_then(|s| s.samples.last()).expect("samples");
-    assert!(wrap_pi(last.heading - heading).abs() < 0.1, "heading {} vs {heading}", last.heading);
+    assert!(
+        wrap_pi(last.heading - heading).abs() < 0.1,
+        "heading {} vs {heading}",
+        last.heading
+    );
     assert!(last.water_speed > 1.0, "underway: {}", last.water_speed);
     t.stop().expect("stop");
     let (stats, log) = sitl.finish();
@@ -142,11 +152,13 @@ fn clean_link_streams_samples_follows_heading_and_every_fix_is_served_once() {
     assert_eq!(t.fixes_received(), stats.fixes_served);
     assert!(log.iter().any(|l| l["command"] == "arm" && l["armed"] == true));
     assert!(log.iter().any(|l| l["command"] == "mode" && l["mode"] == "guided"));
-    assert!(log.iter().any(|l| l["command"] == "mode" && l["mode"] == "hold"), "stop() holds");
     assert!(
-        log.iter()
-            .any(|l| l["command"] == "setpoint" && l["obeyed"] == true && l["throttle"].as_f64().is_some_and(|x| (x - 60.0).abs() < 1e-3))
+        log.iter().any(|l| l["command"] == "mode" && l["mode"] == "hold"),
+        "stop() holds"
     );
+    assert!(log.iter().any(|l| l["command"] == "setpoint"
+        && l["obeyed"] == true
+        && l["throttle"].as_f64().is_some_and(|x| (x - 60.0).abs() < 1e-3)));
 }
 
 /// A UDP relay between the ground station and the vehicle that loses,
@@ -176,7 +188,7 @@ impl Relay {
             let mut buf = [0u8; 2048];
             while !st.load(Ordering::Relaxed) {
                 let mut idle = true;
-                for dir in 0..2 {
+                for (dir, slot) in held.iter_mut().enumerate() {
                     let got = if dir == 0 {
                         front.recv_from(&mut buf).map(|(n, a)| {
                             gcs = Some(a);
@@ -206,15 +218,15 @@ impl Relay {
                         let junk: Vec<u8> = (0..rng.random_range(1..40)).map(|_| rng.random()).collect();
                         send(&junk);
                     }
-                    if rng.random::<f64>() < 0.08 && held[dir].is_none() {
-                        held[dir] = Some(p); // sent after the next one: reordered
+                    if rng.random::<f64>() < 0.08 && slot.is_none() {
+                        *slot = Some(p); // sent after the next one: reordered
                         continue;
                     }
                     send(&p);
                     if rng.random::<f64>() < 0.05 {
                         send(&p); // duplicated
                     }
-                    if let Some(h) = held[dir].take() {
+                    if let Some(h) = slot.take() {
                         send(&h);
                     }
                 }
@@ -265,18 +277,26 @@ fn faulty_link_degrades_then_a_5_s_silence_trips_the_failsafe_and_the_run_resume
             relay.silence(Duration::from_secs(5));
         }
         let t0 = Instant::now();
-        let s = t.step(&cmd(50.0, heading, k % 2 == 0)).expect("the run survives a 5 s silence");
+        let s = t
+            .step(&cmd(50.0, heading, k % 2 == 0))
+            .expect("the run survives a 5 s silence");
         wall.push(t0.elapsed());
         out.push(s);
     }
-    let degraded = out.iter().filter(|s| matches!(s.link, LinkState::Degraded { .. })).count();
+    let degraded = out
+        .iter()
+        .filter(|s| matches!(s.link, LinkState::Degraded { .. }))
+        .count();
     assert!(degraded > 0, "20 % loss shows as degraded steps");
     let lost = out
         .iter()
         .position(|s| matches!(s.link, LinkState::Lost { silence_s } if silence_s >= 4.0))
         .expect("the silence is reported as a lost link");
     assert!(wall[lost] >= Duration::from_secs(4), "the step waited out the silence");
-    let hold = out.iter().position(|s| s.mode == VehicleMode::Hold).expect("the failsafe is reported");
+    let hold = out
+        .iter()
+        .position(|s| s.mode == VehicleMode::Hold)
+        .expect("the failsafe is reported");
     assert!(hold >= lost);
     assert!(
         out[hold + 1..].iter().any(|s| s.mode == VehicleMode::Guided),
@@ -299,9 +319,14 @@ fn faulty_link_degrades_then_a_5_s_silence_trips_the_failsafe_and_the_run_resume
     let _ = t.stop();
     drop(relay);
     let (stats, log) = sitl.finish();
-    let fs = log.iter().position(|l| l["event"] == "failsafe").expect("the vehicle logged its failsafe");
+    let fs = log
+        .iter()
+        .position(|l| l["event"] == "failsafe")
+        .expect("the vehicle logged its failsafe");
     assert!(
-        log[fs..].iter().any(|l| l["command"] == "mode" && l["mode"] == "guided"),
+        log[fs..]
+            .iter()
+            .any(|l| l["command"] == "mode" && l["mode"] == "guided"),
         "GUIDED was commanded after the failsafe"
     );
     // Each fix used was served; signing rejects duplicated requests as replays.
@@ -325,14 +350,20 @@ fn a_silence_longer_than_the_abort_timeout_is_link_lost() {
     let t0 = Instant::now();
     let err = loop {
         match t.step(&cmd(40.0, 1.5, false)) {
-            Ok(_) => assert!(t0.elapsed() < Duration::from_secs(1), "steps go on only until the silence starts"),
+            Ok(_) => assert!(
+                t0.elapsed() < Duration::from_secs(1),
+                "steps go on only until the silence starts"
+            ),
             Err(e) => break e,
         }
     };
     let waited = t0.elapsed();
     assert!(matches!(err, TargetError::LinkLost(_)), "{err}");
     assert!(err.to_string().contains("abort timeout 2.0 s"), "{err}");
-    assert!(waited >= Duration::from_secs(2) && waited < Duration::from_secs(4), "{waited:?}");
+    assert!(
+        waited >= Duration::from_secs(2) && waited < Duration::from_secs(4),
+        "{waited:?}"
+    );
     assert!(t.stop().is_err(), "no vehicle answers while the link is silent");
     drop(relay);
     let (_, log) = sitl.finish();
@@ -381,11 +412,17 @@ fn with_signing_unsigned_and_wrongly_signed_commands_are_not_obeyed() {
     send_arm(&rogue(sitl.port, Some(*b"not-the-key-not-the-key-not-the!")));
     std::thread::sleep(Duration::from_millis(300));
     let before = read_log(&sitl.log);
-    assert!(before.is_empty(), "nothing unsigned or wrongly signed was obeyed: {before:?}");
+    assert!(
+        before.is_empty(),
+        "nothing unsigned or wrongly signed was obeyed: {before:?}"
+    );
     send_arm(&rogue(sitl.port, Some(KEY)));
     std::thread::sleep(Duration::from_millis(300));
     let (stats, log) = sitl.finish();
-    assert!(log.iter().any(|l| l["command"] == "arm" && l["armed"] == true), "{log:?}");
+    assert!(
+        log.iter().any(|l| l["command"] == "arm" && l["armed"] == true),
+        "{log:?}"
+    );
     assert!(stats.commands_obeyed >= 1);
 }
 
@@ -404,7 +441,12 @@ fn a_target_with_the_wrong_key_never_finds_the_vehicle() {
 
 #[test]
 fn bad_addresses_and_no_vehicle_are_clean_start_errors() {
-    for bad in ["udp:127.0.0.1:1", "udpout:127.0.0.1", "tcpout:127.0.0.1:port", "serial:/dev/null:x"] {
+    for bad in [
+        "udp:127.0.0.1:1",
+        "udpout:127.0.0.1",
+        "tcpout:127.0.0.1:port",
+        "serial:/dev/null:x",
+    ] {
         let e = LinkAddress::parse(bad).expect_err(bad);
         assert!(e.to_string().contains("bad link address"), "{e}");
     }
@@ -414,8 +456,13 @@ fn bad_addresses_and_no_vehicle_are_clean_start_errors() {
         l.local_addr().expect("addr").port()
     };
     let address = LinkAddress::parse(&format!("tcpout:127.0.0.1:{port}")).expect("address");
-    let err = AsvTarget::new(AsvOptions::new(address, None, lake().frame())).start().expect_err("refused");
-    assert!(matches!(err, TargetError::Start(_)) && err.to_string().contains("cannot open link"), "{err}");
+    let err = AsvTarget::new(AsvOptions::new(address, None, lake().frame()))
+        .start()
+        .expect_err("refused");
+    assert!(
+        matches!(err, TargetError::Start(_)) && err.to_string().contains("cannot open link"),
+        "{err}"
+    );
     // UDP out to nobody: no heartbeat within the start timeout.
     let address = LinkAddress::parse("udpout:127.0.0.1:9").expect("address");
     let mut o = AsvOptions::new(address, None, lake().frame());
@@ -442,15 +489,27 @@ fn the_vehicle_command_rejects_bad_addresses_keys_and_missing_signing() {
     std::fs::write(&key, "\n").expect("write");
     let key = key.to_str().expect("utf-8 path");
     for (args, says) in [
-        (vec!["--listen", "udpin:127.0.0.1", "--insecure"], "bad link address `udpin:127.0.0.1`"),
-        (vec!["--listen", "udpin:127.0.0.1:0"], "message signing is on by default"),
+        (
+            vec!["--listen", "udpin:127.0.0.1", "--insecure"],
+            "bad link address `udpin:127.0.0.1`",
+        ),
+        (
+            vec!["--listen", "udpin:127.0.0.1:0"],
+            "message signing is on by default",
+        ),
         (
             vec!["--listen", "udpin:127.0.0.1:0", "--signing-key", "/nonexistent.key"],
             "bad signing key file /nonexistent.key",
         ),
         (vec!["--listen", "udpin:127.0.0.1:0", "--signing-key", key], "empty"),
-        (vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--start", "1,x"], "`x` is not a number"),
-        (vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--speedup", "0"], "speedup 0"),
+        (
+            vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--start", "1,x"],
+            "`x` is not a number",
+        ),
+        (
+            vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--speedup", "0"],
+            "speedup 0",
+        ),
     ] {
         let mut all = vec!["vehicle", "--map", "lake"];
         all.extend(args.iter().copied());
@@ -463,12 +522,25 @@ fn the_vehicle_command_rejects_bad_addresses_keys_and_missing_signing() {
 
 #[test]
 fn the_vehicle_binary_serves_a_short_unsigned_run() {
-    let port = UdpSocket::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port();
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port();
     let log = tmp("binary.jsonl");
     let listen = format!("udpin:127.0.0.1:{port}");
     let log_s = log.to_str().expect("utf-8 path");
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_guidec"))
-        .args(["vehicle", "--listen", &listen, "--map", "lake", "--insecure", "--speedup", "25"])
+        .args([
+            "vehicle",
+            "--listen",
+            &listen,
+            "--map",
+            "lake",
+            "--insecure",
+            "--speedup",
+            "25",
+        ])
         .args(["--duration", "12", "--log", log_s])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

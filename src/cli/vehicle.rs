@@ -76,7 +76,9 @@ pub fn run(args: &VehicleArgs) -> ExitCode {
         },
         (None, true) => None,
         _ => {
-            return fail("message signing is on by default: give --signing-key FILE, or --insecure to turn it off".into());
+            return fail(
+                "message signing is on by default: give --signing-key FILE, or --insecure to turn it off".into(),
+            );
         }
     };
     let map = match super::map::load(&args.map) {

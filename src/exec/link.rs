@@ -213,7 +213,9 @@ impl LinkAddress {
 /// Opens a `udpin` link on an already bound socket (tests bind port 0 and
 /// read the port the system chose before serving on it).
 pub fn udpin_on(socket: std::net::UdpSocket) -> Result<MavConn, LinkError> {
-    let address = socket.local_addr().map_or_else(|_| "udpin:?".into(), |a| format!("udpin:{a}"));
+    let address = socket
+        .local_addr()
+        .map_or_else(|_| "udpin:?".into(), |a| format!("udpin:{a}"));
     UdpConfig::from_socket(socket, UdpMode::Udpin)
         .and_then(|c| c.connect::<MavMessage>())
         .map_err(|e| LinkError::Open {
@@ -354,7 +356,9 @@ mod tests {
         let p = key_from_text("correct horse\n").expect("passphrase");
         assert_eq!(p, <[u8; 32]>::from(Sha256::digest(b"correct horse")));
         assert!(key_from_text(" \n").is_err());
-        let missing = read_key(Path::new("/nonexistent/key")).expect_err("missing").to_string();
+        let missing = read_key(Path::new("/nonexistent/key"))
+            .expect_err("missing")
+            .to_string();
         assert!(missing.contains("bad signing key file /nonexistent/key"), "{missing}");
     }
 

@@ -241,7 +241,14 @@ impl AsvTarget {
     }
 
     /// Sends a command and waits for its COMMAND_ACK, retrying.
-    fn command(&mut self, command: MavCmd, p1: f32, p2: f32, tries: u8, wait: Duration) -> Result<MavResult, TargetError> {
+    fn command(
+        &mut self,
+        command: MavCmd,
+        p1: f32,
+        p2: f32,
+        tries: u8,
+        wait: Duration,
+    ) -> Result<MavResult, TargetError> {
         for attempt in 0..tries {
             self.acks.clear();
             self.command_long(command, p1, p2, attempt)?;
@@ -353,7 +360,9 @@ impl AsvTarget {
         if self.mode == Some(MODE_HOLD)
             && self.setpoint.is_some()
             && link_up
-            && self.restore_sent.is_none_or(|t| t.elapsed() >= Duration::from_millis(300))
+            && self
+                .restore_sent
+                .is_none_or(|t| t.elapsed() >= Duration::from_millis(300))
         {
             self.command_long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, MODE_GUIDED as f32, 0)?;
             self.restore_sent = Some(Instant::now());
@@ -473,7 +482,9 @@ impl Target for AsvTarget {
             }
         }
         let Some(fix) = fix else {
-            return Err(TargetError::Start("the vehicle answered no request for a GPS fix".into()));
+            return Err(TargetError::Start(
+                "the vehicle answered no request for a GPS fix".into(),
+            ));
         };
         let until = Instant::now() + self.options.start_timeout;
         while self.heading.is_none() {
@@ -559,7 +570,13 @@ impl Target for AsvTarget {
         self.setpoint = Some((link::enu_heading_to_ned_yaw(self.last_heading_sp) as f32, 0.0));
         self.send_setpoint()?;
         // HOLD, not a restore target any more.
-        let r = self.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, MODE_HOLD as f32, 3, Duration::from_millis(300));
+        let r = self.command(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            1.0,
+            MODE_HOLD as f32,
+            3,
+            Duration::from_millis(300),
+        );
         self.setpoint = None;
         match r {
             Ok(MavResult::MAV_RESULT_ACCEPTED) => {

@@ -2,7 +2,7 @@
 //! estimator → observation builder → policy → safety shield → target; the
 //! monitor judges every objective and constraint as the run goes.
 
-pub mod target;
 pub mod link;
 pub mod mavlink;
+pub mod target;
 pub mod vehicle;

@@ -27,8 +27,8 @@ use crate::map::geo::EnuFrame;
 use crate::world::{Action, Pose, THROTTLE_MAX, World, wrap_2pi};
 use mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AttitudeTargetTypemask, COMMAND_ACK_DATA, COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType,
-    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType, SET_ATTITUDE_TARGET_DATA,
-    VFR_HUD_DATA,
+    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType,
+    SET_ATTITUDE_TARGET_DATA, VFR_HUD_DATA,
 };
 use mavlink::error::MessageReadError;
 use mavlink::{MavConnection, MavHeader, SigningConfig};
@@ -238,7 +238,9 @@ impl Vehicle {
         self.send(&MavMessage::VFR_HUD(VFR_HUD_DATA {
             airspeed: sample.water_speed as f32,
             groundspeed: self.world.truth().ground_velocity.norm() as f32,
-            heading: (link::enu_heading_to_ned_yaw(sample.heading).to_degrees().rem_euclid(360.0)) as i16,
+            heading: (link::enu_heading_to_ned_yaw(sample.heading)
+                .to_degrees()
+                .rem_euclid(360.0)) as i16,
             throttle: (throttle / THROTTLE_MAX * 100.0).round() as u16,
             ..VFR_HUD_DATA::DEFAULT
         }))?;
@@ -399,12 +401,17 @@ impl Vehicle {
     fn setpoint(&mut self, s: &SET_ATTITUDE_TARGET_DATA) {
         let t = self.world.time();
         let obeyed = self.armed && self.mode == MODE_GUIDED;
-        let heading = if s.type_mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
+        let heading = if s
+            .type_mask
+            .contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
+        {
             None
         } else {
             link::yaw_from_quaternion(s.q).map(link::ned_yaw_to_enu_heading)
         };
-        let throttle = if s.type_mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE)
+        let throttle = if s
+            .type_mask
+            .contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE)
             || !s.thrust.is_finite()
         {
             None
