@@ -122,9 +122,12 @@ fn clean_link_streams_samples_follows_heading_and_every_fix_is_served_once() {
     let mut fixes = 0;
     let mut last_t = 0.0;
     let mut out: Vec<Sensed> = Vec::new();
+    let mut wall: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     for k in 0..12 {
         let want_fix = k % 3 == 2;
+        let t0 = Instant::now();
         let s = t.step(&cmd(60.0, heading, want_fix)).expect("step");
+        wall[usize::from(want_fix)].push(t0.elapsed().as_secs_f64());
         assert_eq!(s.link, LinkState::Ok, "step {k}");
         assert_eq!(s.mode, VehicleMode::Guided, "step {k}");
         assert_eq!(s.samples.len(), 10, "step {k}");
@@ -136,6 +139,13 @@ fn clean_link_streams_samples_follows_heading_and_every_fix_is_served_once() {
         fixes += usize::from(want_fix);
         out.push(s);
     }
+    let mean = |v: &[f64]| 1e3 * v.iter().sum::<f64>() / v.len().max(1) as f64;
+    // At 20× one second of vehicle time is 50 ms of wall time; a fix adds a round trip.
+    eprintln!(
+        "step wall time at 20x: {:.1} ms without a fix, {:.1} ms with one",
+        mean(&wall[0]),
+        mean(&wall[1])
+    );
     let last = out.last().and_then(|s| s.samples.last()).expect("samples");
     assert!(
         wrap_pi(last.heading - heading).abs() < 0.1,
