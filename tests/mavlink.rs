@@ -291,6 +291,13 @@ fn faulty_link_degrades_then_a_5_s_silence_trips_the_failsafe_and_the_run_resume
             .step(&cmd(50.0, heading, k % 2 == 0))
             .expect("the run survives a 5 s silence");
         wall.push(t0.elapsed());
+        eprintln!(
+            "step {k}: t {:.1} mode {:?} link {:?} samples {}",
+            s.t,
+            s.mode,
+            s.link,
+            s.samples.len()
+        );
         out.push(s);
     }
     let degraded = out
@@ -326,6 +333,7 @@ fn faulty_link_degrades_then_a_5_s_silence_trips_the_failsafe_and_the_run_resume
     // After the restore the boat follows the setpoint again.
     let last = out.last().and_then(|s| s.samples.last()).expect("samples");
     assert!(wrap_pi(last.heading - heading).abs() < 0.15, "{}", last.heading);
+    assert!(last.water_speed > 0.5, "underway again: {}", last.water_speed);
     let _ = t.stop();
     drop(relay);
     let (stats, log) = sitl.finish();

@@ -364,6 +364,9 @@ impl AsvTarget {
                 .restore_sent
                 .is_none_or(|t| t.elapsed() >= Duration::from_millis(300))
         {
+            // A heartbeat first: the mode change must not meet a failsafe
+            // that still sees the ground station as gone.
+            self.heartbeat()?;
             self.command_long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, MODE_GUIDED as f32, 0)?;
             self.restore_sent = Some(Instant::now());
         }
@@ -391,6 +394,18 @@ impl AsvTarget {
                     || !a.yawspeed.is_finite()
                 {
                     return;
+                }
+                // A gap in the vehicle's clock longer than its failsafe timeout
+                // means our heartbeats did not get through either: it is in
+                // HOLD (or about to say so), so restore GUIDED without waiting
+                // for its next heartbeat.
+                if self
+                    .last_sample_ms
+                    .is_some_and(|t| f64::from(a.time_boot_ms - t) / 1000.0 > link::FAILSAFE_TIMEOUT_S)
+                    && self.setpoint.is_some()
+                {
+                    self.mode = Some(MODE_HOLD);
+                    self.hold_seen = true;
                 }
                 let heading = link::ned_yaw_to_enu_heading(f64::from(a.yaw));
                 self.heading = Some(heading);

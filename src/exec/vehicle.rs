@@ -226,6 +226,8 @@ impl Vehicle {
             self.mode = MODE_HOLD;
             self.throttle = 0.0;
             self.log_line(json!({"t": t, "event": "failsafe", "mode": "hold", "why": "no GCS heartbeat for 1.5 s"}));
+            // Tell the ground station at once, as on any mode change.
+            self.send(&self.heartbeat())?;
         }
         let throttle = if self.armed && self.mode == MODE_GUIDED {
             self.throttle
@@ -352,6 +354,7 @@ impl Vehicle {
                             self.throttle = 0.0;
                         }
                         self.log_line(json!({"t": t, "command": "mode", "mode": mode_name(m)}));
+                        self.send(&self.heartbeat())?;
                         MavResult::MAV_RESULT_ACCEPTED
                     }
                     None => {
