@@ -21,8 +21,10 @@
 //! **Heartbeats and failsafe.** The ground station sends its HEARTBEAT at
 //! every decision and again every 0.5 s of vehicle or wall time, whichever
 //! comes first, repeating the setpoint with it. When the vehicle reports HOLD
-//! (its GCS failsafe) while the link is back, the target puts it back in
-//! GUIDED and reports the step's mode as [`VehicleMode::Hold`].
+//! (its GCS failsafe), or its clock jumped by more than the failsafe timeout
+//! (so none of our heartbeats got through), the target sends a heartbeat and
+//! puts it back in GUIDED once the link is back, and reports the step's mode
+//! as [`VehicleMode::Hold`].
 
 use super::link::{
     self, GCS_COMPONENT, GCS_SYSTEM, GPS_RAW_INT_ID, LinkAddress, MODE_GUIDED, MODE_HOLD, MavConn, VEHICLE_COMPONENT,
@@ -401,7 +403,7 @@ impl AsvTarget {
                 // for its next heartbeat.
                 if self
                     .last_sample_ms
-                    .is_some_and(|t| f64::from(a.time_boot_ms - t) / 1000.0 > link::FAILSAFE_TIMEOUT_S)
+                    .is_some_and(|t| f64::from(a.time_boot_ms.saturating_sub(t)) / 1000.0 > link::FAILSAFE_TIMEOUT_S)
                     && self.setpoint.is_some()
                 {
                     self.mode = Some(MODE_HOLD);
@@ -537,7 +539,8 @@ impl Target for AsvTarget {
                     continue;
                 }
                 let dt_ms = s.t_ms - prev_ms;
-                lost += (dt_ms + SAMPLE_MS / 2) / SAMPLE_MS - 1;
+                // Samples are 100 ms apart; a wider gap is samples lost on the way.
+                lost += ((dt_ms + SAMPLE_MS / 2) / SAMPLE_MS).saturating_sub(1);
                 samples.push(ImuSample {
                     t: self.rel(f64::from(s.t_ms) / 1000.0),
                     dt: f64::from(dt_ms) / 1000.0,
