@@ -577,3 +577,106 @@ fn the_vehicle_binary_serves_a_short_unsigned_run() {
     assert_eq!(t.fix_requests(), 2);
     assert_eq!(read_log(&log).iter().filter(|l| l.get("fix").is_some()).count(), 2);
 }
+
+/// A misbehaving "vehicle": samples 50 ms apart, duplicates, a clock that
+/// steps back, NaN attitudes and a fix at an impossible latitude.
+#[test]
+fn odd_vehicle_messages_never_panic_the_target() {
+    use mavlink::dialects::ardupilotmega::{
+        ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, MavAutopilot, MavResult, VFR_HUD_DATA,
+    };
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
+    let port = socket.local_addr().expect("addr").port();
+    let conn = link::udpin_on(socket).expect("udpin");
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let fake = std::thread::spawn(move || {
+        let h = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        let mut t_ms: u32 = 1000;
+        let mut k = 0u32;
+        let until = Instant::now() + Duration::from_secs(8);
+        while !s.load(Ordering::Relaxed) && Instant::now() < until {
+            while let Ok((_, m)) = conn.try_recv() {
+                if let MavMessage::COMMAND_LONG(c) = m {
+                    let _ = conn.send(
+                        &h,
+                        &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                            command: c.command,
+                            result: MavResult::MAV_RESULT_ACCEPTED,
+                            ..COMMAND_ACK_DATA::DEFAULT
+                        }),
+                    );
+                    if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
+                        let _ = conn.send(
+                            &h,
+                            &MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                                lat: i32::MAX,
+                                lon: i32::MIN,
+                                time_usec: u64::MAX,
+                                ..GPS_RAW_INT_DATA::DEFAULT
+                            }),
+                        );
+                    }
+                }
+            }
+            k += 1;
+            t_ms = match k % 17 {
+                0 => t_ms.saturating_sub(200), // the clock steps back
+                5 => t_ms,                     // a duplicate
+                3 | 9 => t_ms + 30,            // closer than a sample window
+                _ => t_ms + 50,                // twice the usual rate
+            };
+            let yaw = if k % 11 == 0 { f32::NAN } else { 0.3 };
+            let _ = conn.send(
+                &h,
+                &MavMessage::VFR_HUD(VFR_HUD_DATA {
+                    airspeed: if k % 13 == 0 { f32::INFINITY } else { 1.0 },
+                    ..VFR_HUD_DATA::DEFAULT
+                }),
+            );
+            let _ = conn.send(
+                &h,
+                &MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: t_ms,
+                    yaw,
+                    yawspeed: 0.01,
+                    ..ATTITUDE_DATA::DEFAULT
+                }),
+            );
+            if k % 10 == 0 {
+                let _ = conn.send(
+                    &h,
+                    &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                        custom_mode: 15,
+                        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
+                        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                        ..HEARTBEAT_DATA::DEFAULT
+                    }),
+                );
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    });
+    let mut t = target(port, None);
+    let pose = t.start().expect("start").expect("pose");
+    assert!(pose.heading.is_finite());
+    for _ in 0..3 {
+        let s = t.step(&cmd(f64::NAN, f64::INFINITY, true)).expect("step");
+        assert!(!s.samples.is_empty());
+        for p in &s.samples {
+            assert!(
+                p.dt > 0.0 && p.heading.is_finite() && p.water_speed.is_finite(),
+                "{p:?}"
+            );
+        }
+        if let Some(g) = s.gps {
+            assert!(g.sigma > 0.0);
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    fake.join().expect("fake vehicle");
+}
