@@ -630,11 +630,11 @@ fn odd_vehicle_messages_never_panic_the_target() {
                 3 | 9 => t_ms + 30,            // closer than a sample window
                 _ => t_ms + 50,                // twice the usual rate
             };
-            let yaw = if k % 11 == 0 { f32::NAN } else { 0.3 };
+            let yaw = if k.is_multiple_of(11) { f32::NAN } else { 0.3 };
             let _ = conn.send(
                 &h,
                 &MavMessage::VFR_HUD(VFR_HUD_DATA {
-                    airspeed: if k % 13 == 0 { f32::INFINITY } else { 1.0 },
+                    airspeed: if k.is_multiple_of(13) { f32::INFINITY } else { 1.0 },
                     ..VFR_HUD_DATA::DEFAULT
                 }),
             );
@@ -647,7 +647,7 @@ fn odd_vehicle_messages_never_panic_the_target() {
                     ..ATTITUDE_DATA::DEFAULT
                 }),
             );
-            if k % 10 == 0 {
+            if k.is_multiple_of(10) {
                 let _ = conn.send(
                     &h,
                     &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
