@@ -680,3 +680,36 @@ fn odd_vehicle_messages_never_panic_the_target() {
     stop.store(true, Ordering::Relaxed);
     fake.join().expect("fake vehicle");
 }
+
+#[test]
+fn the_same_run_works_over_tcp() {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind loopback");
+    let port = listener.local_addr().expect("addr").port();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let vehicle = std::thread::spawn(move || {
+        let conn = link::tcpin_on(listener).map_err(|e| e.to_string())?;
+        let map = lake();
+        let start = vehicle::default_start(&map).ok_or("no berth")?;
+        let options = VehicleOptions {
+            speedup: 20.0,
+            key: Some(KEY),
+            duration_s: Some(120.0),
+        };
+        let mut v = Vehicle::new(&map, start, 5, conn, options, None).map_err(|e| e.to_string())?;
+        v.run(&s).map_err(|e| e.to_string())
+    });
+    let address = LinkAddress::parse(&format!("tcpout:127.0.0.1:{port}")).expect("address");
+    let mut t = AsvTarget::new(AsvOptions::new(address, Some(KEY), lake().frame()));
+    t.start().expect("start over TCP");
+    for k in 0..4 {
+        let s = t.step(&cmd(40.0, 0.5, k == 2)).expect("step");
+        assert_eq!(s.samples.len(), 10);
+        assert_eq!(s.link, LinkState::Ok);
+    }
+    t.stop().expect("stop");
+    stop.store(true, Ordering::Relaxed);
+    let stats = vehicle.join().expect("vehicle thread").expect("the vehicle ran");
+    assert_eq!(stats.fixes_served, 2);
+    assert_eq!(t.fixes_received(), 2);
+}

@@ -224,6 +224,20 @@ pub fn udpin_on(socket: std::net::UdpSocket) -> Result<MavConn, LinkError> {
         })
 }
 
+/// Opens a `tcpin` link on an already bound listener, accepting one peer
+/// (blocks until it connects).
+pub fn tcpin_on(listener: std::net::TcpListener) -> Result<MavConn, LinkError> {
+    let address = listener
+        .local_addr()
+        .map_or_else(|_| "tcpin:?".into(), |a| format!("tcpin:{a}"));
+    TcpConfig::from_listener(listener)
+        .and_then(|c| c.connect::<MavMessage>())
+        .map_err(|e| LinkError::Open {
+            address,
+            why: e.to_string(),
+        })
+}
+
 /// Reads a signing key file (64 hex digits, or a passphrase hashed with
 /// SHA-256; see the module docs).
 pub fn read_key(path: &Path) -> Result<[u8; 32], LinkError> {
