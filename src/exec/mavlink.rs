@@ -452,6 +452,24 @@ impl Target for AsvTarget {
     }
 
     fn start(&mut self) -> Result<Option<Pose>, TargetError> {
+        // Whatever goes wrong before the first step is a failure to start.
+        self.start_inner().map(Some).map_err(|e| match e {
+            TargetError::Start(s) => TargetError::Start(s),
+            other => TargetError::Start(other.to_string()),
+        })
+    }
+
+    fn step(&mut self, cmd: &Command) -> Result<Sensed, TargetError> {
+        self.step_inner(cmd)
+    }
+
+    fn stop(&mut self) -> Result<(), TargetError> {
+        self.stop_inner()
+    }
+}
+
+impl AsvTarget {
+    fn start_inner(&mut self) -> Result<Pose, TargetError> {
         let mut conn = self
             .options
             .link
@@ -515,10 +533,10 @@ impl Target for AsvTarget {
         self.step_end_ms = self.t0_ms;
         self.pending.clear();
         self.last_heading_sp = wrap_2pi(heading);
-        Ok(Some(Pose::new(fix.position.x, fix.position.y, heading)))
+        Ok(Pose::new(fix.position.x, fix.position.y, heading))
     }
 
-    fn step(&mut self, cmd: &Command) -> Result<Sensed, TargetError> {
+    fn step_inner(&mut self, cmd: &Command) -> Result<Sensed, TargetError> {
         self.conn()?;
         let a: Action = cmd.action.sanitized(self.last_heading_sp);
         self.last_heading_sp = a.heading;
@@ -581,7 +599,7 @@ impl Target for AsvTarget {
         })
     }
 
-    fn stop(&mut self) -> Result<(), TargetError> {
+    fn stop_inner(&mut self) -> Result<(), TargetError> {
         if self.conn.is_none() {
             return Ok(());
         }
