@@ -7,6 +7,7 @@ pub mod compile;
 pub mod eval;
 pub mod map;
 pub mod run;
+pub mod vehicle;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -37,6 +38,8 @@ pub enum Command {
     Map(map::MapCommand),
     /// Run the language server on stdin/stdout (for editors; see docs/editors.md).
     Lsp,
+    /// Serve the simulator as a MAVLink 2 boat (ArduPilot Rover conventions) for `--target asv`.
+    Vehicle(vehicle::VehicleArgs),
     /// Explain a diagnostic code (what, why, example, fix).
     Explain {
         /// A code such as `unknown-landmark`.
@@ -61,6 +64,7 @@ pub fn run() -> ExitCode {
         Command::Compile(args) => compile::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Vehicle(args) => vehicle::run(&args),
         Command::Explain { code } => match crate::diagnostic::Code::from_name(&code) {
             Some(c) => {
                 println!(

@@ -6,6 +6,8 @@
 
 use crate::diagnostic::render::{self, FileReport};
 use crate::diagnostic::{Code, Diagnostic};
+use crate::exec::link::{LinkAddress, read_key};
+use crate::exec::mavlink::{AsvOptions, AsvTarget};
 use crate::exec::sim::SimTarget;
 use crate::exec::target::Target;
 use crate::exec::{self, EXIT_ABORTED, EXIT_BAD_INPUT, RunOptions, RunOutput};
@@ -68,6 +70,14 @@ pub struct RunArgs {
     /// Turn MAVLink signing off (explicitly insecure).
     #[arg(long)]
     pub insecure: bool,
+    /// Abort (exit 3) after this many seconds without a message from the
+    /// vehicle (wall time; default 10).
+    #[arg(long)]
+    pub abort_after: Option<f64>,
+    /// Start pose X,Y[,HEADING_DEG] for the simulator (default: the
+    /// mission's start, else the most open water).
+    #[arg(long)]
+    pub start: Option<String>,
     /// No progress bar and no report on stdout.
     #[arg(long, short)]
     pub quiet: bool,
@@ -137,10 +147,18 @@ fn default_out(name: &str) -> PathBuf {
     PathBuf::from("runs").join(format!("{name}-{secs}"))
 }
 
+/// The simulator's start: `--start`, else the plan's.
+fn sim_start(args: &RunArgs, prepared: &Prepared) -> Result<crate::world::Pose, String> {
+    match &args.start {
+        Some(s) => crate::cli::vehicle::parse_start(s),
+        None => Ok(prepared.plan.start_pose(&prepared.map)),
+    }
+}
+
 fn make_target(args: &RunArgs, prepared: &Prepared) -> Result<Box<dyn Target>, String> {
     match args.target {
         TargetKind::Sim => {
-            let start = prepared.plan.start_pose(&prepared.map);
+            let start = sim_start(args, prepared)?;
             let config = if args.calm {
                 WorldConfig::calm()
             } else {
@@ -150,7 +168,29 @@ fn make_target(args: &RunArgs, prepared: &Prepared) -> Result<Box<dyn Target>, S
                 SimTarget::new(&prepared.map, start, args.seed, config, args.realtime).map_err(|e| e.to_string())?;
             Ok(Box::new(t))
         }
-        TargetKind::Asv => Err("`--target asv` needs the MAVLink target, which this build does not have yet".into()),
+        TargetKind::Asv => {
+            let link = args
+                .link
+                .as_deref()
+                .ok_or("`--target asv` needs `--link ADDR` (e.g. udpout:127.0.0.1:14550)")?;
+            let link = LinkAddress::parse(link).map_err(|e| e.to_string())?;
+            let key = match (&args.signing_key, args.insecure) {
+                (Some(_), true) => return Err("give either `--signing-key FILE` or `--insecure`, not both".into()),
+                (Some(path), false) => Some(read_key(path).map_err(|e| e.to_string())?),
+                (None, true) => None,
+                (None, false) => {
+                    return Err(
+                        "MAVLink signing is on by default: give `--signing-key FILE`, or `--insecure` to run unsigned"
+                            .into(),
+                    );
+                }
+            };
+            let mut options = AsvOptions::new(link, key, prepared.map.frame());
+            if let Some(s) = args.abort_after {
+                options.abort_timeout = std::time::Duration::from_secs_f64(s.max(0.1));
+            }
+            Ok(Box::new(AsvTarget::new(options)))
+        }
     }
 }
 
@@ -236,8 +276,18 @@ pub fn run(args: &RunArgs) -> ExitCode {
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
+    let start = match (args.target, sim_start(args, &prepared)) {
+        (TargetKind::Sim, Ok(p)) => Some(p),
+        (TargetKind::Sim, Err(e)) => {
+            eprintln!("error: --start: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+        // a boat reports where it is (its first fix)
+        (TargetKind::Asv, _) => None,
+    };
     let opts = RunOptions {
         seed: args.seed,
+        start,
         max_time_s: args.max_time,
         ..RunOptions::default()
     };

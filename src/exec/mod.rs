@@ -11,10 +11,13 @@
 //! from a policy's [`Action`] to a [`Command`]). The same loop drives
 //! `sim` and `asv`: only the [`Target`] differs.
 
+pub mod link;
+pub mod mavlink;
 pub mod monitor;
 pub mod shield;
 pub mod sim;
 pub mod target;
+pub mod vehicle;
 
 use crate::estimate::{Ekf, EkfConfig};
 use crate::map::Map;
@@ -154,7 +157,8 @@ pub fn execute(
 ) -> Result<RunOutput, ExecError> {
     let wall = Instant::now();
     let planned = opts.start.unwrap_or_else(|| plan.start_pose(map));
-    let start = target.start()?.unwrap_or(planned);
+    let reported = target.start()?;
+    let start = reported.unwrap_or(planned);
     let max_time = opts
         .max_time_s
         .unwrap_or_else(|| default_time_budget(plan, start.position));
@@ -168,6 +172,24 @@ pub fn execute(
     let gps_cost = plan.mission.localization.gps_cost;
     let mut lines = Vec::new();
     let (mut fixes, mut collisions, mut reward_sum) = (0u64, 0u64, 0.0);
+    // a start pose reported by the vehicle came from an exact fix: it
+    // costs like any other, and the first line says so
+    let mut pending_events: Vec<Event> = Vec::new();
+    if let Some(p) = reported {
+        fixes += 1;
+        reward_sum -= gps_cost;
+        pending_events.push(Event {
+            kind: EventKind::StartFix,
+            message: format!(
+                "start pose from the vehicle's fix: ({:.1}, {:.1}), heading {:.0}°",
+                p.position.x,
+                p.position.y,
+                p.heading.to_degrees()
+            ),
+            span: None,
+            at: Some([p.position.x, p.position.y]),
+        });
+    }
     let mut t = 0.0;
     let mut link_lost = false;
     let mut mode = VehicleMode::Guided;
@@ -188,7 +210,8 @@ pub fn execute(
             action: shielded.action,
             hold: shielded.hold,
         };
-        let mut events: Vec<Event> = shielded.events;
+        let mut events: Vec<Event> = std::mem::take(&mut pending_events);
+        events.extend(shielded.events);
         let sensed = match target.step(&cmd) {
             Ok(s) => s,
             Err(e) => {

@@ -242,6 +242,7 @@ fn event_badge(kind: EventKind) -> (&'static str, &'static str) {
         EventKind::LinkRestored => ("link restored", "good"),
         EventKind::ModeChange => ("mode change", "event"),
         EventKind::Abort => ("abort", "bad"),
+        EventKind::StartFix => ("start fix", "event"),
     }
 }
 

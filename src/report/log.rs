@@ -70,6 +70,8 @@ pub enum EventKind {
     ModeChange,
     /// The run was aborted by a failsafe.
     Abort,
+    /// The vehicle gave its start pose from an exact fix (it counts).
+    StartFix,
 }
 
 /// One event, citing the mission text where it concerns an IR element.

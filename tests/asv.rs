@@ -1,0 +1,173 @@
+//! `guidec run --target asv` against `guidec vehicle` over loopback UDP,
+//! both as the user runs them: a signed run of a paper mission, the fixes
+//! the vehicle served against the run's log, and a vehicle that dies
+//! mid-run (the run aborts cleanly with exit 3). Link faults between the
+//! two are tested at the target level in `tests/mavlink.rs`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("guidec-asv-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A vehicle on loopback, killed when dropped.
+struct Vehicle(Child);
+
+impl Drop for Vehicle {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn vehicle(port: u16, key: &Path, log: &Path) -> Vehicle {
+    let child = Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args([
+            "vehicle",
+            "--listen",
+            &format!("udpin:127.0.0.1:{port}"),
+            "--map",
+            "lake",
+        ])
+        .args(["--speedup", "20", "--duration", "1200", "--signing-key"])
+        .arg(key)
+        .arg("--log")
+        .arg(log)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    Vehicle(child)
+}
+
+fn lines(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("bad line {l:?}: {e}")))
+        .collect()
+}
+
+#[test]
+fn a_signed_paper_mission_runs_on_the_vehicle_and_every_fix_served_is_in_the_log() {
+    let dir = tmp("signed");
+    let key = dir.join("key");
+    std::fs::write(&key, "correct horse battery staple\n").unwrap();
+    let port = free_port();
+    let vlog = dir.join("vehicle.jsonl");
+    let v = vehicle(port, &key, &vlog);
+    let out = dir.join("run");
+    let run = Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args(["run", "missions/paper/fig3-fountains.yaml", "--target", "asv", "-q"])
+        .args(["--link", &format!("udpout:127.0.0.1:{port}"), "--signing-key"])
+        .arg(&key)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    drop(v);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(0), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["target"], "asv");
+    assert_eq!(summary["success"], true, "{summary}");
+    let log = lines(&out.join("log.jsonl"));
+    assert!(log.iter().all(|l| l.get("truth").is_none()), "a boat has no truth");
+    let in_log = log.iter().filter(|l| l["fix"] == true).count()
+        + log
+            .iter()
+            .flat_map(|l| l["events"].as_array().cloned().unwrap_or_default())
+            .filter(|e| e["kind"] == "start_fix")
+            .count();
+    let served = lines(&vlog).iter().filter(|l| l.get("fix").is_some()).count();
+    assert!(served > 1, "the mission needs fixes");
+    assert_eq!(served, in_log, "every fix the vehicle served is in the run log");
+    assert_eq!(summary["fixes"].as_u64().unwrap() as usize, served);
+    for f in ["trajectory.png", "trajectory.svg", "report.html"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+}
+
+#[test]
+fn a_vehicle_that_dies_mid_run_aborts_the_run_cleanly() {
+    let dir = tmp("dies");
+    let key = dir.join("key");
+    std::fs::write(&key, "another passphrase\n").unwrap();
+    let port = free_port();
+    let mut v = vehicle(port, &key, &dir.join("vehicle.jsonl"));
+    let out = dir.join("run");
+    let mut run = Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args(["run", "missions/paper/multi-goal.yaml", "--target", "asv", "-q"])
+        .args([
+            "--link",
+            &format!("udpout:127.0.0.1:{port}"),
+            "--abort-after",
+            "2",
+            "--signing-key",
+        ])
+        .arg(&key)
+        .arg("--out")
+        .arg(&out)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // let it get going, then kill the boat
+    let log = out.join("log.jsonl");
+    for _ in 0..100 {
+        std::thread::sleep(Duration::from_millis(100));
+        if std::fs::read_to_string(&log).map(|t| t.lines().count()).unwrap_or(0) >= 5 {
+            break;
+        }
+    }
+    let _ = v.0.kill();
+    let _ = v.0.wait();
+    let status = run.wait().unwrap();
+    assert_eq!(status.code(), Some(3), "a lost link past the abort timeout is exit 3");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["ended"].as_str().unwrap().starts_with("aborted"), "{summary}");
+    let log = lines(&log);
+    assert!(log.len() >= 5);
+    let last = log.last().unwrap();
+    assert!(
+        last["events"].as_array().unwrap().iter().any(|e| e["kind"] == "abort"),
+        "{last}"
+    );
+}
+
+#[test]
+fn asv_runs_refuse_bad_links_and_missing_keys() {
+    let run = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_guidec"))
+            .args(["run", "missions/paper/waypoint.yaml", "--target", "asv", "-q", "--out"])
+            .arg(tmp("bad"))
+            .args(args)
+            .output()
+            .unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (code, err) = run(&[]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("--link"), "{err}");
+    let (code, err) = run(&["--link", "udpout:127.0.0.1:1"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("signing is on by default"), "{err}");
+    let (code, err) = run(&["--link", "carrier-pigeon:1", "--insecure"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("udpin"), "{err}");
+}
