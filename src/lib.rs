@@ -4,6 +4,7 @@
 //! the code map and the invariants.
 
 pub mod cli;
+pub mod clip;
 pub mod diagnostic;
 pub mod estimate;
 pub mod lsp;

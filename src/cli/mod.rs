@@ -3,6 +3,7 @@
 //! nothing here computes anything the library does not.
 
 pub mod check;
+pub mod clip;
 pub mod compile;
 pub mod map;
 
@@ -29,6 +30,9 @@ pub enum Command {
     /// Generate procedural lakes and draw maps.
     #[command(subcommand)]
     Map(map::MapCommand),
+    /// The domain CLIP: dataset, training, evaluation, fine-tuning (DESIGN §5).
+    #[command(subcommand)]
+    Clip(clip::ClipCommand),
     /// Run the language server on stdin/stdout (for editors; see docs/editors.md).
     Lsp,
     /// Explain a diagnostic code (what, why, example, fix).
@@ -53,6 +57,7 @@ pub fn run() -> ExitCode {
         Command::Lsp => crate::lsp::run_stdio(),
         Command::Map(cmd) => map::run(&cmd),
         Command::Compile(args) => compile::run(&args),
+        Command::Clip(cmd) => clip::run(&cmd),
         Command::Explain { code } => match crate::diagnostic::Code::from_name(&code) {
             Some(c) => {
                 println!(

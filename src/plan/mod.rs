@@ -29,6 +29,15 @@ const FORMAT: &str = "guidec-plan";
 pub enum TsumSource {
     /// From the resolved geometry (the ground truth of DESIGN §5).
     Reference,
+    /// From a CLIP over the overhead image (`src/clip`, DESIGN §5).
+    Clip,
+}
+
+/// What makes the TSUM at compile time.
+pub enum TsumBy<'a> {
+    Reference,
+    /// A CLIP with its fitted head, and the overhead image it looks at.
+    Clip(&'a crate::clip::tsum::ClipTsum, &'a image::RgbImage),
 }
 
 /// Digests of the inputs, to tell when a plan is stale.
@@ -40,6 +49,9 @@ pub struct Hashes {
     pub map: String,
     /// The policy the plan binds (a method name or a model path).
     pub policy: String,
+    /// The CLIP model (and fitted head) that made the TSUM, when one did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clip: Option<String>,
 }
 
 /// A compiled plan.
@@ -75,16 +87,43 @@ pub fn sha256(bytes: &[u8]) -> String {
 }
 
 impl Plan {
-    /// Compiles a resolved mission: legs, the TSUM and the hashes.
-    pub fn compile(mission: Mission, map: &Map, source: TsumSource) -> Plan {
+    /// Compiles a resolved mission with the reference TSUM. `_source` is
+    /// kept for existing callers and must be `Reference`: a CLIP TSUM needs
+    /// its model and image, see [`Plan::compile_by`].
+    pub fn compile(mission: Mission, map: &Map, _source: TsumSource) -> Plan {
         let legs = legs::plan(&mission, map);
-        let tsum = match source {
-            TsumSource::Reference => crate::tsum::reference(&mission, map, &legs),
-        };
+        let tsum = crate::tsum::reference(&mission, map, &legs);
+        Plan::assemble(mission, map, legs, tsum, TsumSource::Reference, None)
+    }
+
+    /// Compiles a resolved mission: legs, the TSUM made `by` and the hashes.
+    pub fn compile_by(mission: Mission, map: &Map, by: TsumBy) -> Result<Plan, crate::clip::ClipError> {
+        let legs = legs::plan(&mission, map);
+        Ok(match by {
+            TsumBy::Reference => {
+                let tsum = crate::tsum::reference(&mission, map, &legs);
+                Plan::assemble(mission, map, legs, tsum, TsumSource::Reference, None)
+            }
+            TsumBy::Clip(clip, image) => {
+                let tsum = clip.tsum(&mission, map, &legs, image)?;
+                Plan::assemble(mission, map, legs, tsum, TsumSource::Clip, Some(clip.hash()))
+            }
+        })
+    }
+
+    fn assemble(
+        mission: Mission,
+        map: &Map,
+        legs: Vec<Leg>,
+        tsum: TsumGrid,
+        source: TsumSource,
+        clip: Option<String>,
+    ) -> Plan {
         let hashes = Hashes {
             mission: sha256(mission.source.text.as_bytes()),
             map: sha256(map.source.text.as_bytes()),
             policy: mission.policy.value.clone(),
+            clip,
         };
         Plan {
             version: PLAN_VERSION,
