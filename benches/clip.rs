@@ -22,14 +22,18 @@ fn compile(clip: &ClipTsum, mission_file: &Path) -> Plan {
     let mut maps = MapCache::default();
     let c = mission::check_file(mission_file, &CheckOptions::default(), &mut maps).expect("mission");
     let (m, map) = (c.mission.expect("valid mission"), c.map.expect("map"));
-    let img = image::open(map.image.as_ref().expect("overhead image")).expect("image").to_rgb8();
+    let img = image::open(map.image.as_ref().expect("overhead image"))
+        .expect("image")
+        .to_rgb8();
     Plan::compile_by(m, &map, TsumBy::Clip(clip, &img)).expect("compiles")
 }
 
 fn bench(c: &mut Criterion) {
     let model = root().join("models/clip-lake");
     let mission_file = root().join("missions/paper/fig3-fountains.yaml");
-    let overhead = image::open(root().join("maps/lake/overhead.png")).expect("overhead").to_rgb8();
+    let overhead = image::open(root().join("maps/lake/overhead.png"))
+        .expect("overhead")
+        .to_rgb8();
     let uncached = ClipTsum::load(&model, None).expect("the shipped CLIP");
     let crops: Vec<_> = guidec::clip::patches(&overhead, WINDOW, STRIDE)
         .into_iter()
@@ -48,7 +52,9 @@ fn bench(c: &mut Criterion) {
     let cache = std::env::temp_dir().join(format!("guidec-bench-cache-{}", std::process::id()));
     let cached = ClipTsum::load(&model, Some(cache.clone())).expect("the shipped CLIP");
     compile(&cached, &mission_file); // fills the cache
-    g.bench_function("compile_fig3_warm", |b| b.iter(|| black_box(compile(&cached, &mission_file))));
+    g.bench_function("compile_fig3_warm", |b| {
+        b.iter(|| black_box(compile(&cached, &mission_file)))
+    });
     g.bench_function("compile_fig3_cold", |b| {
         b.iter(|| {
             let clip = ClipTsum::load(&model, None).expect("the shipped CLIP");

@@ -217,7 +217,9 @@ fn log(line: &str) {
 
 fn train_cmd(seed: u64, out: &Path, hidden: usize, layers: usize, run: &RunArgs) -> Result<(), ClipError> {
     if hidden == 0 || hidden % 4 != 0 || layers == 0 {
-        return Err(ClipError::Other("--hidden must be a positive multiple of 4 and --layers positive".into()));
+        return Err(ClipError::Other(
+            "--hidden must be a positive multiple of 4 and --layers positive".into(),
+        ));
     }
     let start = std::time::Instant::now();
     log(&format!(
@@ -226,7 +228,10 @@ fn train_cmd(seed: u64, out: &Path, hidden: usize, layers: usize, run: &RunArgs)
     ));
     let (train_set, val_set) = train::dataset(seed, run.train_images, run.val_images, run.eval.threads);
     let rates = data::positive_rates(&train_set);
-    log(&format!("dataset ready in {:.0} s; positive rates {rates:.3?}", start.elapsed().as_secs_f64()));
+    log(&format!(
+        "dataset ready in {:.0} s; positive rates {rates:.3?}",
+        start.elapsed().as_secs_f64()
+    ));
     let tok_json = tokenizer::word_level_json(&corpus());
     let (tok, eot) = clip::load_tokenizer("tokenizer.json", &tok_json)?;
     let config = HfClipConfig::tiny(tok.get_vocab_size(true), hidden, layers, data::WINDOW as usize, 8);
@@ -282,7 +287,10 @@ fn finish(
     start: std::time::Instant,
 ) -> Result<(), ClipError> {
     let (head, env_rmse) = eval::env_head(train_set)?;
-    log(&format!("E fitted on {} patches: RMSE {env_rmse:.3} m", train_set.len() * data::GRID * data::GRID));
+    log(&format!(
+        "E fitted on {} patches: RMSE {env_rmse:.3} m",
+        train_set.len() * data::GRID * data::GRID
+    ));
     let clip = Clip::load(out)?;
     let mut ct = ClipTsum::new(clip, head, None)?;
     let metrics = measure(&mut ct, seed, val_set, e, true)?;
@@ -291,12 +299,20 @@ fn finish(
     card["env_fit_rmse_m"] = serde_json::json!(env_rmse);
     card["tsum_head"] = serde_json::to_value(&ct.head).unwrap_or_default();
     card["metrics"] = metrics;
-    card["weights_bytes"] = serde_json::json!(std::fs::metadata(out.join("model.safetensors")).map(|m| m.len()).unwrap_or(0));
+    card["weights_bytes"] = serde_json::json!(
+        std::fs::metadata(out.join("model.safetensors"))
+            .map(|m| m.len())
+            .unwrap_or(0)
+    );
     card["model_hash"] = serde_json::json!(ct.hash());
     card["wall_time_s"] = serde_json::json!(start.elapsed().as_secs_f64());
     let text = serde_json::to_string_pretty(&card).map_err(|e| ClipError::Other(e.to_string()))?;
     write(&out.join("card.json"), &(text + "\n"))?;
-    log(&format!("wrote {} in {:.0} s", out.display(), start.elapsed().as_secs_f64()));
+    log(&format!(
+        "wrote {} in {:.0} s",
+        out.display(),
+        start.elapsed().as_secs_f64()
+    ));
     Ok(())
 }
 
@@ -308,7 +324,13 @@ fn write(path: &Path, text: &str) -> Result<(), ClipError> {
 }
 
 /// Fits the head's weights when `fit` (else keeps them) and measures.
-fn measure(ct: &mut ClipTsum, seed: u64, val_set: &[data::Sample], e: &EvalArgs, fit: bool) -> Result<serde_json::Value, ClipError> {
+fn measure(
+    ct: &mut ClipTsum,
+    seed: u64,
+    val_set: &[data::Sample],
+    e: &EvalArgs,
+    fit: bool,
+) -> Result<serde_json::Value, ClipError> {
     let t = std::time::Instant::now();
     let tmp = std::env::temp_dir().join(format!("guidec-clip-cases-{}", std::process::id()));
     let fit_range = N_TRAIN..N_TRAIN + e.fit_maps;
@@ -317,7 +339,11 @@ fn measure(ct: &mut ClipTsum, seed: u64, val_set: &[data::Sample], e: &EvalArgs,
     let eval_cases = eval::cases(seed, eval_range.clone(), e.missions_per_map, &tmp)?;
     if fit {
         ct.head.weights = eval::fit_weights(ct, &fit_cases)?;
-        log(&format!("TSUM weights fitted on {} missions: {:?}", fit_cases.len(), ct.head.weights));
+        log(&format!(
+            "TSUM weights fitted on {} missions: {:?}",
+            fit_cases.len(),
+            ct.head.weights
+        ));
     }
     let mae_fit = eval::tsum_mae(ct, &fit_cases)?;
     let mae_eval = eval::tsum_mae(ct, &eval_cases)?;
@@ -348,14 +374,25 @@ fn print_auroc(what: &str, r: &eval::AurocReport) {
     let phrases: Vec<String> = r
         .phrases
         .iter()
-        .map(|p| format!("{} {}", p.phrase, p.auroc.map(|a| format!("{a:.3}")).unwrap_or("n/a".into())))
+        .map(|p| {
+            format!(
+                "{} {}",
+                p.phrase,
+                p.auroc.map(|a| format!("{a:.3}")).unwrap_or("n/a".into())
+            )
+        })
         .collect();
     let fams: Vec<String> = r
         .families
         .iter()
         .map(|f| format!("{} min {:.3} mean {:.3}", f.family, f.min, f.mean))
         .collect();
-    log(&format!("AUROC on {} {what} images: {}; {}", r.images, phrases.join(", "), fams.join("; ")));
+    log(&format!(
+        "AUROC on {} {what} images: {}; {}",
+        r.images,
+        phrases.join(", "),
+        fams.join("; ")
+    ));
 }
 
 fn finetune_cmd(

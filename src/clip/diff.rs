@@ -40,7 +40,10 @@ fn quick_gelu(x: &Tensor) -> candle_core::Result<Tensor> {
 
 impl DiffClip {
     pub fn new(config: &HfClipConfig, varmap: &VarMap) -> Result<DiffClip, ClipError> {
-        let data = varmap.data().lock().map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
+        let data = varmap
+            .data()
+            .lock()
+            .map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
         let t = data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
         Ok(DiffClip {
             t,
@@ -98,7 +101,14 @@ impl DiffClip {
         self.linear(&format!("{p}.out_proj"), &o, true)
     }
 
-    fn encoder(&self, tower: &str, mut x: Tensor, layers: usize, heads: usize, mask: Option<&Tensor>) -> candle_core::Result<Tensor> {
+    fn encoder(
+        &self,
+        tower: &str,
+        mut x: Tensor,
+        layers: usize,
+        heads: usize,
+        mask: Option<&Tensor>,
+    ) -> candle_core::Result<Tensor> {
         for l in 0..layers {
             let p = format!("{tower}.encoder.layers.{l}");
             let h = self.ln(&format!("{p}.layer_norm1"), &x)?;

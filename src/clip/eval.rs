@@ -3,9 +3,9 @@
 //! the TSUM's mean absolute error against reference TSUMs of generated
 //! missions on validation maps. Everything is measured, from seeds.
 
+use super::ClipError;
 use super::data::{self, Family, GRID, N_PHRASES, PHRASES, Sample};
 use super::tsum::{self, ClipTsum, Head};
-use super::ClipError;
 use crate::map::Map;
 use crate::mission::ir::Mission;
 use crate::mission::{self, CheckOptions, MapCache};
@@ -136,7 +136,13 @@ pub fn cases(seed: u64, indices: std::ops::Range<usize>, per_map: usize, dir: &P
             };
             let Some(g) = g else { continue };
             let text = format!("map: {}\n{}", folder.display(), g.text);
-            let c = mission::check_source("generated.mission", text.as_bytes(), None, &CheckOptions::default(), &mut maps);
+            let c = mission::check_source(
+                "generated.mission",
+                text.as_bytes(),
+                None,
+                &CheckOptions::default(),
+                &mut maps,
+            );
             let (Some(m), Some(map)) = (c.mission, c.map) else {
                 continue;
             };
@@ -204,7 +210,8 @@ pub fn tsum_mae(ct: &ClipTsum, cases: &[Case]) -> Result<MaeReport, ClipError> {
             }
         }
         sum_w += e / n.max(1) as f64;
-        base += c.reference.values.iter().map(|v| (*v as f64 - all).abs()).sum::<f64>() / c.reference.values.len() as f64;
+        base +=
+            c.reference.values.iter().map(|v| (*v as f64 - all).abs()).sum::<f64>() / c.reference.values.len() as f64;
     }
     let n = cases.len().max(1) as f64;
     let maps: std::collections::BTreeSet<String> = cases.iter().map(|c| c.map.name.clone()).collect();

@@ -237,16 +237,23 @@ impl HfClipConfig {
             return Err(bad(format!("{name} must be positive")));
         }
         if t.hidden_size % t.num_attention_heads != 0 {
-            return Err(bad("text_config.hidden_size is not a multiple of num_attention_heads".into()));
+            return Err(bad(
+                "text_config.hidden_size is not a multiple of num_attention_heads".into()
+            ));
         }
         if v.hidden_size % v.num_attention_heads != 0 {
-            return Err(bad("vision_config.hidden_size is not a multiple of num_attention_heads".into()));
+            return Err(bad(
+                "vision_config.hidden_size is not a multiple of num_attention_heads".into(),
+            ));
         }
         if v.image_size % v.patch_size != 0 {
             return Err(bad("vision_config.image_size is not a multiple of patch_size".into()));
         }
         if v.num_channels != 3 {
-            return Err(bad(format!("vision_config.num_channels is {}, expected 3 (RGB)", v.num_channels)));
+            return Err(bad(format!(
+                "vision_config.num_channels is {}, expected 3 (RGB)",
+                v.num_channels
+            )));
         }
         for (name, act) in [("text_config", &t.hidden_act), ("vision_config", &v.hidden_act)] {
             if act != "quick_gelu" {
@@ -378,7 +385,11 @@ pub fn init_varmap(config: &HfClipConfig, seed: u64) -> Result<VarMap, ClipError
         let values: Vec<f32> = if name == "logit_scale" {
             vec![config.logit_scale_init_value]
         } else if name.contains("layer_norm") || name.contains("layrnorm") || name.contains("layernorm") {
-            if name.ends_with("weight") { vec![1.0; n] } else { vec![0.0; n] }
+            if name.ends_with("weight") {
+                vec![1.0; n]
+            } else {
+                vec![0.0; n]
+            }
         } else if name.ends_with("bias") {
             vec![0.0; n]
         } else {
@@ -392,7 +403,10 @@ pub fn init_varmap(config: &HfClipConfig, seed: u64) -> Result<VarMap, ClipError
 }
 
 fn varmap_set(varmap: &VarMap, name: &str, t: &Tensor) -> Result<(), ClipError> {
-    let data = varmap.data().lock().map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
     let var = data
         .get(name)
         .ok_or_else(|| ClipError::Other(format!("no variable {name}")))?;
@@ -412,7 +426,10 @@ pub fn load_into_varmap(varmap: &VarMap, path: &Path) -> Result<(), ClipError> {
         path: p.clone(),
         why: e.to_string(),
     })?;
-    let data = varmap.data().lock().map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
     for (name, var) in data.iter() {
         let t = tensors.get(name).ok_or_else(|| ClipError::Weights {
             path: p.clone(),
@@ -421,7 +438,11 @@ pub fn load_into_varmap(varmap: &VarMap, path: &Path) -> Result<(), ClipError> {
         if t.dims() != var.dims() {
             return Err(ClipError::Weights {
                 path: p.clone(),
-                why: format!("tensor `{name}` has shape {:?}, the config says {:?}", t.dims(), var.dims()),
+                why: format!(
+                    "tensor `{name}` has shape {:?}, the config says {:?}",
+                    t.dims(),
+                    var.dims()
+                ),
             });
         }
         var.set(&t.to_dtype(DType::F32)?)?;
@@ -442,7 +463,9 @@ fn check_weights(config: &HfClipConfig, path: &str, bytes: &[u8]) -> Result<(), 
         if name == "logit_scale" && st.tensor(&name).is_err() {
             continue;
         }
-        let t = st.tensor(&name).map_err(|_| bad(format!("tensor `{name}` is missing")))?;
+        let t = st
+            .tensor(&name)
+            .map_err(|_| bad(format!("tensor `{name}` is missing")))?;
         if t.shape() != shape.as_slice() {
             return Err(bad(format!(
                 "tensor `{name}` has shape {:?}, the config says {shape:?}",
@@ -519,9 +542,7 @@ pub fn load_tokenizer(path: &str, text: &str) -> Result<(tokenizers::Tokenizer, 
         why,
     };
     let tok = tokenizers::Tokenizer::from_bytes(text.as_bytes()).map_err(|e| bad(e.to_string()))?;
-    let eot = tok
-        .token_to_id(EOT)
-        .ok_or_else(|| bad(format!("no `{EOT}` token")))?;
+    let eot = tok.token_to_id(EOT).ok_or_else(|| bad(format!("no `{EOT}` token")))?;
     let max = tok.get_vocab(true).values().copied().max().unwrap_or(0);
     if eot != max {
         return Err(bad(format!(
@@ -554,12 +575,13 @@ impl Clip {
             });
         }
         check_weights(&config, &wpath, &files.weights)?;
-        let vb = VarBuilder::from_buffered_safetensors(files.weights.clone(), DType::F32, &Device::Cpu).map_err(
-            |e| ClipError::Weights {
-                path: wpath.clone(),
-                why: e.to_string(),
-            },
-        )?;
+        let vb =
+            VarBuilder::from_buffered_safetensors(files.weights.clone(), DType::F32, &Device::Cpu).map_err(|e| {
+                ClipError::Weights {
+                    path: wpath.clone(),
+                    why: e.to_string(),
+                }
+            })?;
         let model = ClipModel::new(vb, &config.to_candle()).map_err(|e| ClipError::Weights {
             path: wpath,
             why: e.to_string(),

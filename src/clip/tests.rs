@@ -86,7 +86,11 @@ fn bad_model_folders_are_refused_with_a_reason() {
     std::fs::write(dir.join("config.json"), cfg.replace("quick_gelu", "gelu")).unwrap();
     assert!(err(&dir).contains("quick_gelu"), "{}", err(&dir));
     // a config that does not match the weights
-    std::fs::write(dir.join("config.json"), cfg.replace("\"intermediate_size\": 64", "\"intermediate_size\": 65")).unwrap();
+    std::fs::write(
+        dir.join("config.json"),
+        cfg.replace("\"intermediate_size\": 64", "\"intermediate_size\": 65"),
+    )
+    .unwrap();
     let e = err(&dir);
     assert!(e.contains("shape") && e.contains("fc1"), "{e}");
     std::fs::write(dir.join("config.json"), &cfg).unwrap();
@@ -122,7 +126,11 @@ fn a_tiny_model_trained_from_scratch_reduces_the_loss_within_seconds() {
     let (train, val) = train::dataset(11, 3, 1, 2);
     let (t, _d) = tiny_trainer(4, false);
     assert!(t.trainable.iter().any(|n| n == "logit_scale"));
-    assert!(t.trainable.iter().any(|n| n == "vision_model.embeddings.class_embedding"));
+    assert!(
+        t.trainable
+            .iter()
+            .any(|n| n == "vision_model.embeddings.class_embedding")
+    );
     let p = TrainParams {
         batch: 48,
         steps_per_epoch: 12,
@@ -154,9 +162,21 @@ fn a_tiny_model_trained_from_scratch_reduces_the_loss_within_seconds() {
 fn selective_fine_tuning_freezes_the_first_half_of_each_tower() {
     let (train, val) = train::dataset(12, 2, 1, 2);
     let (t, _d) = tiny_trainer(5, true);
-    assert!(t.trainable.iter().any(|n| n.starts_with("vision_model.encoder.layers.1.")));
-    assert!(t.trainable.iter().any(|n| n.starts_with("text_model.encoder.layers.1.")));
-    assert!(!t.trainable.iter().any(|n| n.contains("encoder.layers.0.") || n.contains(".embeddings.")));
+    assert!(
+        t.trainable
+            .iter()
+            .any(|n| n.starts_with("vision_model.encoder.layers.1."))
+    );
+    assert!(
+        t.trainable
+            .iter()
+            .any(|n| n.starts_with("text_model.encoder.layers.1."))
+    );
+    assert!(
+        !t.trainable
+            .iter()
+            .any(|n| n.contains("encoder.layers.0.") || n.contains(".embeddings."))
+    );
     let before = t.snapshot().unwrap();
     let p = TrainParams {
         batch: 16,
@@ -183,7 +203,9 @@ fn selective_fine_tuning_freezes_the_first_half_of_each_tower() {
     use candle_nn::Optimizer;
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
     for step in 0..2 {
-        let picks: Vec<_> = (0..16).map(|k| (0usize, (k * 37 + step) % 625, (k % 8) as u8)).collect();
+        let picks: Vec<_> = (0..16)
+            .map(|k| (0usize, (k * 37 + step) % 625, (k % 8) as u8))
+            .collect();
         let (px, labels) = train::batch(&t.clip, &train, &picks).unwrap();
         let l = t.loss(&px, &labels, p.lambda_align, &mut rng).unwrap();
         opt.backward_step(&l.total).unwrap();
@@ -193,7 +215,14 @@ fn selective_fine_tuning_freezes_the_first_half_of_each_tower() {
     let mut changed = 0;
     for (name, b) in &before {
         let a = &after[name];
-        let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let diff = (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         if frozen(name) {
             assert_eq!(diff, 0.0, "{name} is frozen but moved");
         } else if diff > 0.0 {
@@ -217,10 +246,24 @@ fn the_differentiable_forward_equals_candle_transformers_clip() {
     let px = t.clip.preprocess(&imgs).unwrap();
     let a = l2_normalize(&t.diff.image_features(&px).unwrap()).unwrap();
     let b = t.clip.image_features(&px).unwrap();
-    let d = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+    let d = (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert!(d < 1e-5, "image embeddings differ by {d}");
     let a = l2_normalize(&t.diff.text_features(&t.phrase_ids).unwrap()).unwrap();
     let b = t.clip.text_features(&t.phrase_ids).unwrap();
-    let d = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+    let d = (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert!(d < 1e-5, "text embeddings differ by {d}");
 }

@@ -102,7 +102,9 @@ pub fn clip_loss(
     let mut mask = vec![0f32; p * b];
     let mut n_pos = 0usize;
     for i in 0..p {
-        let pos: Vec<usize> = (0..b).filter(|&j| labels[j].get(i).copied().unwrap_or(0) == 1).collect();
+        let pos: Vec<usize> = (0..b)
+            .filter(|&j| labels[j].get(i).copied().unwrap_or(0) == 1)
+            .collect();
         if !pos.is_empty() {
             let j = pos[rng.random_range(0..pos.len())];
             mask[i * b + j] = 1.0;
@@ -130,7 +132,11 @@ pub fn clip_loss(
 }
 
 /// A batch: patches (image, patch index, augmentation) → pixels and labels.
-pub fn batch(clip: &Clip, samples: &[Sample], picks: &[(usize, usize, u8)]) -> Result<(Tensor, Vec<[u8; N_PHRASES]>), ClipError> {
+pub fn batch(
+    clip: &Clip,
+    samples: &[Sample],
+    picks: &[(usize, usize, u8)],
+) -> Result<(Tensor, Vec<[u8; N_PHRASES]>), ClipError> {
     let imgs: Vec<_> = picks.iter().map(|&(s, k, a)| data::patch(&samples[s], k, a)).collect();
     let labels = picks.iter().map(|&(s, k, _)| samples[s].labels[k]).collect();
     Ok((clip.preprocess(&imgs)?, labels))
@@ -181,7 +187,11 @@ impl Trainer {
     }
 
     fn logit_scale(&self) -> Result<Tensor, ClipError> {
-        let data = self.varmap.data().lock().map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
         match data.get("logit_scale") {
             Some(v) => Ok(v.as_tensor().clone()),
             None => Ok(Tensor::new(self.config.logit_scale_init_value, &Device::Cpu)?),
@@ -189,7 +199,13 @@ impl Trainer {
     }
 
     /// L_CLIP of a batch.
-    pub fn loss(&self, pixels: &Tensor, labels: &[[u8; N_PHRASES]], lambda: f64, rng: &mut impl Rng) -> Result<Loss, ClipError> {
+    pub fn loss(
+        &self,
+        pixels: &Tensor,
+        labels: &[[u8; N_PHRASES]],
+        lambda: f64,
+        rng: &mut impl Rng,
+    ) -> Result<Loss, ClipError> {
         let img = super::l2_normalize(&self.diff.image_features(pixels)?)?;
         let txt = super::l2_normalize(&self.diff.text_features(&self.phrase_ids)?)?;
         clip_loss(&img, &txt, &self.logit_scale()?, labels, lambda, rng)
@@ -197,7 +213,11 @@ impl Trainer {
 
     /// Copies of every variable (the best epoch's weights).
     pub fn snapshot(&self) -> Result<HashMap<String, Tensor>, ClipError> {
-        let data = self.varmap.data().lock().map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
         let mut out = HashMap::new();
         for (k, v) in data.iter() {
             out.insert(k.clone(), v.as_tensor().copy()?);
@@ -206,7 +226,11 @@ impl Trainer {
     }
 
     pub fn restore(&self, snap: &HashMap<String, Tensor>) -> Result<(), ClipError> {
-        let data = self.varmap.data().lock().map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
         for (k, v) in data.iter() {
             if let Some(t) = snap.get(k) {
                 v.set(t)?;
@@ -244,7 +268,11 @@ impl Trainer {
         }
         let start = std::time::Instant::now();
         let vars: Vec<candle_core::Var> = {
-            let data = self.varmap.data().lock().map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
+            let data = self
+                .varmap
+                .data()
+                .lock()
+                .map_err(|_| ClipError::Other("poisoned VarMap".into()))?;
             self.trainable.iter().filter_map(|n| data.get(n).cloned()).collect()
         };
         let total_vars = self.varmap.all_vars().len();
@@ -363,7 +391,9 @@ pub fn dataset(seed: u64, n_train: usize, n_val: usize, threads: usize) -> (Vec<
 }
 
 /// Loads an HF-layout model into trainable variables (f32).
-pub fn load_trainable(dir: &std::path::Path) -> Result<(HfClipConfig, VarMap, tokenizers::Tokenizer, u32, String), ClipError> {
+pub fn load_trainable(
+    dir: &std::path::Path,
+) -> Result<(HfClipConfig, VarMap, tokenizers::Tokenizer, u32, String), ClipError> {
     let files = super::HfFiles::read(dir)?;
     // full validation of the folder (config, tokenizer, weights) first
     let loaded = Clip::from_files(dir, &files)?;

@@ -198,7 +198,13 @@ pub fn terms(mission: &Mission, legs: &[Leg]) -> (Vec<Term>, Vec<Term>) {
 }
 
 /// Φ and C at each patch from the similarities `rho` [patch][phrase].
-pub fn phi_c(subtasks: &[Term], constraints: &[Term], rho: &[[f32; N_PHRASES]], map: &Map, gate_m: f64) -> (Vec<f64>, Vec<f64>) {
+pub fn phi_c(
+    subtasks: &[Term],
+    constraints: &[Term],
+    rho: &[[f32; N_PHRASES]],
+    map: &Map,
+    gate_m: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let agg = |terms: &[Term], k: usize, p: Vec2| {
         let r: Vec<f64> = terms
             .iter()
@@ -390,7 +396,10 @@ impl ClipTsum {
                 .collect();
             return Ok(v.chunks(d).map(|c| c.to_vec()).collect());
         }
-        let crops: Vec<RgbImage> = super::patches(img, WINDOW, STRIDE).into_iter().map(|(p, _)| p).collect();
+        let crops: Vec<RgbImage> = super::patches(img, WINDOW, STRIDE)
+            .into_iter()
+            .map(|(p, _)| p)
+            .collect();
         if crops.len() != GRID * GRID {
             return Err(ClipError::Other(format!(
                 "the overhead image is {}x{}; the CLIP TSUM needs 224x224",
@@ -401,7 +410,8 @@ impl ClipTsum {
         let emb = self.clip.embed_images(&crops, 256)?;
         if let Some(f) = &file {
             let bytes: Vec<u8> = emb.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
-            if let Ok(view) = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![GRID * GRID, d], &bytes)
+            if let Ok(view) =
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![GRID * GRID, d], &bytes)
                 && let Ok(out) = safetensors::serialize([("patches", view)], None)
                 && let Some(parent) = f.parent()
                 && std::fs::create_dir_all(parent).is_ok()
@@ -423,7 +433,13 @@ impl ClipTsum {
     }
 
     /// The per-pixel (Φ, C, E) of a mission.
-    pub fn terms(&self, mission: &Mission, map: &Map, legs: &[Leg], img: &RgbImage) -> Result<Vec<(f64, f64, f64)>, ClipError> {
+    pub fn terms(
+        &self,
+        mission: &Mission,
+        map: &Map,
+        legs: &[Leg],
+        img: &RgbImage,
+    ) -> Result<Vec<(f64, f64, f64)>, ClipError> {
         let rho = self.rho(img)?;
         let (subtasks, constraints) = terms(mission, legs);
         let (phi, c) = phi_c(&subtasks, &constraints, &rho, map, self.head.gate_m);
@@ -441,7 +457,11 @@ impl ClipTsum {
                 map.size_px.1
             )));
         }
-        Ok(grid_from_terms(&self.head.weights, &self.terms(mission, map, legs, img)?, map))
+        Ok(grid_from_terms(
+            &self.head.weights,
+            &self.terms(mission, map, legs, img)?,
+            map,
+        ))
     }
 }
 
