@@ -70,9 +70,14 @@ def main():
     px = torch.from_numpy(px).permute(0, 3, 1, 2).contiguous()
     ids = torch.tensor(ref["phrase_ids"], dtype=torch.long)
 
+    def feats(o):
+        # transformers < 5 returns the projected features, >= 5 an output
+        # object whose pooler_output holds them
+        return o if torch.is_tensor(o) else o.pooler_output
+
     with torch.no_grad():
-        img_emb = torch.nn.functional.normalize(model.get_image_features(pixel_values=px), dim=-1)
-        txt_emb = torch.nn.functional.normalize(model.get_text_features(input_ids=ids), dim=-1)
+        img_emb = torch.nn.functional.normalize(feats(model.get_image_features(pixel_values=px)), dim=-1)
+        txt_emb = torch.nn.functional.normalize(feats(model.get_text_features(input_ids=ids)), dim=-1)
         t = time.perf_counter()
         for _ in range(args.repeat):
             for k in range(0, px.shape[0], 256):

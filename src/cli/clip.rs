@@ -216,7 +216,7 @@ fn log(line: &str) {
 }
 
 fn train_cmd(seed: u64, out: &Path, hidden: usize, layers: usize, run: &RunArgs) -> Result<(), ClipError> {
-    if hidden == 0 || hidden % 4 != 0 || layers == 0 {
+    if hidden == 0 || !hidden.is_multiple_of(4) || layers == 0 {
         return Err(ClipError::Other(
             "--hidden must be a positive multiple of 4 and --layers positive".into(),
         ));

@@ -60,7 +60,7 @@ pub fn patch_auroc(ct: &ClipTsum, samples: &[Sample], step: usize) -> Result<Aur
     for s in samples {
         let rho = ct.rho(&s.image)?;
         for (k, r) in rho.iter().enumerate() {
-            if (k % GRID) % step != 0 || (k / GRID) % step != 0 {
+            if !(k % GRID).is_multiple_of(step) || !(k / GRID).is_multiple_of(step) {
                 continue;
             }
             for p in 0..N_PHRASES {
@@ -165,7 +165,7 @@ pub fn cases(seed: u64, indices: std::ops::Range<usize>, per_map: usize, dir: &P
 }
 
 /// The per-pixel (Φ, C, E) of each case.
-pub fn case_terms(ct: &ClipTsum, cases: &[Case]) -> Result<Vec<Vec<(f64, f64, f64)>>, ClipError> {
+pub fn case_terms(ct: &ClipTsum, cases: &[Case]) -> Result<Vec<Vec<tsum::Terms>>, ClipError> {
     cases
         .iter()
         .map(|c| ct.terms(&c.mission, &c.map, &c.legs, &c.image))

@@ -35,7 +35,7 @@ use std::path::{Path, PathBuf};
 
 /// CLIP's image normalisation (mean and standard deviation per RGB channel).
 pub const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
-pub const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_58, 0.275_777_1];
+pub const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_6, 0.275_777_1];
 
 /// The end-of-text token; candle pools the text tower at the argmax of the
 /// token ids, so this token must have the highest id of the vocabulary.
@@ -236,17 +236,17 @@ impl HfClipConfig {
         if let Some((name, _)) = positive.iter().find(|(_, n)| *n == 0) {
             return Err(bad(format!("{name} must be positive")));
         }
-        if t.hidden_size % t.num_attention_heads != 0 {
+        if !t.hidden_size.is_multiple_of(t.num_attention_heads) {
             return Err(bad(
                 "text_config.hidden_size is not a multiple of num_attention_heads".into()
             ));
         }
-        if v.hidden_size % v.num_attention_heads != 0 {
+        if !v.hidden_size.is_multiple_of(v.num_attention_heads) {
             return Err(bad(
                 "vision_config.hidden_size is not a multiple of num_attention_heads".into(),
             ));
         }
-        if v.image_size % v.patch_size != 0 {
+        if !v.image_size.is_multiple_of(v.patch_size) {
             return Err(bad("vision_config.image_size is not a multiple of patch_size".into()));
         }
         if v.num_channels != 3 {

@@ -241,9 +241,12 @@ pub fn upsample(field: &[f64], col: u32, row: u32) -> f64 {
     a * (1.0 - ty) + b * ty
 }
 
+/// Φ, C and E at one location.
+pub type Terms = (f64, f64, f64);
+
 /// Per-pixel inputs of the composition: (Φ, C, E) at every map pixel,
 /// row-major from the north.
-pub fn pixel_terms(head: &Head, phi: &[f64], c: &[f64], map: &Map) -> Vec<(f64, f64, f64)> {
+pub fn pixel_terms(head: &Head, phi: &[f64], c: &[f64], map: &Map) -> Vec<Terms> {
     let (w, h) = map.size_px;
     let mut out = Vec::with_capacity((w * h) as usize);
     for row in 0..h {
@@ -257,7 +260,7 @@ pub fn pixel_terms(head: &Head, phi: &[f64], c: &[f64], map: &Map) -> Vec<(f64, 
 }
 
 /// The TSUM grid from per-pixel terms.
-pub fn grid_from_terms(w: &Weights, terms: &[(f64, f64, f64)], map: &Map) -> TsumGrid {
+pub fn grid_from_terms(w: &Weights, terms: &[Terms], map: &Map) -> TsumGrid {
     let values = terms
         .iter()
         .map(|&(phi, c, e)| (w.bias + w.w_phi * phi + w.w_c * c + w.w_e * e).clamp(U_MIN_M, U_MAX_M) as f32)
@@ -275,13 +278,13 @@ pub fn grid_from_terms(w: &Weights, terms: &[(f64, f64, f64)], map: &Map) -> Tsu
 
 /// Step (iii): w_Φ, w_C, w_E and the bias by least squares on pixels
 /// (every `step`-th in each direction) of reference TSUMs.
-pub fn fit_weights(cases: &[(Vec<(f64, f64, f64)>, &TsumGrid)], step: usize) -> Option<Weights> {
+pub fn fit_weights(cases: &[(Vec<Terms>, &TsumGrid)], step: usize) -> Option<Weights> {
     let mut rows = Vec::new();
     let mut y = Vec::new();
     for (terms, reference) in cases {
         let w = reference.width as usize;
         for (i, (t, u)) in terms.iter().zip(&reference.values).enumerate() {
-            if (i % w) % step == 0 && (i / w) % step == 0 {
+            if (i % w).is_multiple_of(step) && (i / w).is_multiple_of(step) {
                 rows.push(vec![1.0, t.0, t.1, t.2]);
                 y.push(*u as f64);
             }
@@ -433,13 +436,7 @@ impl ClipTsum {
     }
 
     /// The per-pixel (Φ, C, E) of a mission.
-    pub fn terms(
-        &self,
-        mission: &Mission,
-        map: &Map,
-        legs: &[Leg],
-        img: &RgbImage,
-    ) -> Result<Vec<(f64, f64, f64)>, ClipError> {
+    pub fn terms(&self, mission: &Mission, map: &Map, legs: &[Leg], img: &RgbImage) -> Result<Vec<Terms>, ClipError> {
         let rho = self.rho(img)?;
         let (subtasks, constraints) = terms(mission, legs);
         let (phi, c) = phi_c(&subtasks, &constraints, &rho, map, self.head.gate_m);
