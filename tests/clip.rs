@@ -40,7 +40,10 @@ fn paper_missions_compile_with_the_shipped_clip() {
     }
     let mean = maes.iter().sum::<f64>() / maes.len() as f64;
     // the paper missions are on the hand-made lake, not a generated one
-    assert!(mean < 3.0, "mean MAE vs the reference over the paper missions: {mean:.2} m ({maes:.2?})");
+    assert!(
+        mean < 3.0,
+        "mean MAE vs the reference over the paper missions: {mean:.2} m ({maes:.2?})"
+    );
 }
 
 #[test]
@@ -78,7 +81,10 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
 fn compile_refuses_a_missing_or_broken_model_folder() {
     let run = |args: &[&str]| {
         let out = Command::new(env!("CARGO_BIN_EXE_guidec")).args(args).output().unwrap();
-        (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
+        (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
     };
     let tmp = std::env::temp_dir().join(format!("guidec-clip-cli-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
