@@ -3,6 +3,7 @@
 //! nothing here computes anything the library does not.
 
 pub mod check;
+pub mod clip;
 pub mod compile;
 pub mod eval;
 pub mod map;
@@ -36,6 +37,9 @@ pub enum Command {
     /// Generate procedural lakes and draw maps.
     #[command(subcommand)]
     Map(map::MapCommand),
+    /// The domain CLIP: dataset, training, evaluation, fine-tuning (DESIGN §5).
+    #[command(subcommand)]
+    Clip(clip::ClipCommand),
     /// Run the language server on stdin/stdout (for editors; see docs/editors.md).
     Lsp,
     /// Serve the simulator as a MAVLink 2 boat (ArduPilot Rover conventions) for `--target asv`.
@@ -65,6 +69,7 @@ pub fn run() -> ExitCode {
         Command::Run(args) => run::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Vehicle(args) => vehicle::run(&args),
+        Command::Clip(cmd) => clip::run(&cmd),
         Command::Explain { code } => match crate::diagnostic::Code::from_name(&code) {
             Some(c) => {
                 println!(
