@@ -6,8 +6,10 @@
 //!
 //! Until trained G-SAC weights ship, the default policy is [`tracker`]: a
 //! TSUM-guided route tracker (pure pursuit along the plan's legs, an exact
-//! fix whenever u(s) exceeds the TSUM's U^τ(x̂), within the mission's GPS
-//! budget and outside its no-GPS zones).
+//! fix whenever u(s) exceeds a fraction of the TSUM's U^τ(x̂), within the
+//! mission's GPS budget and outside its no-GPS zones). [`raa`] is the
+//! risk-aware A* baseline; [`episode`] and [`eval`] make and score the
+//! episodes of Table I.
 
 pub mod episode;
 pub mod eval;
