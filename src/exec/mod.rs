@@ -24,7 +24,6 @@ use crate::map::Map;
 use crate::map::geometry::Vec2;
 use crate::mission::ir::ConstraintKind;
 use crate::plan::Plan;
-use crate::plan::legs::LegKind;
 use crate::policy::reward::{RewardConfig, StepFacts};
 use crate::policy::{ObservationBuilder, Policy};
 use crate::report::log::{ActionRec, EstimateRec, Event, EventKind, LogLine, Summary, TruthRec};
@@ -106,22 +105,9 @@ pub fn default_time_budget(plan: &Plan, start: Vec2) -> f64 {
     }
     let mut at = start;
     let mut len = 0.0;
-    for l in &plan.legs {
-        let mut pts = l.approach.clone();
-        match &l.kind {
-            LegKind::Goal { point, .. } => pts.push(*point),
-            LegKind::Follow { path, closed } => {
-                pts.extend(path.iter().copied());
-                if *closed && let Some(f) = path.first() {
-                    pts.push(*f);
-                }
-            }
-            LegKind::Cover { path } => pts.extend(path.iter().copied()),
-        }
-        for p in pts {
-            len += at.dist(p);
-            at = p;
-        }
+    for p in plan.legs.iter().flat_map(|l| l.route_points()) {
+        len += at.dist(p);
+        at = p;
     }
     len / 0.8 + 120.0
 }

@@ -226,6 +226,14 @@ mod tests {
             .expect("the shipped lake map loads")
     }
 
+    /// The northernmost y on x = 56 with at least `clearance` to the shore.
+    fn below_north_shore(map: &Map, clearance: f64) -> f64 {
+        (0..400)
+            .map(|k| 111.0 - k as f64 * 0.25)
+            .find(|y| map.clearance(Vec2::new(56.0, *y)) >= clearance)
+            .expect("open water south of the north shore")
+    }
+
     fn est(x: f64, y: f64, heading: f64, r95: f64) -> Estimate {
         Estimate {
             pose: Pose::new(x, y, heading),
@@ -251,10 +259,7 @@ mod tests {
         let map = lake();
         let mut s = Shield::new(&map, ShieldConfig::default(), 0.0);
         // the point 5 m from the north shore on x = 56, heading straight at it
-        let y = (0..400)
-            .map(|k| 111.0 - k as f64 * 0.25)
-            .find(|y| map.clearance(Vec2::new(56.0, *y)) >= 5.0)
-            .expect("open water south of the north shore");
+        let y = below_north_shore(&map, 5.0);
         let e = est(56.0, y, std::f64::consts::FRAC_PI_2, 2.0);
         let out = s.filter(&e, Action::new(85.0, std::f64::consts::FRAC_PI_2, false), false);
         assert!(out.hold || (out.action.heading - std::f64::consts::FRAC_PI_2).abs() > 0.1);
@@ -265,10 +270,7 @@ mod tests {
     fn large_uncertainty_near_the_fence_forces_a_fix() {
         let map = lake();
         let mut s = Shield::new(&map, ShieldConfig::default(), 0.0);
-        let y = (0..400)
-            .map(|k| 111.0 - k as f64 * 0.25)
-            .find(|y| map.clearance(Vec2::new(56.0, *y)) >= 4.0)
-            .expect("open water south of the north shore");
+        let y = below_north_shore(&map, 4.0);
         let e = est(56.0, y, 0.0, 8.0);
         let out = s.filter(&e, Action::new(30.0, 0.0, false), false);
         assert!(out.action.exact_fix);

@@ -49,6 +49,23 @@ pub struct Leg {
 }
 
 impl Leg {
+    /// The leg as one polyline: its approach, then the goal point or the
+    /// reference path (closed paths back to their first point).
+    pub fn route_points(&self) -> Vec<Vec2> {
+        let mut pts = self.approach.clone();
+        match &self.kind {
+            LegKind::Goal { point, .. } => pts.push(*point),
+            LegKind::Follow { path, closed } => {
+                pts.extend(path.iter().copied());
+                if *closed && let Some(f) = path.first() {
+                    pts.push(*f);
+                }
+            }
+            LegKind::Cover { path } => pts.extend(path.iter().copied()),
+        }
+        pts
+    }
+
     /// Where the leg starts.
     pub fn entry(&self) -> Vec2 {
         match &self.kind {

@@ -17,7 +17,6 @@ use crate::mission::ir::ObjectiveKind;
 use crate::tsum::TsumGrid;
 use crate::world::Pose;
 use legs::Leg;
-use legs::LegKind;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -158,14 +157,7 @@ impl Plan {
         let ahead = plan
             .legs
             .iter()
-            .flat_map(|l| {
-                let mut pts = l.approach.clone();
-                match &l.kind {
-                    LegKind::Goal { point, .. } => pts.push(*point),
-                    LegKind::Follow { path, .. } | LegKind::Cover { path } => pts.extend(path.iter().copied()),
-                }
-                pts
-            })
+            .flat_map(|l| l.route_points())
             .find(|p| p.dist(start) > 3.0)
             .unwrap_or_else(|| map.extent() * 0.5);
         let d = ahead - start;

@@ -161,34 +161,25 @@ impl LegTracker {
             .legs
             .iter()
             .map(|leg| {
-                let mut pts = leg.approach.clone();
+                let mut pts = leg.route_points();
                 match &leg.kind {
-                    LegKind::Goal { point, tolerance_m } => {
-                        pts.push(*point);
-                        Route::new(pts, Some((*point, *tolerance_m)))
-                    }
-                    LegKind::Follow { path, closed } => {
-                        pts.extend(path.iter().copied());
-                        if *closed {
-                            // close the loop and overlap its start a little,
-                            // so the whole path is covered before the leg ends
-                            let mut overlap = 0.0;
-                            let mut last = path.last().copied();
-                            for q in path.iter() {
-                                pts.push(*q);
-                                overlap += last.map_or(0.0, |l| l.dist(*q));
-                                last = Some(*q);
-                                if overlap >= CLOSED_OVERLAP_M {
-                                    break;
-                                }
+                    LegKind::Goal { point, tolerance_m } => Route::new(pts, Some((*point, *tolerance_m))),
+                    LegKind::Follow { path, closed: true } => {
+                        // overlap the loop's start a little, so the whole
+                        // path is covered before the leg ends
+                        let mut overlap = 0.0;
+                        let mut last = path.first().copied();
+                        for q in path.iter().skip(1) {
+                            pts.push(*q);
+                            overlap += last.map_or(0.0, |l| l.dist(*q));
+                            last = Some(*q);
+                            if overlap >= CLOSED_OVERLAP_M {
+                                break;
                             }
                         }
                         Route::new(pts, None)
                     }
-                    LegKind::Cover { path } => {
-                        pts.extend(path.iter().copied());
-                        Route::new(pts, None)
-                    }
+                    LegKind::Follow { .. } | LegKind::Cover { .. } => Route::new(pts, None),
                 }
             })
             .collect();
