@@ -202,25 +202,14 @@ pub fn run_diagnostics(out: &RunOutput) -> Vec<Diagnostic> {
         if c.met {
             continue;
         }
-        let code = if c.role == "objective" {
-            Code::ObjectiveUnmet
+        let (code, what, at) = if c.role == "objective" {
+            (Code::ObjectiveUnmet, "not met", "missed")
         } else {
-            Code::ConstraintViolated
+            (Code::ConstraintViolated, "violated", "violated")
         };
-        let (what, label) = match c.at {
-            Some((t, p)) => (
-                if c.role == "objective" { "not met" } else { "violated" },
-                format!(
-                    "{} at t = {t:.0} s, ({:.1}, {:.1})",
-                    if c.role == "objective" { "missed" } else { "violated" },
-                    p.x,
-                    p.y
-                ),
-            ),
-            None => (
-                if c.role == "objective" { "not met" } else { "violated" },
-                c.detail.clone(),
-            ),
+        let label = match c.at {
+            Some((t, p)) => format!("{at} at t = {t:.0} s, ({:.1}, {:.1})", p.x, p.y),
+            None => c.detail.clone(),
         };
         v.push(
             Diagnostic::new(code, c.span, format!("{} {what}: {}", c.kind, c.detail))

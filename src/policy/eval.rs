@@ -130,11 +130,14 @@ fn run_trial(ep: &Episode, policy: &mut dyn Policy) -> Result<Trial, String> {
     })
 }
 
+/// Builds a fresh policy by method name (shared by the worker threads).
+pub type MakePolicy = dyn Fn(&str) -> Result<Box<dyn Policy>, PolicyError> + Sync;
+
 /// Runs the evaluation. `make` builds a fresh policy by method name;
 /// `progress(done, total)` is called after each trial.
 pub fn evaluate(
     cfg: &EvalConfig,
-    make: &(dyn Fn(&str) -> Result<Box<dyn Policy>, PolicyError> + Sync),
+    make: &MakePolicy,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Table, EvalError> {
     for m in &cfg.methods {

@@ -100,7 +100,7 @@ impl RiskGrid {
 
     fn cell_of(&self, p: Vec2) -> Option<(usize, usize)> {
         let (i, j) = ((p.x / self.cell).floor(), (p.y / self.cell).floor());
-        (i >= 0.0 && j >= 0.0 && (i as usize) < self.w && (j as usize) < self.h).then(|| (i as usize, j as usize))
+        (i >= 0.0 && j >= 0.0 && (i as usize) < self.w && (j as usize) < self.h).then_some((i as usize, j as usize))
     }
 
     fn center(&self, k: usize) -> Vec2 {
