@@ -148,18 +148,20 @@ fn sweeps_and_circles_have_the_right_shape() {
     ys.sort_by(f64::total_cmp);
     ys.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
     assert!(ys.len() >= 3, "{ys:?}");
-    // a lane broken by the fountain's bridge has no long run: gaps are
-    // whole multiples of the spacing, most of them exactly one
-    let spacing = guidec::plan::legs::LANE_SPACING_M;
+    // lanes are spread evenly, at most LANE_SPACING_M apart; a lane broken
+    // by the fountain's bridge has no long run: gaps are whole multiples of
+    // the spacing, most of them exactly one
+    let spacing = ys.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
+    assert!(spacing <= guidec::plan::legs::LANE_SPACING_M + 1e-9, "{ys:?}");
     let gaps: Vec<f64> = ys.windows(2).map(|w| (w[1] - w[0]) / spacing).collect();
     for g in &gaps {
         assert!(
-            (g - g.round()).abs() < 1e-9 && *g >= 1.0,
+            (g - g.round()).abs() < 1e-6 && *g >= 1.0 - 1e-9,
             "lanes {spacing} m apart: {gaps:?}"
         );
     }
     assert!(
-        gaps.iter().filter(|g| (**g - 1.0).abs() < 1e-9).count() * 2 > gaps.len(),
+        gaps.iter().filter(|g| (**g - 1.0).abs() < 1e-6).count() * 2 > gaps.len(),
         "{gaps:?}"
     );
     // no step of the sweep passes through the fountain

@@ -4,7 +4,7 @@
 //! `DIR/chart.png`.
 
 use crate::map::Map;
-use crate::policy::eval::{EvalConfig, EvalMaps, evaluate};
+use crate::policy::eval::{EvalConfig, EvalMaps, Trial, evaluate_trials};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -96,7 +96,7 @@ pub fn run(args: &EvalArgs) -> ExitCode {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
-    let table = match evaluate(&cfg, &|m| crate::policy::by_name(m), &progress) {
+    let (table, trials) = match evaluate_trials(&cfg, &|m| crate::policy::by_name(m), &progress) {
         Ok(t) => t,
         Err(e) => {
             bar.finish_and_clear();
@@ -107,9 +107,12 @@ pub fn run(args: &EvalArgs) -> ExitCode {
     bar.finish_and_clear();
     let md = table.markdown();
     println!("{md}");
-    match write(&args.out, &table, &md) {
+    match write(&args.out, &table, &md, &trials) {
         Ok(()) => {
-            println!("wrote {0}/table.md, {0}/table.json, {0}/chart.png", args.out.display());
+            println!(
+                "wrote {0}/table.md, {0}/table.json, {0}/chart.png, {0}/trials.jsonl",
+                args.out.display()
+            );
             ExitCode::SUCCESS
         }
         Err(e) => {
@@ -119,8 +122,14 @@ pub fn run(args: &EvalArgs) -> ExitCode {
     }
 }
 
-fn write(dir: &Path, table: &crate::policy::eval::Table, md: &str) -> Result<(), String> {
+fn write(dir: &Path, table: &crate::policy::eval::Table, md: &str, trials: &[Trial]) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let mut lines = String::new();
+    for t in trials {
+        lines.push_str(&serde_json::to_string(t).map_err(|e| e.to_string())?);
+        lines.push('\n');
+    }
+    std::fs::write(dir.join("trials.jsonl"), lines).map_err(|e| format!("cannot write trials.jsonl: {e}"))?;
     std::fs::write(dir.join("table.md"), md).map_err(|e| format!("cannot write table.md: {e}"))?;
     let json = serde_json::to_vec_pretty(table).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("table.json"), json).map_err(|e| format!("cannot write table.json: {e}"))?;

@@ -8,6 +8,7 @@ pub mod compile;
 pub mod eval;
 pub mod map;
 pub mod run;
+pub mod train;
 pub mod vehicle;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +35,8 @@ pub enum Command {
     Run(run::RunArgs),
     /// Evaluate methods on the seven task types of Table I; write table.md, table.json, chart.png.
     Eval(eval::EvalArgs),
+    /// Train a policy (g-sac, sac, sac-p): progress, periodic evaluation, curve, checkpoints, --resume.
+    Train(train::TrainArgs),
     /// Generate procedural lakes and draw maps.
     #[command(subcommand)]
     Map(map::MapCommand),
@@ -68,6 +71,7 @@ pub fn run() -> ExitCode {
         Command::Compile(args) => compile::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Train(args) => train::run(&args),
         Command::Vehicle(args) => vehicle::run(&args),
         Command::Clip(cmd) => clip::run(&cmd),
         Command::Explain { code } => match crate::diagnostic::Code::from_name(&code) {

@@ -25,10 +25,10 @@ use crate::map::geometry::Vec2;
 use crate::mission::ir::ConstraintKind;
 use crate::plan::Plan;
 use crate::policy::reward::{RewardConfig, StepFacts};
-use crate::policy::{ObservationBuilder, Policy};
+use crate::policy::{Observation, ObservationBuilder, Policy};
 use crate::report::log::{ActionRec, EstimateRec, Event, EventKind, LogLine, Summary, TruthRec};
 use crate::world::completion::{Completion, Sample};
-use crate::world::{DECISION_DT, Pose, VesselState};
+use crate::world::{Action, DECISION_DT, Pose, VesselState};
 use monitor::Monitor;
 use shield::{Shield, ShieldConfig};
 use std::time::Instant;
@@ -129,6 +129,363 @@ fn sample_of(t: f64, truth: Option<&VesselState>, est: &crate::estimate::Estimat
     }
 }
 
+/// What one decision step did, for the caller's log and for training.
+#[derive(Clone, Debug)]
+pub struct StepInfo {
+    /// R_τ of the step.
+    pub reward: f64,
+    /// The facts the reward was computed from.
+    pub facts: StepFacts,
+    /// The step's log line (events included).
+    pub line: LogLine,
+}
+
+/// One run in progress: the decision loop of [`execute`] opened up, so a
+/// trainer can drive it one action at a time. `execute` is nothing but
+/// `while let Some(obs) = s.observe() { s.step(policy.act(obs)) }`, so
+/// training, evaluation and execution step the same estimator, observation
+/// builder, shield, monitor and reward.
+pub struct Session<'a> {
+    plan: &'a Plan,
+    target: &'a mut dyn Target,
+    opts: RunOptions,
+    wall: Instant,
+    max_time: f64,
+    ekf: Ekf,
+    builder: ObservationBuilder,
+    /// Progress for the reward, measured on the truth where there is one;
+    /// a goal counts when the truth is within the goal's own tolerance.
+    truth_tracker: crate::policy::LegTracker,
+    shield: Shield<'a>,
+    monitor: Monitor<'a>,
+    gps_cost: f64,
+    fixes: u64,
+    collisions: u64,
+    reward_sum: f64,
+    pending_events: Vec<Event>,
+    t: f64,
+    link_lost: bool,
+    mode: VehicleMode,
+    along: f64,
+    ended: Option<String>,
+    aborted: bool,
+    decisions: u64,
+    /// The observation for the next decision, once [`Session::observe`] made it.
+    obs: Option<Observation>,
+}
+
+impl<'a> Session<'a> {
+    /// Starts a run of `plan` on `target` (the target reports its start
+    /// pose or the planned one is used).
+    pub fn start(
+        plan: &'a Plan,
+        map: &'a Map,
+        target: &'a mut dyn Target,
+        opts: &RunOptions,
+    ) -> Result<Session<'a>, ExecError> {
+        let wall = Instant::now();
+        let planned = opts.start.unwrap_or_else(|| plan.start_pose(map));
+        let reported = target.start()?;
+        let start = reported.unwrap_or(planned);
+        let max_time = opts
+            .max_time_s
+            .unwrap_or_else(|| default_time_budget(plan, start.position));
+        let ekf = Ekf::new(start, opts.ekf);
+        let gps_cost = plan.mission.localization.gps_cost;
+        let mut builder = ObservationBuilder::new(plan, map.extent());
+        let mut truth_tracker = crate::policy::LegTracker::with_aim(plan, 1.0);
+        // a run that does not begin where the plan does reaches the first
+        // leg by a water route, not a straight line over whatever is between
+        if let Some(first) = plan.legs.first()
+            && first.approach.is_empty()
+            && start.position.dist(first.entry()) > 2.0
+        {
+            let a = crate::plan::legs::approach_from(map, &plan.mission, start.position, first.entry());
+            builder.prepend_approach(&a);
+            truth_tracker.prepend_approach(&a);
+        }
+        let mut s = Session {
+            plan,
+            target,
+            opts: opts.clone(),
+            wall,
+            max_time,
+            ekf,
+            builder,
+            truth_tracker,
+            shield: Shield::new(map, opts.shield, start.heading),
+            monitor: Monitor::new(&plan.mission, map),
+            gps_cost,
+            fixes: 0,
+            collisions: 0,
+            reward_sum: 0.0,
+            pending_events: Vec::new(),
+            t: 0.0,
+            link_lost: false,
+            mode: VehicleMode::Guided,
+            along: 0.0,
+            ended: None,
+            aborted: false,
+            decisions: 0,
+            obs: None,
+        };
+        // a start pose reported by the vehicle came from an exact fix: it
+        // costs like any other, and the first line says so
+        if let Some(p) = reported {
+            s.fixes += 1;
+            s.reward_sum -= gps_cost;
+            s.pending_events.push(Event {
+                kind: EventKind::StartFix,
+                message: format!(
+                    "start pose from the vehicle's fix: ({:.1}, {:.1}), heading {:.0}°",
+                    p.position.x,
+                    p.position.y,
+                    p.heading.to_degrees()
+                ),
+                span: None,
+                at: Some([p.position.x, p.position.y]),
+            });
+        }
+        s.monitor.observe(sample_of(0.0, None, &s.ekf.estimate(), false));
+        Ok(s)
+    }
+
+    /// The observation for the next decision, or `None` once the run is
+    /// over (every leg done, the time budget spent, or aborted).
+    pub fn observe(&mut self) -> Option<&Observation> {
+        if self.ended.is_some() {
+            return None;
+        }
+        if self.obs.is_none() {
+            let (_, obs) = self.builder.observe(&self.ekf.estimate());
+            if self.builder.tracker().done() {
+                self.ended = Some("completed".into());
+                return None;
+            }
+            if self.t >= self.max_time {
+                self.ended = Some("time_limit".into());
+                return None;
+            }
+            self.obs = Some(obs);
+        }
+        self.obs.as_ref()
+    }
+
+    /// Vehicle time so far (s).
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// The time budget of the run (s).
+    pub fn time_budget(&self) -> f64 {
+        self.max_time
+    }
+
+    /// Whether the run ended because every leg was done.
+    pub fn completed(&self) -> bool {
+        self.ended.as_deref() == Some("completed")
+    }
+
+    /// Exact fixes so far (the start fix included).
+    pub fn fixes(&self) -> u64 {
+        self.fixes
+    }
+
+    /// One decision: `proposed` goes through the shield to the target, the
+    /// estimator takes what it sensed, the monitor judges, the reward is
+    /// computed. Call [`Session::observe`] first; stepping a finished run
+    /// is an error-free no-op that returns `None`.
+    pub fn step(&mut self, proposed: Action) -> Option<StepInfo> {
+        self.observe()?;
+        let obs = self.obs.take()?;
+        let est = self.ekf.estimate();
+        let shielded = self.shield.filter(&est, proposed, self.link_lost);
+        let cmd = Command {
+            action: shielded.action,
+            hold: shielded.hold,
+        };
+        let mut events: Vec<Event> = std::mem::take(&mut self.pending_events);
+        events.extend(shielded.events);
+        self.decisions += 1;
+        let sensed = match self.target.step(&cmd) {
+            Ok(s) => s,
+            Err(e) => {
+                events.push(Event {
+                    kind: EventKind::Abort,
+                    message: format!("run aborted: {e}"),
+                    span: None,
+                    at: Some([est.pose.position.x, est.pose.position.y]),
+                });
+                self.ended = Some(format!("aborted: {e}"));
+                self.aborted = true;
+                let line = log_line(
+                    self.t,
+                    &est,
+                    None,
+                    &obs,
+                    &cmd,
+                    "aborted",
+                    self.builder.tracker().current(),
+                    false,
+                    0.0,
+                    events,
+                );
+                return Some(StepInfo {
+                    reward: 0.0,
+                    facts: StepFacts::default(),
+                    line,
+                });
+            }
+        };
+        self.t = sensed.t;
+        for s in &sensed.samples {
+            self.ekf.process_sample(s);
+        }
+        let fix = sensed.gps.is_some();
+        if let Some(g) = sensed.gps {
+            self.ekf.update_gps(g.position);
+            self.fixes += 1;
+        } else if cmd.action.exact_fix && !matches!(sensed.link, LinkState::Lost { .. }) {
+            events.push(Event {
+                kind: EventKind::FixLost,
+                message: "an exact fix was requested but none arrived".into(),
+                span: None,
+                at: None,
+            });
+        }
+        match (self.link_lost, sensed.link) {
+            (false, LinkState::Lost { silence_s }) => {
+                self.link_lost = true;
+                events.push(Event {
+                    kind: EventKind::LinkLost,
+                    message: format!("nothing heard from the vehicle for {silence_s:.1} s; holding"),
+                    span: None,
+                    at: None,
+                });
+            }
+            (true, LinkState::Ok | LinkState::Degraded { .. }) => {
+                self.link_lost = false;
+                events.push(Event {
+                    kind: EventKind::LinkRestored,
+                    message: "link restored".into(),
+                    span: None,
+                    at: None,
+                });
+            }
+            _ => {}
+        }
+        if sensed.mode != self.mode {
+            events.push(Event {
+                kind: EventKind::ModeChange,
+                message: format!("vehicle mode {:?} → {:?}", self.mode, sensed.mode),
+                span: None,
+                at: None,
+            });
+            self.mode = sensed.mode;
+        }
+        for c in &sensed.collisions {
+            self.collisions += 1;
+            events.push(Event {
+                kind: EventKind::Collision,
+                message: format!("collision with {} at t = {:.1} s", c.what, c.t),
+                span: None,
+                at: Some([c.point.x, c.point.y]),
+            });
+        }
+        let est_after = self.ekf.estimate();
+        let judged = sample_of(self.t, sensed.truth.as_ref(), &est_after, fix);
+        let verdict_events = self.monitor.observe(judged);
+        let violations = verdict_events
+            .iter()
+            .filter(|e| e.kind == EventKind::ConstraintViolated)
+            .count();
+        events.extend(verdict_events);
+        let legs_before = self.truth_tracker.current();
+        self.truth_tracker.update(judged.pos);
+        let now_along = self.truth_tracker.distance_along();
+        let facts = StepFacts {
+            progress_m: now_along - self.along,
+            legs_completed: self.truth_tracker.current() - legs_before,
+            task_completed: self.truth_tracker.done() && legs_before < self.truth_tracker.len(),
+            collisions: sensed.collisions.len(),
+            dt: DECISION_DT,
+            fix,
+            violations,
+        };
+        self.along = now_along;
+        let r = self.opts.reward.reward(&facts, self.gps_cost);
+        self.reward_sum += r;
+        let mode_name = match sensed.mode {
+            VehicleMode::Guided => "guided",
+            VehicleMode::Hold => "hold",
+            VehicleMode::Other => "other",
+        };
+        let line = log_line(
+            self.t,
+            &est_after,
+            sensed.truth.as_ref(),
+            &obs,
+            &cmd,
+            mode_name,
+            self.builder.tracker().current(),
+            fix,
+            r,
+            events,
+        );
+        Some(StepInfo { reward: r, facts, line })
+    }
+
+    /// Ends the run: stops the target, lets the monitor give its final
+    /// verdicts (appended to the last of `lines`) and sums up.
+    pub fn finish(mut self, policy: &str, lines: &mut [LogLine]) -> (Summary, Completion) {
+        // the last decision: leg progress may have completed on the last step
+        if !self.aborted && !self.completed() {
+            self.builder.observe(&self.ekf.estimate());
+            if self.builder.tracker().done() {
+                self.ended = Some("completed".into());
+            }
+        }
+        let stop = self.target.stop();
+        let (completion, final_events) = self.monitor.finish();
+        if let Some(last) = lines.last_mut() {
+            last.events.extend(final_events);
+            if let Err(e) = stop {
+                last.events.push(Event {
+                    kind: EventKind::Abort,
+                    message: format!("could not stop the vehicle cleanly: {e}"),
+                    span: None,
+                    at: None,
+                });
+            }
+        }
+        let exit_code = if self.aborted {
+            EXIT_ABORTED
+        } else if completion.success {
+            EXIT_MET
+        } else {
+            EXIT_UNMET
+        };
+        let summary = Summary {
+            mission: self.plan.mission.name.clone(),
+            target: self.target.name().to_string(),
+            policy: policy.to_string(),
+            seed: self.opts.seed,
+            success: completion.success && !self.aborted,
+            tcr: completion.tcr,
+            reward: self.reward_sum,
+            fixes: self.fixes,
+            collisions: self.collisions,
+            decisions: self.decisions,
+            duration_s: self.t,
+            wall_s: self.wall.elapsed().as_secs_f64(),
+            ended: self.ended.unwrap_or_else(|| "time_limit".into()),
+            exit_code,
+            criteria: completion.verdicts.clone(),
+        };
+        (summary, completion)
+    }
+}
+
 /// Runs `plan` on `target` with `policy`. Every decision's log line goes
 /// to `sink` as soon as it exists (the CLI writes and flushes it); a sink
 /// error ends the run. A target that fails to start is an error; a link
@@ -141,233 +498,16 @@ pub fn execute(
     opts: &RunOptions,
     sink: &mut dyn FnMut(&LogLine) -> std::io::Result<()>,
 ) -> Result<RunOutput, ExecError> {
-    let wall = Instant::now();
-    let planned = opts.start.unwrap_or_else(|| plan.start_pose(map));
-    let reported = target.start()?;
-    let start = reported.unwrap_or(planned);
-    let max_time = opts
-        .max_time_s
-        .unwrap_or_else(|| default_time_budget(plan, start.position));
-    let mut ekf = Ekf::new(start, opts.ekf);
-    let mut builder = ObservationBuilder::new(plan, map.extent());
-    // progress for the reward is measured on the truth where there is one
-    let mut truth_tracker = crate::policy::LegTracker::new(plan);
-    let mut shield = Shield::new(map, opts.shield, start.heading);
-    let mut monitor = Monitor::new(&plan.mission, map);
+    let mut session = Session::start(plan, map, target, opts)?;
     policy.reset(plan, map);
-    let gps_cost = plan.mission.localization.gps_cost;
     let mut lines = Vec::new();
-    let (mut fixes, mut collisions, mut reward_sum) = (0u64, 0u64, 0.0);
-    // a start pose reported by the vehicle came from an exact fix: it
-    // costs like any other, and the first line says so
-    let mut pending_events: Vec<Event> = Vec::new();
-    if let Some(p) = reported {
-        fixes += 1;
-        reward_sum -= gps_cost;
-        pending_events.push(Event {
-            kind: EventKind::StartFix,
-            message: format!(
-                "start pose from the vehicle's fix: ({:.1}, {:.1}), heading {:.0}°",
-                p.position.x,
-                p.position.y,
-                p.heading.to_degrees()
-            ),
-            span: None,
-            at: Some([p.position.x, p.position.y]),
-        });
+    while let Some(obs) = session.observe() {
+        let proposed = policy.act(obs);
+        let Some(info) = session.step(proposed) else { break };
+        sink(&info.line).map_err(|e| ExecError::Log(e.to_string()))?;
+        lines.push(info.line);
     }
-    let mut t = 0.0;
-    let mut link_lost = false;
-    let mut mode = VehicleMode::Guided;
-    let mut along = 0.0;
-    let mut ended = String::from("time_limit");
-    let mut aborted = false;
-    monitor.observe(sample_of(0.0, None, &ekf.estimate(), false));
-    while t < max_time {
-        let est = ekf.estimate();
-        let (_, obs) = builder.observe(&est);
-        if builder.tracker().done() {
-            ended = "completed".into();
-            break;
-        }
-        let proposed = policy.act(&obs);
-        let shielded = shield.filter(&est, proposed, link_lost);
-        let cmd = Command {
-            action: shielded.action,
-            hold: shielded.hold,
-        };
-        let mut events: Vec<Event> = std::mem::take(&mut pending_events);
-        events.extend(shielded.events);
-        let sensed = match target.step(&cmd) {
-            Ok(s) => s,
-            Err(e) => {
-                events.push(Event {
-                    kind: EventKind::Abort,
-                    message: format!("run aborted: {e}"),
-                    span: None,
-                    at: Some([est.pose.position.x, est.pose.position.y]),
-                });
-                ended = format!("aborted: {e}");
-                aborted = true;
-                let line = log_line(
-                    t,
-                    &est,
-                    None,
-                    &obs,
-                    &cmd,
-                    "aborted",
-                    builder.tracker().current(),
-                    false,
-                    0.0,
-                    events,
-                );
-                sink(&line).map_err(|e| ExecError::Log(e.to_string()))?;
-                lines.push(line);
-                break;
-            }
-        };
-        t = sensed.t;
-        for s in &sensed.samples {
-            ekf.process_sample(s);
-        }
-        let fix = sensed.gps.is_some();
-        if let Some(g) = sensed.gps {
-            ekf.update_gps(g.position);
-            fixes += 1;
-        } else if cmd.action.exact_fix && !matches!(sensed.link, LinkState::Lost { .. }) {
-            events.push(Event {
-                kind: EventKind::FixLost,
-                message: "an exact fix was requested but none arrived".into(),
-                span: None,
-                at: None,
-            });
-        }
-        match (link_lost, sensed.link) {
-            (false, LinkState::Lost { silence_s }) => {
-                link_lost = true;
-                events.push(Event {
-                    kind: EventKind::LinkLost,
-                    message: format!("nothing heard from the vehicle for {silence_s:.1} s; holding"),
-                    span: None,
-                    at: None,
-                });
-            }
-            (true, LinkState::Ok | LinkState::Degraded { .. }) => {
-                link_lost = false;
-                events.push(Event {
-                    kind: EventKind::LinkRestored,
-                    message: "link restored".into(),
-                    span: None,
-                    at: None,
-                });
-            }
-            _ => {}
-        }
-        if sensed.mode != mode {
-            events.push(Event {
-                kind: EventKind::ModeChange,
-                message: format!("vehicle mode {mode:?} → {:?}", sensed.mode),
-                span: None,
-                at: None,
-            });
-            mode = sensed.mode;
-        }
-        for c in &sensed.collisions {
-            collisions += 1;
-            events.push(Event {
-                kind: EventKind::Collision,
-                message: format!("collision with {} at t = {:.1} s", c.what, c.t),
-                span: None,
-                at: Some([c.point.x, c.point.y]),
-            });
-        }
-        let est_after = ekf.estimate();
-        let judged = sample_of(t, sensed.truth.as_ref(), &est_after, fix);
-        let verdict_events = monitor.observe(judged);
-        let violations = verdict_events
-            .iter()
-            .filter(|e| e.kind == EventKind::ConstraintViolated)
-            .count();
-        events.extend(verdict_events);
-        let legs_before = truth_tracker.current();
-        truth_tracker.update(judged.pos);
-        let now_along = truth_tracker.distance_along();
-        let facts = StepFacts {
-            progress_m: now_along - along,
-            legs_completed: truth_tracker.current() - legs_before,
-            task_completed: truth_tracker.done() && legs_before < truth_tracker.len(),
-            collisions: sensed.collisions.len(),
-            dt: DECISION_DT,
-            fix,
-            violations,
-        };
-        along = now_along;
-        let r = opts.reward.reward(&facts, gps_cost);
-        reward_sum += r;
-        let mode_name = match sensed.mode {
-            VehicleMode::Guided => "guided",
-            VehicleMode::Hold => "hold",
-            VehicleMode::Other => "other",
-        };
-        let line = log_line(
-            t,
-            &est_after,
-            sensed.truth.as_ref(),
-            &obs,
-            &cmd,
-            mode_name,
-            builder.tracker().current(),
-            fix,
-            r,
-            events,
-        );
-        sink(&line).map_err(|e| ExecError::Log(e.to_string()))?;
-        lines.push(line);
-    }
-    // the last decision: leg progress may have completed on the last step
-    if !aborted && ended != "completed" {
-        builder.observe(&ekf.estimate());
-        if builder.tracker().done() {
-            ended = "completed".into();
-        }
-    }
-    let stop = target.stop();
-    let (completion, final_events) = monitor.finish();
-    if let Some(last) = lines.last_mut() {
-        last.events.extend(final_events);
-        if let Err(e) = stop {
-            last.events.push(Event {
-                kind: EventKind::Abort,
-                message: format!("could not stop the vehicle cleanly: {e}"),
-                span: None,
-                at: None,
-            });
-        }
-    }
-    let exit_code = if aborted {
-        EXIT_ABORTED
-    } else if completion.success {
-        EXIT_MET
-    } else {
-        EXIT_UNMET
-    };
-    let summary = Summary {
-        mission: plan.mission.name.clone(),
-        target: target.name().to_string(),
-        policy: policy.name().to_string(),
-        seed: opts.seed,
-        success: completion.success && !aborted,
-        tcr: completion.tcr,
-        reward: reward_sum,
-        fixes,
-        collisions,
-        decisions: lines.len() as u64,
-        duration_s: t,
-        wall_s: wall.elapsed().as_secs_f64(),
-        ended,
-        exit_code,
-        criteria: completion.verdicts.clone(),
-    };
+    let (summary, completion) = session.finish(policy.name(), &mut lines);
     Ok(RunOutput {
         summary,
         lines,

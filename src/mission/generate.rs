@@ -19,7 +19,7 @@ use rand::seq::IndexedRandom;
 use serde::Serialize;
 
 /// The task types of Table I.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TaskType {
     Waypoint,

@@ -15,9 +15,12 @@ use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-/// Lane spacing of a sweep: the 3.5 m corridor's full width less 1 m, so
-/// the water between two lanes is covered with 0.5 m of tracking slack.
-pub const LANE_SPACING_M: f64 = 6.0;
+/// Largest lane spacing of a sweep: the 3.5 m corridor's full width less
+/// 2 m, so the water between two lanes is covered with 1 m of tracking
+/// slack on each side (the vehicle steers on an estimate that is off by up
+/// to its r95). Lanes are spread evenly so the outermost ones lie half a
+/// spacing inside the region's edges.
+pub const LANE_SPACING_M: f64 = 5.0;
 /// Sweep lanes end where the clearance falls below this (m): the hull, a
 /// fix's r95 and the shield's margin fit, and the 3.5 m corridor still
 /// reaches the water beyond.
@@ -310,9 +313,12 @@ fn oriented(path: Vec<Vec2>, direction: Direction) -> Vec<Vec2> {
 fn lawnmower(map: &Map, g: &FreeGrid, region: &crate::map::geometry::Shape) -> Vec<Vec2> {
     let b = region.bbox();
     let mut out = Vec::new();
-    let mut y = b.min.y + LANE_SPACING_M / 2.0;
+    let height = (b.max.y - b.min.y).max(0.0);
+    let lanes = (height / LANE_SPACING_M).ceil().max(1.0);
+    let spacing = height / lanes;
+    let mut y = b.min.y + spacing / 2.0;
     let mut east = true;
-    while y < b.max.y {
+    while y < b.max.y && spacing > 0.0 {
         // the free, in-region run of this lane
         let mut xs = Vec::new();
         let mut x = b.min.x;
@@ -332,9 +338,18 @@ fn lawnmower(map: &Map, g: &FreeGrid, region: &crate::map::geometry::Shape) -> V
             }
             east = !east;
         }
-        y += LANE_SPACING_M;
+        y += spacing;
     }
     out
+}
+
+/// A water route from `from` to `to` around obstacles and the mission's
+/// keep-out areas (A* on the plan's 1 m grid), for the first leg of a run
+/// that does not begin where the plan does; the straight line when there
+/// is none.
+pub fn approach_from(map: &Map, mission: &Mission, from: Vec2, to: Vec2) -> Vec<Vec2> {
+    let g = FreeGrid::new(map, mission);
+    route(&g, from, to).unwrap_or_else(|| vec![from, to])
 }
 
 /// The legs of a mission. The first leg's approach starts at the Start

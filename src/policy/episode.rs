@@ -6,6 +6,7 @@
 
 use crate::map::Map;
 use crate::mission::generate::{TaskType, generate_task};
+use crate::mission::ir::{ConstraintKind, Mission};
 use crate::mission::{CheckOptions, MapCache, check_source};
 use crate::plan::{Plan, TsumSource};
 use crate::world::Pose;
@@ -20,7 +21,8 @@ pub struct Episode {
     pub plan: Plan,
     pub map: Arc<Map>,
     /// Where the vessel starts (the mission's start, else random open
-    /// water at least 8 m from anything, random heading).
+    /// water at least 8 m from anything and clear of the mission's avoided
+    /// areas, random heading).
     pub start: Pose,
     /// Seed of the world (disturbances, sensor noise).
     pub world_seed: u64,
@@ -52,7 +54,7 @@ pub fn episode(map: &Arc<Map>, task: TaskType, seed: u64) -> Option<Episode> {
     let start = if has_start {
         plan.start_pose(map)
     } else {
-        random_open_water(map, &mut rng).unwrap_or_else(|| plan.start_pose(map))
+        random_open_water(map, &plan.mission, &mut rng).unwrap_or_else(|| plan.start_pose(map))
     };
     Some(Episode {
         task,
@@ -63,11 +65,24 @@ pub fn episode(map: &Arc<Map>, task: TaskType, seed: u64) -> Option<Episode> {
     })
 }
 
-fn random_open_water(map: &Map, rng: &mut ChaCha8Rng) -> Option<Pose> {
+/// Open water at least 8 m from anything, where the mission allows the
+/// vessel to be: outside every avoided area by its distance plus 2 m, and
+/// inside every `stay within` region (a start that already breaks a
+/// constraint would score the method for the generator's choice).
+fn random_open_water(map: &Map, mission: &Mission, rng: &mut ChaCha8Rng) -> Option<Pose> {
     let e = map.extent();
+    let allowed = |p: crate::map::geometry::Vec2| {
+        mission.constraints.iter().all(|c| match &c.kind {
+            ConstraintKind::Avoid { area, distance_m } | ConstraintKind::KeepDistance { from: area, distance_m } => {
+                area.signed_distance(p) > distance_m + 2.0
+            }
+            ConstraintKind::StayWithin { region } => region.shape.contains(p),
+            _ => true,
+        })
+    };
     for _ in 0..500 {
         let p = crate::map::geometry::Vec2::new(rng.random_range(0.0..e.x), rng.random_range(0.0..e.y));
-        if map.clearance(p) >= 8.0 {
+        if map.clearance(p) >= 8.0 && allowed(p) {
             return Some(Pose::new(p.x, p.y, rng.random_range(0.0..std::f64::consts::TAU)));
         }
     }

@@ -58,13 +58,20 @@ pub struct Table {
     pub rows: Vec<Row>,
 }
 
-/// The result of one trial.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct Trial {
-    tcr: f64,
-    reward: f64,
-    fixes: f64,
-    collisions: f64,
+/// The result of one trial (`trials.jsonl` has one per line).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Trial {
+    pub method: String,
+    pub task_type: String,
+    pub trial: usize,
+    /// The mission text of the episode.
+    pub mission: String,
+    pub tcr: f64,
+    pub reward: f64,
+    pub fixes: f64,
+    pub collisions: f64,
+    /// The criteria not met, with why.
+    pub unmet: Vec<String>,
 }
 
 /// Why an evaluation failed.
@@ -82,7 +89,8 @@ pub enum EvalError {
     },
 }
 
-fn mix(a: u64, b: u64) -> u64 {
+/// Mixes two seeds into an independent stream's seed (splitmix64).
+pub fn mix(a: u64, b: u64) -> u64 {
     // splitmix64 of a combined key: independent streams per (seed, task, trial)
     let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -123,23 +131,43 @@ fn run_trial(ep: &Episode, policy: &mut dyn Policy) -> Result<Trial, String> {
     };
     let out = exec::execute(&ep.plan, &ep.map, &mut target, policy, &opts, &mut sink).map_err(|e| e.to_string())?;
     Ok(Trial {
+        method: String::new(),
+        task_type: ep.task.as_str().to_string(),
+        trial: 0,
+        mission: ep.plan.mission.task.value.clone(),
         tcr: out.summary.tcr,
         reward: out.summary.reward,
         fixes: out.summary.fixes as f64,
         collisions: out.summary.collisions as f64,
+        unmet: out
+            .completion
+            .verdicts
+            .iter()
+            .filter(|v| !v.met)
+            .map(|v| format!("{} {}: {}", v.role, v.kind, v.detail))
+            .collect(),
     })
 }
 
 /// Builds a fresh policy by method name (shared by the worker threads).
-pub type MakePolicy = dyn Fn(&str) -> Result<Box<dyn Policy>, PolicyError> + Sync;
+pub type MakePolicy<'a> = dyn Fn(&str) -> Result<Box<dyn Policy>, PolicyError> + Sync + 'a;
 
 /// Runs the evaluation. `make` builds a fresh policy by method name;
 /// `progress(done, total)` is called after each trial.
 pub fn evaluate(
     cfg: &EvalConfig,
-    make: &MakePolicy,
+    make: &MakePolicy<'_>,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Table, EvalError> {
+    evaluate_trials(cfg, make, progress).map(|(t, _)| t)
+}
+
+/// [`evaluate`], also returning every trial (in method, task, trial order).
+pub fn evaluate_trials(
+    cfg: &EvalConfig,
+    make: &MakePolicy<'_>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<(Table, Vec<Trial>), EvalError> {
     for m in &cfg.methods {
         make(m)?;
     }
@@ -158,7 +186,13 @@ pub fn evaluate(
                     let task = TaskType::ALL[t].as_str();
                     let r = trial_episode(cfg, t, k).and_then(|ep| {
                         let mut p = make(&cfg.methods[m])?;
-                        run_trial(&ep, p.as_mut()).map_err(|why| EvalError::Run { task, trial: k, why })
+                        run_trial(&ep, p.as_mut())
+                            .map(|t| Trial {
+                                method: cfg.methods[m].clone(),
+                                trial: k,
+                                ..t
+                            })
+                            .map_err(|why| EvalError::Run { task, trial: k, why })
                     });
                     if let Ok(mut v) = results.lock() {
                         v[i] = Some(r);
@@ -170,6 +204,7 @@ pub fn evaluate(
     });
     let mut results = results.into_inner().unwrap_or_default();
     let mut rows = Vec::new();
+    let mut trials = Vec::new();
     for (m, method) in cfg.methods.iter().enumerate() {
         for (t, task) in TaskType::ALL.iter().enumerate() {
             let mut sum = Trial::default();
@@ -186,6 +221,7 @@ pub fn evaluate(
                 sum.reward += r.reward;
                 sum.fixes += r.fixes;
                 sum.collisions += r.collisions;
+                trials.push(r);
             }
             let n = cfg.trials.max(1) as f64;
             rows.push(Row {
@@ -199,7 +235,7 @@ pub fn evaluate(
             });
         }
     }
-    Ok(Table { rows })
+    Ok((Table { rows }, trials))
 }
 
 /// The paper's Table I for reference (TCR %, DESIGN §6), by method and

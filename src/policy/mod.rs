@@ -4,23 +4,32 @@
 //! ([`observation::ObservationBuilder`]) and scored by the one reward
 //! ([`reward`]), so training, evaluation and execution cannot drift apart.
 //!
-//! Until trained G-SAC weights ship, the default policy is [`tracker`]: a
-//! TSUM-guided route tracker (pure pursuit along the plan's legs, an exact
-//! fix whenever u(s) exceeds a fraction of the TSUM's U^τ(x̂), within the
-//! mission's GPS budget and outside its no-GPS zones). [`raa`] is the
-//! risk-aware A* baseline; [`episode`] and [`eval`] make and score the
+//! The learned methods: [`sac`] (G-SAC, SAC, SAC-P: twin critics, target
+//! networks, automatic temperatures, the hybrid action), its networks
+//! ([`nn`]) and replay buffer ([`replay`]), the trainer ([`train`]), and
+//! [`learned`], which serves a trained actor (and HEU) behind [`Policy`].
+//! Without weights: [`tracker`], a TSUM-guided route tracker, and [`raa`],
+//! the risk-aware A* baseline. [`episode`] and [`eval`] make and score the
 //! episodes of Table I.
 
 pub mod episode;
 pub mod eval;
+pub mod learned;
+pub mod nn;
 pub mod observation;
 pub mod raa;
+pub mod replay;
 pub mod reward;
+pub mod sac;
 pub mod tracker;
+pub mod train;
 
 use crate::map::Map;
 use crate::plan::Plan;
 use crate::world::Action;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
 pub use observation::{LegTracker, ObsVariant, Observation, ObservationBuilder};
 
 /// A decision maker.
@@ -34,23 +43,78 @@ pub trait Policy {
     fn act(&mut self, obs: &Observation) -> Action;
 }
 
-/// The policies `guidec run` knows by name.
-pub const POLICY_NAMES: &[&str] = &["tracker", "raa"];
+/// The policies `guidec run` and `guidec eval` know by name: the shipped
+/// models (`models/NAME/`), HEU (the SAC model's navigation with distance
+/// rules for fixes), and the planners and controllers that need no weights.
+pub const POLICY_NAMES: &[&str] = &["g-sac", "sac", "sac-p", "heu", "raa", "tracker"];
 
 /// Why a policy could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
-    #[error("unknown policy `{name}`{hint}; known policies: {known}")]
+    #[error("unknown policy `{name}`{hint}; known policies: {known}, or a model folder")]
     Unknown { name: String, hint: String, known: String },
+    #[error("cannot load the model in {path}: {why}")]
+    Load { path: std::path::PathBuf, why: String },
 }
 
-/// A policy by name. `g-sac` (the mission language's default) resolves to
-/// the tracker until trained weights ship, and says so on stderr-facing
-/// callers through [`resolve_name`].
+/// Where shipped models are looked for: `$GUIDEC_MODELS` (a path list),
+/// `./models`, then the source tree's `models/`.
+pub fn model_search_path() -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    if let Some(p) = std::env::var_os("GUIDEC_MODELS") {
+        v.extend(std::env::split_paths(&p));
+    }
+    v.push(PathBuf::from("models"));
+    v.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("models"));
+    v
+}
+
+/// The folder of the shipped model `name`, if one is installed.
+pub fn locate_model(name: &str) -> Option<PathBuf> {
+    model_search_path()
+        .into_iter()
+        .map(|d| d.join(name))
+        .find(|d| d.join("card.json").is_file())
+}
+
+fn load_cached(dir: &Path) -> Result<learned::LearnedPolicy, PolicyError> {
+    static CACHE: OnceLock<Mutex<HashMap<PathBuf, learned::LearnedPolicy>>> = OnceLock::new();
+    let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+    if let Ok(c) = cache.lock()
+        && let Some(p) = c.get(dir)
+    {
+        return Ok(p.clone());
+    }
+    let p = learned::LearnedPolicy::load(dir)?;
+    if let Ok(mut c) = cache.lock() {
+        c.insert(dir.to_path_buf(), p.clone());
+    }
+    Ok(p)
+}
+
+fn shipped(name: &str) -> Result<learned::LearnedPolicy, PolicyError> {
+    let dir = locate_model(name).ok_or_else(|| PolicyError::Load {
+        path: PathBuf::from("models").join(name),
+        why: format!(
+            "no `{name}` model is installed (looked in {}); train one with `guidec train --algo {name} --out models/{name}`",
+            model_search_path()
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    })?;
+    load_cached(&dir)
+}
+
+/// A policy by name, or a model folder by path (one holding `card.json`).
 pub fn by_name(name: &str) -> Result<Box<dyn Policy>, PolicyError> {
-    match resolve_name(name) {
-        Some("tracker") => Ok(Box::new(tracker::Tracker::new(tracker::TrackerConfig::default()))),
-        Some("raa") => Ok(Box::new(raa::Raa::new(raa::RaaConfig::default()))),
+    match name {
+        "tracker" => Ok(Box::new(tracker::Tracker::new(tracker::TrackerConfig::default()))),
+        "raa" => Ok(Box::new(raa::Raa::new(raa::RaaConfig::default()))),
+        "g-sac" | "sac" | "sac-p" => Ok(Box::new(shipped(name)?)),
+        "heu" => Ok(Box::new(shipped("sac")?.with_heu("heu", learned::HeuRules::default()))),
+        _ if Path::new(name).join("card.json").is_file() => Ok(Box::new(load_cached(Path::new(name))?)),
         _ => {
             let hint = crate::diagnostic::did_you_mean(name, POLICY_NAMES.iter().copied())
                 .first()
@@ -62,15 +126,5 @@ pub fn by_name(name: &str) -> Result<Box<dyn Policy>, PolicyError> {
                 known: POLICY_NAMES.join(", "),
             })
         }
-    }
-}
-
-/// The shipped policy a name stands for: `g-sac` (the mission default) is
-/// served by the tracker until G-SAC weights are in `models/`.
-pub fn resolve_name(name: &str) -> Option<&'static str> {
-    match name {
-        "tracker" | "g-sac" => Some("tracker"),
-        "raa" => Some("raa"),
-        _ => None,
     }
 }

@@ -41,9 +41,14 @@ pub const GOAL_AIM: f64 = 0.5;
 pub const CLOSED_OVERLAP_M: f64 = 4.0;
 /// A path leg is done when its progress is this close to its end (m).
 pub const PATH_END_SLACK_M: f64 = 2.0;
+/// Progress advances only while the position is this close to the route
+/// (m): the 3.5 m corridor plus slack. Farther away (pushed off by the
+/// shield, or starting away from the route) the vehicle is steered back to
+/// where it left, so no stretch of a path or sweep is skipped.
+pub const ADVANCE_RADIUS_M: f64 = 5.0;
 
 /// What each method may see (DESIGN §6).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ObsVariant {
     /// G-SAC, G-PPO: s̃ = [s, u, U^τ] and the TSUM crop.
@@ -123,11 +128,12 @@ impl Route {
         }
     }
 
-    /// Arc length of the closest point to `p` with arc length in [lo, hi].
-    fn project(&self, p: Vec2, lo: f64, hi: f64) -> f64 {
+    /// Arc length of the closest point to `p` with arc length in [lo, hi],
+    /// and the distance from `p` to that point.
+    fn project_dist(&self, p: Vec2, lo: f64, hi: f64) -> (f64, f64) {
         let n = self.points.len();
         if n < 2 {
-            return 0.0;
+            return (0.0, self.points.first().map_or(f64::INFINITY, |q| q.dist(p)));
         }
         let mut best = (f64::INFINITY, lo.clamp(0.0, self.length()));
         for i in 1..n {
@@ -141,7 +147,7 @@ impl Route {
                 best = (d, s);
             }
         }
-        best.1
+        (best.1, best.0)
     }
 }
 
@@ -151,6 +157,8 @@ pub struct LegTracker {
     routes: Vec<Route>,
     current: usize,
     progress: f64,
+    /// A goal leg is done within `aim` × its tolerance.
+    aim: f64,
 }
 
 impl LegTracker {
@@ -187,7 +195,29 @@ impl LegTracker {
             routes,
             current: 0,
             progress: 0.0,
+            aim: GOAL_AIM,
         }
+    }
+
+    /// A tracker whose goal legs are done within `aim` × their tolerance:
+    /// the reward follows the true position with `aim` = 1, the task
+    /// criterion itself, while the policy's tracker aims for the middle.
+    pub fn with_aim(plan: &Plan, aim: f64) -> LegTracker {
+        LegTracker {
+            aim: aim.clamp(0.05, 1.0),
+            ..LegTracker::new(plan)
+        }
+    }
+
+    /// Puts `points` (a route from where the run starts) before the first
+    /// leg's route, when the plan's first leg has no approach of its own.
+    pub fn prepend_approach(&mut self, points: &[Vec2]) {
+        if let Some(r) = self.routes.first_mut() {
+            let mut pts = points.to_vec();
+            pts.extend(r.points.iter().copied());
+            *r = Route::new(pts, r.goal);
+        }
+        self.progress = 0.0;
     }
 
     /// Index of the leg being worked on (= number of legs when done).
@@ -229,10 +259,12 @@ impl LegTracker {
     pub fn update(&mut self, p: Vec2) -> Vec<usize> {
         let mut done = Vec::new();
         while let Some(r) = self.routes.get(self.current) {
-            let s = r.project(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M);
-            self.progress = self.progress.max(s);
+            let (s, d) = r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M);
+            if d <= ADVANCE_RADIUS_M {
+                self.progress = self.progress.max(s);
+            }
             let complete = match r.goal {
-                Some((g, tol)) => p.dist(g) <= tol * GOAL_AIM,
+                Some((g, tol)) => p.dist(g) <= tol * self.aim,
                 None => r.points.len() < 2 || self.progress >= r.length() - PATH_END_SLACK_M,
             };
             if !complete {
@@ -243,7 +275,8 @@ impl LegTracker {
             self.progress = 0.0;
             if let Some(next) = self.routes.get(self.current) {
                 // start the next leg from where the vehicle is now
-                self.progress = next.project(p, 0.0, SEARCH_AHEAD_M);
+                let (s, d) = next.project_dist(p, 0.0, SEARCH_AHEAD_M);
+                self.progress = if d <= ADVANCE_RADIUS_M { s } else { 0.0 };
             }
         }
         done
@@ -354,6 +387,11 @@ impl ObservationBuilder {
             tsum: plan.tsum.clone(),
             extent,
         }
+    }
+
+    /// See [`LegTracker::prepend_approach`].
+    pub fn prepend_approach(&mut self, points: &[Vec2]) {
+        self.tracker.prepend_approach(points);
     }
 
     /// The leg tracker.

@@ -84,3 +84,86 @@ pub fn tcr_chart(table: &Table) -> RgbImage {
     }
     img
 }
+
+/// The training curve of `guidec train`: the mean return of recent
+/// training episodes (top) and the greedy actor's evaluation TCR (bottom)
+/// against environment steps.
+pub fn curve_chart(title: &str, curve: &[crate::policy::train::CurvePoint]) -> RgbImage {
+    let (w, h) = (900u32, 620u32);
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    let (left, right) = (80i64, 30i64);
+    text(
+        &mut img,
+        left,
+        12,
+        &format!("{title}: training curve (environment steps)"),
+        [30, 30, 30],
+        2,
+    );
+    let max_step = curve.iter().map(|p| p.step).max().unwrap_or(1).max(1) as f64;
+    let x_of = |s: u64| left + ((s as f64 / max_step) * (w as i64 - left - right) as f64).round() as i64;
+    let panels: [(&str, i64, i64, Vec<(u64, f64)>); 2] = [
+        (
+            "mean return, last 20 training episodes",
+            50,
+            300,
+            curve.iter().map(|p| (p.step, p.train_return)).collect(),
+        ),
+        (
+            "evaluation TCR %",
+            350,
+            590,
+            curve
+                .iter()
+                .filter_map(|p| p.eval_tcr.map(|t| (p.step, t * 100.0)))
+                .collect(),
+        ),
+    ];
+    for (label, top, bottom, pts) in panels {
+        let finite: Vec<f64> = pts.iter().map(|p| p.1).filter(|v| v.is_finite()).collect();
+        let (mut lo, mut hi) = finite
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+        if label.starts_with("evaluation") {
+            (lo, hi) = (0.0, 100.0);
+        }
+        if !lo.is_finite() || !hi.is_finite() || hi - lo < 1e-9 {
+            (lo, hi) = (lo.min(0.0).max(-1e9), hi.max(1.0).min(1e9));
+        }
+        let y_of = |v: f64| bottom - (((v - lo) / (hi - lo)).clamp(0.0, 1.0) * (bottom - top - 20) as f64).round() as i64;
+        for k in 0..=4 {
+            let v = lo + (hi - lo) * k as f64 / 4.0;
+            let y = y_of(v);
+            fill(&mut img, left, y, w as i64 - right, y + 1, [225, 225, 225]);
+            text(&mut img, 4, y - 4, &format!("{v:>8.0}"), [80, 80, 80], 1);
+        }
+        text(&mut img, left, top, label, [30, 30, 30], 1);
+        fill(&mut img, left, bottom, w as i64 - right, bottom + 1, [120, 120, 120]);
+        let mut prev: Option<(i64, i64)> = None;
+        for (s, v) in pts {
+            if !v.is_finite() {
+                continue;
+            }
+            let (x, y) = (x_of(s), y_of(v));
+            if let Some((px, py)) = prev {
+                let n = (x - px).abs().max((y - py).abs()).max(1);
+                for k in 0..=n {
+                    let xi = px + (x - px) * k / n;
+                    let yi = py + (y - py) * k / n;
+                    fill(&mut img, xi - 1, yi - 1, xi + 1, yi + 1, PALETTE[0]);
+                }
+            }
+            fill(&mut img, x - 2, y - 2, x + 3, y + 3, PALETTE[3]);
+            prev = Some((x, y));
+        }
+    }
+    text(
+        &mut img,
+        left,
+        h as i64 - 18,
+        &format!("0 .. {max_step:.0} steps"),
+        [80, 80, 80],
+        1,
+    );
+    img
+}

@@ -1,0 +1,191 @@
+//! `guidec train --algo g-sac|sac|sac-p`: trains a policy on random
+//! missions of the seven Table I task types (see [`crate::policy::train`]),
+//! with a progress bar, periodic evaluation, a training curve, checkpoints
+//! and `--resume`; then scores the kept actor with the Table I harness and
+//! writes the table into the model card.
+
+use crate::map::Map;
+use crate::policy::eval::{EvalConfig, EvalMaps, evaluate};
+use crate::policy::sac::Algo;
+use crate::policy::train::{TrainConfig, train};
+use crate::policy::{Policy, PolicyError};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+#[derive(clap::Args, Debug)]
+pub struct TrainArgs {
+    /// The method: g-sac, sac or sac-p (HEU uses the SAC model).
+    #[arg(long)]
+    pub algo: String,
+    /// Environment steps.
+    #[arg(long, default_value_t = 60_000)]
+    pub steps: u64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (the model, its card, curve and checkpoint).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Continue the checkpoint in `--out` (same algorithm, seed and settings).
+    #[arg(long)]
+    pub resume: bool,
+    /// Steps between evaluations of the greedy actor (0: never).
+    #[arg(long, default_value_t = 5_000)]
+    pub eval_every: u64,
+    /// Episodes per task type in each periodic evaluation.
+    #[arg(long, default_value_t = 6)]
+    pub eval_trials: usize,
+    /// Steps between checkpoints.
+    #[arg(long, default_value_t = 5_000)]
+    pub checkpoint_every: u64,
+    /// Hidden layer widths, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "128,128")]
+    pub hidden: Vec<usize>,
+    /// Environment steps with random actions before learning starts.
+    #[arg(long, default_value_t = 2_000)]
+    pub warmup: u64,
+    /// Gradient updates per environment step.
+    #[arg(long, default_value_t = 1)]
+    pub updates_per_step: usize,
+    /// Episodes per task type of the final Table I evaluation written into the card (0: none).
+    #[arg(long, default_value_t = 50)]
+    pub final_trials: usize,
+    /// Only these task types (comma-separated; default all seven).
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Option<Vec<String>>,
+}
+
+pub fn run(args: &TrainArgs) -> ExitCode {
+    let Some(algo) = Algo::parse(&args.algo) else {
+        let names: Vec<&str> = Algo::ALL.iter().map(|a| a.as_str()).collect();
+        let hint = crate::diagnostic::did_you_mean(&args.algo, names.iter().copied())
+            .first()
+            .map(|s| format!(" (did you mean `{s}`?)"))
+            .unwrap_or_default();
+        eprintln!(
+            "error: unknown algorithm `{}`{hint}; this build trains {}",
+            args.algo,
+            names.join(", ")
+        );
+        return ExitCode::from(2);
+    };
+    if args.hidden.is_empty() || args.hidden.iter().any(|h| !(1..=4096).contains(h)) {
+        eprintln!("error: --hidden takes 1 to 4096 units per layer");
+        return ExitCode::from(2);
+    }
+    let lake = match crate::map::locate("lake", None, &crate::map::default_search_path()).map(|p| Map::load(&p)) {
+        Some(Ok(m)) => Arc::new(m),
+        Some(Err(e)) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+        None => {
+            eprintln!("error: the lake map was not found (maps/lake)");
+            return ExitCode::from(2);
+        }
+    };
+    let mut cfg = TrainConfig::new(algo, args.steps, args.seed);
+    cfg.eval_every = args.eval_every;
+    cfg.eval_trials = args.eval_trials;
+    cfg.checkpoint_every = args.checkpoint_every;
+    cfg.sac.hidden = args.hidden.clone();
+    cfg.sac.updates_per_step = args.updates_per_step.max(1);
+    cfg.sac.warmup_steps = args.warmup;
+    if let Some(tasks) = &args.tasks {
+        let mut v = Vec::new();
+        for t in tasks {
+            match crate::mission::generate::TaskType::ALL.iter().find(|k| k.as_str() == t) {
+                Some(k) => v.push(*k),
+                None => {
+                    eprintln!("error: unknown task type `{t}` (waypoint, context, avoid, perimeter, explore, restricted, multi-goal)");
+                    return ExitCode::from(2);
+                }
+            }
+        }
+        cfg.tasks = v;
+    }
+    let bar = if std::io::stderr().is_terminal() {
+        let b = ProgressBar::new(cfg.steps);
+        b.set_style(
+            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps ({eta}) {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b.set_prefix(algo.as_str());
+        b
+    } else {
+        ProgressBar::with_draw_target(Some(cfg.steps), ProgressDrawTarget::hidden())
+    };
+    let quiet = bar.is_hidden();
+    let mut last_line = std::time::Instant::now();
+    let mut progress = |step: u64, _total: u64, msg: &str| {
+        bar.set_position(step);
+        bar.set_message(msg.to_string());
+        // without a terminal, a line every 30 s so logs show progress
+        if quiet && last_line.elapsed().as_secs() >= 30 {
+            eprintln!("{}: step {step}/{} · {msg}", algo.as_str(), cfg.steps);
+            last_line = std::time::Instant::now();
+        }
+    };
+    let report = match train(&cfg, &lake, &args.out, args.resume, &mut progress) {
+        Ok(r) => r,
+        Err(e) => {
+            bar.finish_and_clear();
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    bar.finish_and_clear();
+    println!(
+        "{}: {} steps, {} episodes, {} updates in {:.0} s ({:.1} env steps/s); kept the actor of step {} (quick-eval TCR {:.1} %)",
+        algo.as_str(),
+        report.steps,
+        report.episodes,
+        report.updates,
+        report.wall_s,
+        report.env_steps_per_s,
+        report.best_step,
+        report.best_tcr * 100.0
+    );
+    if args.final_trials > 0 {
+        match final_eval(algo, &args.out, args.final_trials, &lake) {
+            Ok(md) => println!("{md}"),
+            Err(e) => {
+                eprintln!("error: final evaluation: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    println!(
+        "wrote {0}/actor.safetensors, {0}/card.json, {0}/curve.png, {0}/checkpoint/",
+        args.out.display()
+    );
+    ExitCode::SUCCESS
+}
+
+/// Scores the model in `dir` on the lake (episode seed 0, as `guidec eval`)
+/// and writes the rows into its card as `evaluation`.
+fn final_eval(algo: Algo, dir: &std::path::Path, trials: usize, lake: &Arc<Map>) -> Result<String, String> {
+    let policy = crate::policy::learned::LearnedPolicy::load(dir).map_err(|e| e.to_string())?;
+    let cfg = EvalConfig {
+        methods: vec![algo.as_str().to_string()],
+        trials,
+        seed: 0,
+        maps: EvalMaps::Lake(lake.clone()),
+        threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+    };
+    let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> { Ok(Box::new(policy.clone())) };
+    let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| e.to_string())?;
+    let card_path = dir.join("card.json");
+    let text = std::fs::read_to_string(&card_path).map_err(|e| e.to_string())?;
+    let mut card: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+    card["evaluation"] = serde_json::json!({
+        "command": format!("guidec eval --methods {} --trials {trials} --map lake --seed 0", algo.as_str()),
+        "rows": table.rows,
+    });
+    let mut out = serde_json::to_string_pretty(&card).map_err(|e| e.to_string())?;
+    out.push('\n');
+    std::fs::write(&card_path, out).map_err(|e| e.to_string())?;
+    Ok(table.markdown())
+}

@@ -1,0 +1,383 @@
+//! The networks of the learned policies: plain ReLU multilayer perceptrons
+//! in candle, seeded from our own random generator (candle's CPU device
+//! cannot be seeded), saved and loaded as safetensors with PyTorch's
+//! `l{i}.weight` / `l{i}.bias` layout, trained by a small Adam whose
+//! moments can be checkpointed (candle-nn's optimisers keep theirs
+//! private, so a resumed run could not continue exactly).
+//!
+//! [`FastMlp`] is the same network copied into plain `f32` rows for the
+//! one-observation-at-a-time decisions of `guidec run`: at batch 1 the
+//! per-operation overhead of a tensor library dominates the arithmetic.
+//! A test holds it equal to the candle forward pass.
+
+use candle_core::{DType, Device, Result, Tensor, Var};
+use rand::Rng;
+use std::collections::HashMap;
+
+/// One fully connected layer; `w` is `[out, in]` as in PyTorch.
+#[derive(Clone, Debug)]
+pub struct Dense {
+    pub w: Var,
+    pub b: Var,
+}
+
+/// A ReLU MLP: `sizes[0]` inputs, `sizes.last()` linear outputs.
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    pub layers: Vec<Dense>,
+}
+
+impl Mlp {
+    /// PyTorch's default initialisation: weights and biases uniform in
+    /// ±1/√fan_in, from `rng`.
+    pub fn new(sizes: &[usize], rng: &mut impl Rng) -> Result<Mlp> {
+        let mut layers = Vec::new();
+        for w in sizes.windows(2) {
+            let (i, o) = (w[0], w[1]);
+            let k = 1.0 / (i as f32).sqrt();
+            let wv: Vec<f32> = (0..i * o).map(|_| rng.random_range(-k..k)).collect();
+            let bv: Vec<f32> = (0..o).map(|_| rng.random_range(-k..k)).collect();
+            layers.push(Dense {
+                w: Var::from_tensor(&Tensor::from_vec(wv, (o, i), &Device::Cpu)?)?,
+                b: Var::from_tensor(&Tensor::from_vec(bv, o, &Device::Cpu)?)?,
+            });
+        }
+        Ok(Mlp { layers })
+    }
+
+    /// Input width.
+    pub fn inputs(&self) -> usize {
+        self.layers.first().map_or(0, |l| l.w.dims().get(1).copied().unwrap_or(0))
+    }
+
+    /// Output width.
+    pub fn outputs(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.w.dims().first().copied().unwrap_or(0))
+    }
+
+    fn run(&self, x: &Tensor, detached: bool) -> Result<Tensor> {
+        let mut h = x.clone();
+        let n = self.layers.len();
+        for (k, l) in self.layers.iter().enumerate() {
+            let (w, b) = if detached {
+                (l.w.as_tensor().detach(), l.b.as_tensor().detach())
+            } else {
+                (l.w.as_tensor().clone(), l.b.as_tensor().clone())
+            };
+            h = h.matmul(&w.t()?)?.broadcast_add(&b)?;
+            if k + 1 < n {
+                h = h.relu()?;
+            }
+        }
+        Ok(h)
+    }
+
+    /// `x`: `[batch, inputs]` → `[batch, outputs]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.run(x, false)
+    }
+
+    /// The forward pass with the weights treated as constants: gradients
+    /// flow to `x` only (the actor's loss through the critics).
+    pub fn forward_detached(&self, x: &Tensor) -> Result<Tensor> {
+        self.run(x, true)
+    }
+
+    /// Every trainable variable.
+    pub fn vars(&self) -> Vec<Var> {
+        self.layers.iter().flat_map(|l| [l.w.clone(), l.b.clone()]).collect()
+    }
+
+    /// Named tensors under `prefix` (`prefix.l0.weight`, …).
+    pub fn named(&self, prefix: &str) -> Vec<(String, Tensor)> {
+        let mut v = Vec::new();
+        for (i, l) in self.layers.iter().enumerate() {
+            v.push((format!("{prefix}.l{i}.weight"), l.w.as_tensor().clone()));
+            v.push((format!("{prefix}.l{i}.bias"), l.b.as_tensor().clone()));
+        }
+        v
+    }
+
+    /// Reads the network under `prefix` from `tensors`, checking every
+    /// shape: layer `i`'s input must be layer `i-1`'s output.
+    pub fn from_named(prefix: &str, tensors: &HashMap<String, Tensor>) -> Result<Mlp> {
+        let mut layers = Vec::new();
+        let mut prev: Option<usize> = None;
+        for i in 0.. {
+            let (Some(w), Some(b)) = (
+                tensors.get(&format!("{prefix}.l{i}.weight")),
+                tensors.get(&format!("{prefix}.l{i}.bias")),
+            ) else {
+                break;
+            };
+            let (o, inp) = w.dims2()?;
+            if b.dims1()? != o || prev.is_some_and(|p| p != inp) || !(1..=8192).contains(&o) {
+                candle_core::bail!("`{prefix}.l{i}`: inconsistent shapes {:?} and {:?}", w.dims(), b.dims());
+            }
+            prev = Some(o);
+            layers.push(Dense {
+                w: Var::from_tensor(&w.to_dtype(DType::F32)?)?,
+                b: Var::from_tensor(&b.to_dtype(DType::F32)?)?,
+            });
+        }
+        if layers.is_empty() {
+            candle_core::bail!("no `{prefix}.l0.weight` / `{prefix}.l0.bias` tensors");
+        }
+        Ok(Mlp { layers })
+    }
+
+    /// An independent copy (new variables with the same values).
+    pub fn deep_clone(&self) -> Result<Mlp> {
+        let mut layers = Vec::new();
+        for l in &self.layers {
+            layers.push(Dense {
+                w: Var::from_tensor(&l.w.as_tensor().copy()?)?,
+                b: Var::from_tensor(&l.b.as_tensor().copy()?)?,
+            });
+        }
+        Ok(Mlp { layers })
+    }
+
+    /// Sets every weight to `other`'s (same architecture).
+    pub fn copy_from(&self, other: &Mlp) -> Result<()> {
+        for (a, b) in self.vars().iter().zip(other.vars()) {
+            a.set(&b.as_tensor().copy()?)?;
+        }
+        Ok(())
+    }
+
+    /// Polyak averaging (paper Algorithm 1): θ̄ ← τ θ + (1 − τ) θ̄ for every
+    /// weight of `self` (the target) from `source`.
+    pub fn polyak_from(&self, source: &Mlp, tau: f64) -> Result<()> {
+        for (t, s) in self.vars().iter().zip(source.vars()) {
+            let mixed = ((t.as_tensor() * (1.0 - tau))? + (s.as_tensor() * tau)?)?;
+            t.set(&mixed)?;
+        }
+        Ok(())
+    }
+
+    /// A plain-`f32` copy for batch-1 decisions.
+    pub fn to_fast(&self) -> Result<FastMlp> {
+        let mut layers = Vec::new();
+        for l in &self.layers {
+            let (o, i) = l.w.dims2()?;
+            layers.push(FastLayer {
+                w: l.w.as_tensor().flatten_all()?.to_vec1::<f32>()?,
+                b: l.b.as_tensor().to_vec1::<f32>()?,
+                inputs: i,
+                outputs: o,
+            });
+        }
+        Ok(FastMlp { layers })
+    }
+}
+
+#[derive(Clone, Debug)]
+struct FastLayer {
+    w: Vec<f32>,
+    b: Vec<f32>,
+    inputs: usize,
+    outputs: usize,
+}
+
+/// The MLP in plain rows, for one input at a time.
+#[derive(Clone, Debug)]
+pub struct FastMlp {
+    layers: Vec<FastLayer>,
+}
+
+impl FastMlp {
+    /// Input width.
+    pub fn inputs(&self) -> usize {
+        self.layers.first().map_or(0, |l| l.inputs)
+    }
+
+    /// Output width.
+    pub fn outputs(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.outputs)
+    }
+
+    /// The outputs for one input (`x.len()` must be [`FastMlp::inputs`];
+    /// missing inputs read as 0, extra ones are ignored).
+    pub fn forward(&self, x: &[f32]) -> Vec<f32> {
+        let mut h: Vec<f32> = x.to_vec();
+        let n = self.layers.len();
+        for (k, l) in self.layers.iter().enumerate() {
+            h.resize(l.inputs, 0.0);
+            let mut out = l.b.clone();
+            for (o, acc) in out.iter_mut().enumerate() {
+                let row = &l.w[o * l.inputs..(o + 1) * l.inputs];
+                *acc += dot(row, &h);
+            }
+            if k + 1 < n {
+                for v in out.iter_mut() {
+                    *v = v.max(0.0);
+                }
+            }
+            h = out;
+        }
+        h
+    }
+}
+
+/// A dot product in eight lanes, so the compiler vectorises it.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 8];
+    let chunks = a.len() / 8;
+    for c in 0..chunks {
+        let (x, y) = (&a[c * 8..c * 8 + 8], &b[c * 8..c * 8 + 8]);
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for k in chunks * 8..a.len().min(b.len()) {
+        s += a[k] * b[k];
+    }
+    s
+}
+
+/// Adam (Kingma & Ba) without weight decay — SAC's optimiser — over a
+/// fixed list of variables, with its moments and step count exposed for
+/// checkpoints.
+pub struct Adam {
+    vars: Vec<Var>,
+    m: Vec<Tensor>,
+    v: Vec<Tensor>,
+    pub step: u64,
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+}
+
+impl Adam {
+    pub fn new(vars: Vec<Var>, lr: f64) -> Result<Adam> {
+        let m = vars.iter().map(|v| v.zeros_like()).collect::<Result<Vec<_>>>()?;
+        let v = vars.iter().map(|v| v.zeros_like()).collect::<Result<Vec<_>>>()?;
+        Ok(Adam {
+            vars,
+            m,
+            v,
+            step: 0,
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        })
+    }
+
+    /// One step down the gradient of `loss`.
+    pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
+        let grads = loss.backward()?;
+        self.step += 1;
+        let t = self.step as i32;
+        let c1 = 1.0 - self.beta1.powi(t);
+        let c2 = 1.0 - self.beta2.powi(t);
+        for (i, var) in self.vars.iter().enumerate() {
+            let Some(g) = grads.get(var.as_tensor()) else { continue };
+            let m = ((&self.m[i] * self.beta1)? + (g * (1.0 - self.beta1))?)?;
+            let v = ((&self.v[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
+            let denom = ((&v / c2)?.sqrt()? + self.eps)?;
+            let update = ((&m / c1)? / denom)?;
+            var.set(&(var.as_tensor() - (update * self.lr)?)?)?;
+            self.m[i] = m;
+            self.v[i] = v;
+        }
+        Ok(())
+    }
+
+    /// The moments under `prefix` (for a checkpoint).
+    pub fn named(&self, prefix: &str) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        for i in 0..self.vars.len() {
+            out.push((format!("{prefix}.m{i}"), self.m[i].clone()));
+            out.push((format!("{prefix}.v{i}"), self.v[i].clone()));
+        }
+        out
+    }
+
+    /// Restores the moments written by [`Adam::named`].
+    pub fn load_named(&mut self, prefix: &str, tensors: &HashMap<String, Tensor>, step: u64) -> Result<()> {
+        for i in 0..self.vars.len() {
+            let (Some(m), Some(v)) = (tensors.get(&format!("{prefix}.m{i}")), tensors.get(&format!("{prefix}.v{i}")))
+            else {
+                candle_core::bail!("checkpoint lacks the moments `{prefix}.m{i}`/`{prefix}.v{i}`");
+            };
+            if m.dims() != self.vars[i].dims() || v.dims() != self.vars[i].dims() {
+                candle_core::bail!("checkpoint moments `{prefix}.{i}` have the wrong shape");
+            }
+            self.m[i] = m.clone();
+            self.v[i] = v.clone();
+        }
+        self.step = step;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn fast_forward_equals_candle_forward() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mlp = Mlp::new(&[13, 32, 32, 6], &mut rng).unwrap();
+        let x: Vec<f32> = (0..13).map(|i| (i as f32 * 0.37).sin()).collect();
+        let t = Tensor::from_vec(x.clone(), (1, 13), &Device::Cpu).unwrap();
+        let want = mlp.forward(&t).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let got = mlp.to_fast().unwrap().forward(&x);
+        assert_eq!(want.len(), got.len());
+        for (a, b) in want.iter().zip(&got) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn polyak_moves_the_target_by_tau() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let a = Mlp::new(&[2, 3, 1], &mut rng).unwrap();
+        let b = Mlp::new(&[2, 3, 1], &mut rng).unwrap();
+        let before_t = b.layers[0].w.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let src = a.layers[0].w.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        b.polyak_from(&a, 0.25).unwrap();
+        let after = b.layers[0].w.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        for ((t, s), n) in before_t.iter().zip(&src).zip(&after) {
+            assert!((n - (0.75 * t + 0.25 * s)).abs() < 1e-6);
+        }
+        // τ = 1 copies, τ = 0 keeps
+        b.polyak_from(&a, 1.0).unwrap();
+        assert_eq!(
+            b.layers[1].b.as_tensor().to_vec1::<f32>().unwrap(),
+            a.layers[1].b.as_tensor().to_vec1::<f32>().unwrap()
+        );
+    }
+
+    #[test]
+    fn save_load_round_trip_and_bad_shapes() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let a = Mlp::new(&[4, 8, 2], &mut rng).unwrap();
+        let named: HashMap<String, Tensor> = a.named("actor").into_iter().collect();
+        let b = Mlp::from_named("actor", &named).unwrap();
+        assert_eq!((b.inputs(), b.outputs()), (4, 2));
+        let mut broken = named.clone();
+        broken.insert("actor.l1.weight".into(), Tensor::zeros((2, 7), DType::F32, &Device::Cpu).unwrap());
+        assert!(Mlp::from_named("actor", &broken).is_err());
+        assert!(Mlp::from_named("critic", &named).is_err());
+    }
+
+    #[test]
+    fn adam_descends_a_quadratic() {
+        let x = Var::from_tensor(&Tensor::new(&[3.0f32, -2.0], &Device::Cpu).unwrap()).unwrap();
+        let mut opt = Adam::new(vec![x.clone()], 0.1).unwrap();
+        for _ in 0..200 {
+            let loss = x.as_tensor().sqr().unwrap().sum_all().unwrap();
+            opt.backward_step(&loss).unwrap();
+        }
+        for v in x.as_tensor().to_vec1::<f32>().unwrap() {
+            assert!(v.abs() < 0.05, "{v}");
+        }
+    }
+}

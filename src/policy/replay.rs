@@ -1,0 +1,232 @@
+//! The replay buffer of the off-policy learners: a ring of transitions
+//! (s, a_c, η, r, s', d) in flat `f32` arrays, sampled uniformly with the
+//! learner's seeded generator, saved whole in checkpoints so a resumed run
+//! continues from the same data.
+
+use candle_core::{Device, Result, Tensor};
+use rand::Rng;
+use std::collections::HashMap;
+
+/// A minibatch as tensors.
+pub struct Batch {
+    pub size: usize,
+    /// `[n, obs_len]`
+    pub obs: Tensor,
+    /// `[n, 2]`, the squashed continuous action in (−1, 1)
+    pub action: Tensor,
+    /// `[n]` u32: 1 when η was exact
+    pub exact: Tensor,
+    /// `[n]`
+    pub reward: Tensor,
+    /// `[n, obs_len]`
+    pub next_obs: Tensor,
+    /// `[n]`: 1 for a terminal transition (no bootstrap)
+    pub done: Tensor,
+    /// Which stored transitions were drawn (for ensembles' masks).
+    pub indices: Vec<usize>,
+}
+
+/// The ring buffer.
+#[derive(Clone, Debug)]
+pub struct Replay {
+    obs_len: usize,
+    capacity: usize,
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    exact: Vec<u32>,
+    reward: Vec<f32>,
+    next_obs: Vec<f32>,
+    done: Vec<f32>,
+    /// Next slot to write.
+    head: usize,
+    len: usize,
+}
+
+impl Replay {
+    pub fn new(obs_len: usize, capacity: usize) -> Replay {
+        Replay {
+            obs_len,
+            capacity: capacity.max(1),
+            obs: Vec::new(),
+            action: Vec::new(),
+            exact: Vec::new(),
+            reward: Vec::new(),
+            next_obs: Vec::new(),
+            done: Vec::new(),
+            head: 0,
+            len: 0,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn obs_len(&self) -> usize {
+        self.obs_len
+    }
+
+    /// Stores one transition, overwriting the oldest when full. Vectors of
+    /// the wrong length are padded or cut to the buffer's width.
+    pub fn push(&mut self, obs: &[f32], action: [f32; 2], exact: bool, reward: f32, next_obs: &[f32], done: bool) {
+        let fit = |v: &[f32], n: usize| -> Vec<f32> {
+            let mut w: Vec<f32> = v.iter().copied().take(n).collect();
+            w.resize(n, 0.0);
+            w
+        };
+        let (o, no) = (fit(obs, self.obs_len), fit(next_obs, self.obs_len));
+        if self.len < self.capacity {
+            self.obs.extend(o);
+            self.action.extend(action);
+            self.exact.push(exact as u32);
+            self.reward.push(reward);
+            self.next_obs.extend(no);
+            self.done.push(done as u8 as f32);
+            self.len += 1;
+        } else {
+            let i = self.head;
+            let l = self.obs_len;
+            self.obs[i * l..(i + 1) * l].copy_from_slice(&o);
+            self.action[i * 2..i * 2 + 2].copy_from_slice(&action);
+            self.exact[i] = exact as u32;
+            self.reward[i] = reward;
+            self.next_obs[i * l..(i + 1) * l].copy_from_slice(&no);
+            self.done[i] = done as u8 as f32;
+        }
+        self.head = (self.head + 1) % self.capacity;
+    }
+
+    /// `n` transitions drawn uniformly with replacement; `None` when empty.
+    pub fn sample(&self, n: usize, rng: &mut impl Rng) -> Option<Batch> {
+        if self.len == 0 || n == 0 {
+            return None;
+        }
+        let indices: Vec<usize> = (0..n).map(|_| rng.random_range(0..self.len)).collect();
+        self.batch(&indices).ok()
+    }
+
+    /// The transitions at `indices` as a batch.
+    pub fn batch(&self, indices: &[usize]) -> Result<Batch> {
+        let l = self.obs_len;
+        let n = indices.len();
+        let mut obs = Vec::with_capacity(n * l);
+        let mut next = Vec::with_capacity(n * l);
+        let mut act = Vec::with_capacity(n * 2);
+        let (mut ex, mut rw, mut dn) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        for &i in indices {
+            let i = i.min(self.len.saturating_sub(1));
+            obs.extend_from_slice(&self.obs[i * l..(i + 1) * l]);
+            next.extend_from_slice(&self.next_obs[i * l..(i + 1) * l]);
+            act.extend_from_slice(&self.action[i * 2..i * 2 + 2]);
+            ex.push(self.exact[i]);
+            rw.push(self.reward[i]);
+            dn.push(self.done[i]);
+        }
+        let d = Device::Cpu;
+        Ok(Batch {
+            size: n,
+            obs: Tensor::from_vec(obs, (n, l), &d)?,
+            action: Tensor::from_vec(act, (n, 2), &d)?,
+            exact: Tensor::from_vec(ex, n, &d)?,
+            reward: Tensor::from_vec(rw, n, &d)?,
+            next_obs: Tensor::from_vec(next, (n, l), &d)?,
+            done: Tensor::from_vec(dn, n, &d)?,
+            indices: indices.to_vec(),
+        })
+    }
+
+    /// The buffer as named tensors (for a checkpoint), with its ring state.
+    pub fn named(&self) -> Result<(Vec<(String, Tensor)>, [usize; 3])> {
+        let d = Device::Cpu;
+        let n = self.len;
+        let l = self.obs_len;
+        if n == 0 {
+            return Ok((Vec::new(), [self.head, 0, self.capacity]));
+        }
+        Ok((
+            vec![
+                ("replay.obs".into(), Tensor::from_slice(&self.obs, (n, l), &d)?),
+                ("replay.action".into(), Tensor::from_slice(&self.action, (n, 2), &d)?),
+                ("replay.exact".into(), Tensor::from_slice(&self.exact, n, &d)?),
+                ("replay.reward".into(), Tensor::from_slice(&self.reward, n, &d)?),
+                ("replay.next_obs".into(), Tensor::from_slice(&self.next_obs, (n, l), &d)?),
+                ("replay.done".into(), Tensor::from_slice(&self.done, n, &d)?),
+            ],
+            [self.head, n, self.capacity],
+        ))
+    }
+
+    /// Restores what [`Replay::named`] wrote.
+    pub fn from_named(obs_len: usize, t: &HashMap<String, Tensor>, ring: [usize; 3]) -> Result<Replay> {
+        let [head, len, capacity] = ring;
+        let mut r = Replay::new(obs_len, capacity);
+        if len == 0 {
+            return Ok(r);
+        }
+        let get = |k: &str| {
+            t.get(k)
+                .ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks `{k}`")))
+        };
+        r.obs = get("replay.obs")?.flatten_all()?.to_vec1()?;
+        r.action = get("replay.action")?.flatten_all()?.to_vec1()?;
+        r.exact = get("replay.exact")?.to_vec1()?;
+        r.reward = get("replay.reward")?.to_vec1()?;
+        r.next_obs = get("replay.next_obs")?.flatten_all()?.to_vec1()?;
+        r.done = get("replay.done")?.to_vec1()?;
+        let ok = r.obs.len() == len * obs_len
+            && r.next_obs.len() == len * obs_len
+            && r.action.len() == len * 2
+            && [r.exact.len(), r.reward.len(), r.done.len()] == [len; 3]
+            && len <= capacity
+            && head < capacity.max(1);
+        if !ok {
+            candle_core::bail!("checkpoint replay buffer has inconsistent sizes");
+        }
+        r.len = len;
+        r.head = head;
+        Ok(r)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn ring_overwrites_the_oldest() {
+        let mut r = Replay::new(1, 3);
+        for i in 0..5 {
+            r.push(&[i as f32], [0.0, 0.0], false, i as f32, &[0.0], false);
+        }
+        assert_eq!(r.len(), 3);
+        let b = r.batch(&[0, 1, 2]).unwrap();
+        let mut rewards = b.reward.to_vec1::<f32>().unwrap();
+        rewards.sort_by(f32::total_cmp);
+        assert_eq!(rewards, vec![2.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn checkpoint_round_trip() {
+        let mut r = Replay::new(2, 10);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        for i in 0..4 {
+            r.push(&[i as f32, 1.0], [0.5, -0.5], i % 2 == 0, 1.0, &[0.0, 0.0], i == 3);
+        }
+        let (named, ring) = r.named().unwrap();
+        let map: HashMap<String, Tensor> = named.into_iter().collect();
+        let back = Replay::from_named(2, &map, ring).unwrap();
+        assert_eq!(back.len(), 4);
+        let a = r.sample(8, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let b = back.sample(8, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        assert_eq!(a.obs.to_vec2::<f32>().unwrap(), b.obs.to_vec2::<f32>().unwrap());
+        assert_eq!(a.done.to_vec1::<f32>().unwrap(), b.done.to_vec1::<f32>().unwrap());
+        assert!(Replay::from_named(3, &map, ring).is_err());
+        let _ = r.sample(1, &mut rng);
+    }
+}

@@ -1,0 +1,671 @@
+//! Training of the SAC family (`guidec train`): episodes of the seven
+//! Table I task types in turn, over the lake and generated lakes (seeds
+//! 0..10 000, the training range; `guidec eval --map generated` uses
+//! lakes from 1 000 000), each compiled as `guidec compile` does and run
+//! through [`crate::exec::Session`] — the executor's own loop, with its
+//! estimator, observation builder, shield, monitor and reward — on the one
+//! simulator, with random disturbances and start poses.
+//!
+//! Transitions: collisions end an episode (terminal), as does finishing
+//! every leg; running out of the time budget truncates it (bootstrapped).
+//! One random generator, seeded, draws everything the trainer decides
+//! (warm-up actions, exploration noise, minibatches, reparameterisation),
+//! and episodes come from their own seeds, so a run is reproducible and a
+//! resumed run continues exactly where the checkpoint stopped.
+//!
+//! Every `eval_every` steps the greedy actor is scored on a few episodes
+//! per task type with the evaluation harness (episode seed 1000, not the
+//! seed `guidec eval` uses by default); the best-scoring actor is the one
+//! shipped, the last one is kept in the checkpoint.
+
+use super::episode::Episode;
+use super::eval::{EvalConfig, EvalMaps, evaluate, mix};
+use super::learned::{FixMask, LearnedPolicy};
+use super::nn::FastMlp;
+use super::replay::Replay;
+use super::sac::{Agent, AgentState, Algo, SacConfig, action_of};
+use super::{Policy, PolicyError};
+use crate::exec::sim::SimTarget;
+use crate::exec::{RunOptions, Session, default_time_budget};
+use crate::map::Map;
+use crate::mission::generate::TaskType;
+use crate::world::WorldConfig;
+use candle_core::Tensor;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Generated lakes used for training: seeds `0..TRAIN_LAKES`.
+pub const TRAIN_LAKES: u64 = 10_000;
+
+/// Everything a training run is given.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub algo: Algo,
+    /// Environment steps (decisions) in all.
+    pub steps: u64,
+    pub seed: u64,
+    pub sac: SacConfig,
+    /// Fraction of episodes on generated lakes rather than the lake.
+    pub generated_fraction: f64,
+    /// Task types, taken in turn.
+    pub tasks: Vec<TaskType>,
+    /// Steps between evaluations of the greedy actor (0: never).
+    pub eval_every: u64,
+    /// Episodes per task type in each evaluation.
+    pub eval_trials: usize,
+    /// Steps between checkpoints (0: only at the end).
+    pub checkpoint_every: u64,
+}
+
+impl TrainConfig {
+    pub fn new(algo: Algo, steps: u64, seed: u64) -> TrainConfig {
+        TrainConfig {
+            algo,
+            steps,
+            seed,
+            sac: SacConfig::default(),
+            generated_fraction: 0.5,
+            tasks: TaskType::ALL.to_vec(),
+            eval_every: 5_000,
+            eval_trials: 6,
+            checkpoint_every: 5_000,
+        }
+    }
+}
+
+/// One point of the training curve.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CurvePoint {
+    pub step: u64,
+    pub episodes: u64,
+    /// Mean return of the last 20 training episodes.
+    pub train_return: f64,
+    /// Mean TCR and return of the greedy actor, when evaluated here.
+    pub eval_tcr: Option<f64>,
+    pub eval_return: Option<f64>,
+    pub alpha_c: f64,
+    pub alpha_d: f64,
+    pub critic_loss: f64,
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainReport {
+    pub steps: u64,
+    pub episodes: u64,
+    pub updates: u64,
+    /// Wall time of this invocation and of every invocation (resumes).
+    pub wall_s: f64,
+    pub total_wall_s: f64,
+    pub env_steps_per_s: f64,
+    pub curve: Vec<CurvePoint>,
+    /// Step and TCR of the actor that was kept.
+    pub best_step: u64,
+    pub best_tcr: f64,
+}
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("{path}: {why}")]
+    Io { path: PathBuf, why: String },
+    #[error("cannot resume: {0}")]
+    Resume(String),
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    #[error("{0}")]
+    Episode(String),
+}
+
+/// The JSON half of a checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct CheckpointState {
+    config: TrainConfig,
+    step: u64,
+    episodes: u64,
+    rng_word_pos: u128,
+    agent: AgentState,
+    ring: [usize; 3],
+    curve: Vec<CurvePoint>,
+    returns: Vec<f64>,
+    best_step: u64,
+    best_tcr: f64,
+    total_wall_s: f64,
+}
+
+/// Progress callback: (step, total steps, a short status line).
+pub type Progress<'a> = dyn FnMut(u64, u64, &str) + 'a;
+
+fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Io {
+        path: path.to_path_buf(),
+        why: e.to_string(),
+    }
+}
+
+/// The episode for training episode number `k`.
+pub fn training_episode(cfg: &TrainConfig, lake: &Arc<Map>, k: u64) -> Result<Episode, TrainError> {
+    let tasks = if cfg.tasks.is_empty() {
+        TaskType::ALL.to_vec()
+    } else {
+        cfg.tasks.clone()
+    };
+    let task = tasks[(k % tasks.len() as u64) as usize];
+    for attempt in 0..20u64 {
+        let s = mix(mix(cfg.seed ^ 0x7472_6169_6e, k + 1), attempt);
+        let generated = (s >> 11) as f64 / (1u64 << 53) as f64 <= cfg.generated_fraction;
+        let map = if generated && cfg.generated_fraction > 0.0 {
+            Arc::new(crate::map::generate::lake(s % TRAIN_LAKES))
+        } else {
+            lake.clone()
+        };
+        if let Some(e) = super::episode::episode(&map, task, s) {
+            return Ok(e);
+        }
+    }
+    Err(TrainError::Episode(format!(
+        "no {} mission could be generated for training episode {k}",
+        task.as_str()
+    )))
+}
+
+/// The greedy actor's mean TCR and return on `trials` episodes per task
+/// type of the lake (episode seed 1000).
+pub fn quick_eval(
+    algo: Algo,
+    net: &FastMlp,
+    lake: &Arc<Map>,
+    trials: usize,
+    threads: usize,
+) -> Result<(f64, f64), TrainError> {
+    let cfg = EvalConfig {
+        methods: vec![algo.as_str().to_string()],
+        trials,
+        seed: 1000,
+        maps: EvalMaps::Lake(lake.clone()),
+        threads,
+    };
+    let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> {
+        Ok(Box::new(LearnedPolicy::from_fast(algo.as_str(), algo.variant(), net.clone())))
+    };
+    let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| TrainError::Episode(e.to_string()))?;
+    let n = table.rows.len().max(1) as f64;
+    Ok((
+        table.rows.iter().map(|r| r.tcr).sum::<f64>() / n,
+        table.rows.iter().map(|r| r.reward).sum::<f64>() / n,
+    ))
+}
+
+/// Trains `cfg.algo` into `out` (`actor.safetensors`, `card.json`,
+/// `curve.png`, `curve.json`, and `checkpoint/`). With `resume`, an
+/// existing checkpoint in `out` is continued (its config must match).
+pub fn train(
+    cfg: &TrainConfig,
+    lake: &Arc<Map>,
+    out: &Path,
+    resume: bool,
+    progress: &mut Progress,
+) -> Result<TrainReport, TrainError> {
+    let wall = Instant::now();
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let variant = cfg.algo.variant();
+    let obs_len = variant.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut agent = Agent::new(cfg.sac.clone(), obs_len, &mut rng)?;
+    let mut replay = Replay::new(obs_len, cfg.sac.buffer);
+    let (mut step, mut episodes) = (0u64, 0u64);
+    let mut curve: Vec<CurvePoint> = Vec::new();
+    let mut returns: Vec<f64> = Vec::new();
+    let (mut best_step, mut best_tcr) = (0u64, f64::NEG_INFINITY);
+    let mut best_mlp: Option<super::nn::Mlp> = None;
+    let mut previous_wall = 0.0;
+    let ck_dir = out.join("checkpoint");
+    if resume && ck_dir.join("state.json").exists() {
+        let text = std::fs::read_to_string(ck_dir.join("state.json")).map_err(|e| io(&ck_dir, e))?;
+        let st: CheckpointState =
+            serde_json::from_str(&text).map_err(|e| TrainError::Resume(format!("state.json: {e}")))?;
+        if st.config.algo != cfg.algo || st.config.seed != cfg.seed || st.config.sac != cfg.sac {
+            return Err(TrainError::Resume(format!(
+                "the checkpoint in {} was made by {} seed {} with other settings",
+                ck_dir.display(),
+                st.config.algo.as_str(),
+                st.config.seed
+            )));
+        }
+        let tensors = candle_core::safetensors::load(ck_dir.join("state.safetensors"), &candle_core::Device::Cpu)
+            .map_err(|e| TrainError::Resume(format!("state.safetensors: {e}")))?;
+        agent.load_named(&tensors, &st.agent)?;
+        replay = Replay::from_named(obs_len, &tensors, st.ring)?;
+        best_mlp = super::nn::Mlp::from_named("best", &tensors).ok();
+        rng.set_word_pos(st.rng_word_pos);
+        step = st.step;
+        episodes = st.episodes;
+        curve = st.curve;
+        returns = st.returns;
+        best_step = st.best_step;
+        best_tcr = st.best_tcr;
+        previous_wall = st.total_wall_s;
+    }
+    let mut last_losses = super::sac::Losses::default();
+    let mut next_eval = if cfg.eval_every > 0 {
+        (step / cfg.eval_every + 1) * cfg.eval_every
+    } else {
+        u64::MAX
+    };
+    let mut next_ck = if cfg.checkpoint_every > 0 {
+        (step / cfg.checkpoint_every + 1) * cfg.checkpoint_every
+    } else {
+        u64::MAX
+    };
+    let start_step = step;
+    while step < cfg.steps {
+        let ep = training_episode(cfg, lake, episodes)?;
+        let mut target = SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false)
+            .map_err(|e| TrainError::Episode(e.to_string()))?;
+        let budget = default_time_budget(&ep.plan, ep.start.position);
+        let opts = RunOptions {
+            seed: ep.world_seed,
+            start: Some(ep.start),
+            // the trainer truncates at the budget itself, so the last
+            // observation still exists to bootstrap from
+            max_time_s: Some(f64::INFINITY),
+            ..RunOptions::default()
+        };
+        let mut session =
+            Session::start(&ep.plan, &ep.map, &mut target, &opts).map_err(|e| TrainError::Episode(e.to_string()))?;
+        let mut mask = FixMask::new(&ep.plan);
+        let mut ret = 0.0;
+        let mut cur = session.observe().cloned();
+        while let Some(obs) = cur {
+            let f = obs.features(variant);
+            let (a, want) = if step < cfg.sac.warmup_steps {
+                (
+                    [rng.random_range(-1.0..1.0f32), rng.random_range(-1.0..1.0f32)],
+                    rng.random::<f64>() < 0.1,
+                )
+            } else {
+                agent.explore(&f, &mut rng)?
+            };
+            let exact = mask.apply(want, obs.estimate.pose.position);
+            let action = action_of(a, exact, obs.estimate.pose.heading, obs.theta_goal);
+            let Some(info) = session.step(action) else { break };
+            let mut r = info.reward;
+            if cfg.algo == Algo::SacP {
+                r -= cfg.sac.penalty_zeta * obs.u;
+            }
+            ret += info.reward;
+            let collided = info.facts.collisions > 0;
+            let next = session.observe().cloned();
+            let terminal = collided || (next.is_none() && session.completed());
+            let truncated = !terminal && (next.is_none() || session.time() >= budget);
+            let next_f = next.as_ref().map(|o| o.features(variant)).unwrap_or_else(|| f.clone());
+            replay.push(&f, a, exact, (r * cfg.sac.reward_scale) as f32, &next_f, terminal);
+            step += 1;
+            if step > cfg.sac.warmup_steps && replay.len() >= cfg.sac.batch {
+                for _ in 0..cfg.sac.updates_per_step.max(1) {
+                    if let Some(b) = replay.sample(cfg.sac.batch, &mut rng) {
+                        last_losses = agent.update(&b, &mut rng)?;
+                    }
+                }
+            }
+            if step % 200 == 0 {
+                let recent = &returns[returns.len().saturating_sub(20)..];
+                let mean = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+                progress(
+                    step,
+                    cfg.steps,
+                    &format!(
+                        "ep {episodes} · return {mean:.0} · α {:.3}/{:.3} · best TCR {:.0} %",
+                        last_losses.alpha_c,
+                        last_losses.alpha_d,
+                        best_tcr.max(0.0) * 100.0
+                    ),
+                );
+            }
+            if terminal || truncated || step >= cfg.steps {
+                break;
+            }
+            cur = next;
+        }
+        episodes += 1;
+        returns.push(ret);
+        if step >= next_eval || step >= cfg.steps {
+            next_eval = next_eval.saturating_add(cfg.eval_every.max(1));
+            let recent = &returns[returns.len().saturating_sub(20)..];
+            let train_return = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+            let (eval_tcr, eval_return) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
+                let net = agent.actor.to_fast()?;
+                let (tcr, rew) = quick_eval(cfg.algo, &net, lake, cfg.eval_trials, 2)?;
+                if tcr > best_tcr {
+                    best_tcr = tcr;
+                    best_step = step;
+                    best_mlp = Some(agent.actor.deep_clone()?);
+                }
+                (Some(tcr), Some(rew))
+            } else {
+                (None, None)
+            };
+            curve.push(CurvePoint {
+                step,
+                episodes,
+                train_return,
+                eval_tcr,
+                eval_return,
+                alpha_c: agent.alpha_c(),
+                alpha_d: agent.alpha_d(),
+                critic_loss: last_losses.critic,
+            });
+        }
+        if step >= next_ck || step >= cfg.steps {
+            next_ck = next_ck.saturating_add(cfg.checkpoint_every.max(1));
+            let st = CheckpointState {
+                config: cfg.clone(),
+                step,
+                episodes,
+                rng_word_pos: rng.get_word_pos(),
+                agent: agent.state(),
+                ring: [0; 3],
+                curve: curve.clone(),
+                returns: returns.clone(),
+                best_step,
+                best_tcr,
+                total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
+            };
+            save_checkpoint(&ck_dir, &agent, &replay, best_mlp.as_ref(), st)?;
+        }
+    }
+    // without evaluations the last actor is the one kept
+    if cfg.eval_every == 0 || cfg.eval_trials == 0 || best_tcr == f64::NEG_INFINITY {
+        best_mlp = Some(agent.actor.deep_clone()?);
+        best_step = step;
+    }
+    let elapsed = wall.elapsed().as_secs_f64();
+    let report = TrainReport {
+        steps: step,
+        episodes,
+        updates: agent.updates,
+        wall_s: elapsed,
+        total_wall_s: previous_wall + elapsed,
+        env_steps_per_s: (step - start_step) as f64 / elapsed.max(1e-9),
+        curve,
+        best_step,
+        best_tcr: best_tcr.max(0.0),
+    };
+    write_model(cfg, out, &agent, best_mlp.as_ref(), &ck_dir, &report)?;
+    Ok(report)
+}
+
+fn save_checkpoint(
+    dir: &Path,
+    agent: &Agent,
+    replay: &Replay,
+    best: Option<&super::nn::Mlp>,
+    mut st: CheckpointState,
+) -> Result<(), TrainError> {
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let mut named = agent.named();
+    let (rn, ring) = replay.named()?;
+    named.extend(rn);
+    if let Some(b) = best {
+        named.extend(b.named("best"));
+    }
+    st.ring = ring;
+    let map: HashMap<String, Tensor> = named.into_iter().collect();
+    // write to temporary names, then rename: a checkpoint is never half new
+    let tmp_t = dir.join("state.safetensors.tmp");
+    candle_core::safetensors::save(&map, &tmp_t).map_err(|e| io(&tmp_t, e))?;
+    let tmp_j = dir.join("state.json.tmp");
+    let json = serde_json::to_string(&st).map_err(|e| io(&tmp_j, e))?;
+    std::fs::write(&tmp_j, json).map_err(|e| io(&tmp_j, e))?;
+    std::fs::rename(&tmp_t, dir.join("state.safetensors")).map_err(|e| io(dir, e))?;
+    std::fs::rename(&tmp_j, dir.join("state.json")).map_err(|e| io(dir, e))?;
+    Ok(())
+}
+
+/// The feature names of each observation layout, for the card.
+pub fn feature_names(variant: super::ObsVariant) -> Vec<String> {
+    let mut v: Vec<String> = [
+        "x/extent_x",
+        "y/extent_y",
+        "cos psi",
+        "sin psi",
+        "v/2",
+        "omega/0.5",
+        "min(d_goal/20, 5)",
+        "cos theta_goal",
+        "sin theta_goal",
+        "leg fraction",
+        "goal leg (0/1)",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    match variant {
+        super::ObsVariant::Guided => {
+            v.push("u/15".into());
+            v.push("U_tau/15".into());
+            for r in 0..super::observation::CROP_N {
+                for c in 0..super::observation::CROP_N {
+                    v.push(format!("crop[{r},{c}]/15"));
+                }
+            }
+        }
+        super::ObsVariant::WithUncertainty => v.push("u/15".into()),
+        super::ObsVariant::StateOnly => {}
+    }
+    v
+}
+
+fn write_model(
+    cfg: &TrainConfig,
+    out: &Path,
+    agent: &Agent,
+    best: Option<&super::nn::Mlp>,
+    ck_dir: &Path,
+    report: &TrainReport,
+) -> Result<(), TrainError> {
+    let actor = best.unwrap_or(&agent.actor);
+    let map: HashMap<String, Tensor> = actor.named("actor").into_iter().collect();
+    let path = out.join("actor.safetensors");
+    candle_core::safetensors::save(&map, &path).map_err(|e| io(&path, e))?;
+    let variant = cfg.algo.variant();
+    let card = serde_json::json!({
+        "name": cfg.algo.as_str(),
+        "algorithm": cfg.algo.as_str(),
+        "what": format!(
+            "{} actor for guidec: maps the observation to (throttle, heading correction, exact-fix logits)",
+            cfg.algo.as_str()
+        ),
+        "observation": {
+            "variant": variant,
+            "length": variant.len(),
+            "features": feature_names(variant),
+            "normalisation": "see src/policy/observation.rs: positions by the map extent, speed by 2 m/s, yaw rate by 0.5 rad/s, distances by 20 m (cap 5), u and U_tau and the 5x5 TSUM crop (4 m spacing, row 0 south) by 15 m (cap 2)",
+        },
+        "action": "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; exact fix when logit_exact > logit_noisy (masked by the mission's GPS budget and no-GPS zones)",
+        "network": {"hidden": cfg.sac.hidden, "activation": "relu", "outputs": super::sac::ACTOR_OUT},
+        "training": {
+            "command": format!(
+                "guidec train --algo {} --steps {} --seed {} --out models/{}",
+                cfg.algo.as_str(), cfg.steps, cfg.seed, cfg.algo.as_str()
+            ),
+            "config": cfg,
+            "steps": report.steps,
+            "episodes": report.episodes,
+            "updates": report.updates,
+            "seed": cfg.seed,
+            "wall_time_s": report.total_wall_s,
+            "env_steps_per_s": report.env_steps_per_s,
+            "kept_actor_step": report.best_step,
+            "kept_actor_quick_eval_tcr": report.best_tcr,
+        },
+        "curve": report.curve,
+        "checkpoint": ck_dir.display().to_string(),
+    });
+    let card_path = out.join("card.json");
+    let mut text = serde_json::to_string_pretty(&card).map_err(|e| io(&card_path, e))?;
+    text.push('\n');
+    std::fs::write(&card_path, text).map_err(|e| io(&card_path, e))?;
+    let png = out.join("curve.png");
+    crate::report::chart::curve_chart(cfg.algo.as_str(), &report.curve)
+        .save(&png)
+        .map_err(|e| io(&png, e))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::exec::execute;
+
+    fn lake() -> Arc<Map> {
+        let p = crate::map::locate("lake", None, &crate::map::default_search_path()).unwrap();
+        Arc::new(Map::load(&p).unwrap())
+    }
+
+    fn tiny(steps: u64, seed: u64) -> TrainConfig {
+        let mut c = TrainConfig::new(Algo::GSac, steps, seed);
+        c.sac.hidden = vec![32, 32];
+        c.sac.batch = 64;
+        c.sac.warmup_steps = 300;
+        c.sac.lr_actor = 1e-3;
+        c.sac.lr_critic = 1e-3;
+        c.generated_fraction = 0.0;
+        c.tasks = vec![TaskType::Waypoint];
+        c.eval_every = 0;
+        c.checkpoint_every = 0;
+        c
+    }
+
+    /// Mean return of the greedy `actor` on five fixed waypoint episodes
+    /// of the lake.
+    fn mean_return(actor: &super::super::nn::Mlp, lake: &Arc<Map>) -> f64 {
+        let mut total = 0.0;
+        for k in 0..5 {
+            let ep = super::super::episode::episode(lake, TaskType::Waypoint, 9000 + k).unwrap();
+            let mut target = SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false).unwrap();
+            let mut p = LearnedPolicy::from_actor("g-sac", super::super::ObsVariant::Guided, actor).unwrap();
+            let opts = RunOptions {
+                seed: ep.world_seed,
+                start: Some(ep.start),
+                ..RunOptions::default()
+            };
+            let out = execute(&ep.plan, &ep.map, &mut target, &mut p, &opts, &mut |_| Ok(())).unwrap();
+            total += out.summary.reward;
+        }
+        total / 5.0
+    }
+
+    fn actor_of(dir: &Path) -> super::super::nn::Mlp {
+        let t = candle_core::safetensors::load(dir.join("actor.safetensors"), &candle_core::Device::Cpu).unwrap();
+        super::super::nn::Mlp::from_named("actor", &t).unwrap()
+    }
+
+    #[test]
+    fn smoke_training_improves_return_on_goal_tasks() {
+        let lake = lake();
+        let dir = std::env::temp_dir().join(format!("guidec-smoke-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = tiny(3000, 5);
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let untrained = Agent::new(cfg.sac.clone(), Algo::GSac.variant().len(), &mut rng).unwrap();
+        let before = mean_return(&untrained.actor, &lake);
+        let report = train(&cfg, &lake, &dir, false, &mut |_, _, _| {}).unwrap();
+        assert_eq!(report.steps, 3000);
+        assert!(report.updates >= 2600, "{}", report.updates);
+        let after = mean_return(&actor_of(&dir), &lake);
+        assert!(after > before + 5.0, "return before {before:.1}, after {after:.1}");
+        // the card loads as a policy
+        let p = LearnedPolicy::load(&dir).unwrap();
+        assert_eq!(p.name(), "g-sac");
+        assert!(dir.join("curve.png").is_file());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn resumed_training_equals_uninterrupted_training() {
+        let lake = lake();
+        let base = std::env::temp_dir().join(format!("guidec-resume-{}", std::process::id()));
+        let (a, b) = (base.join("a"), base.join("b"));
+        let _ = std::fs::remove_dir_all(&base);
+        let mut whole = tiny(700, 3);
+        whole.sac.warmup_steps = 200;
+        whole.sac.hidden = vec![16];
+        whole.checkpoint_every = 350;
+        train(&whole, &lake, &a, false, &mut |_, _, _| {}).unwrap();
+        let mut first = whole.clone();
+        first.steps = 350;
+        train(&first, &lake, &b, false, &mut |_, _, _| {}).unwrap();
+        let mut rest = whole.clone();
+        rest.steps = 700;
+        // a checkpoint made by other settings is refused
+        let mut other = rest.clone();
+        other.sac.gamma = 0.5;
+        assert!(matches!(
+            train(&other, &lake, &b, true, &mut |_, _, _| {}),
+            Err(TrainError::Resume(_))
+        ));
+        let r = train(&rest, &lake, &b, true, &mut |_, _, _| {}).unwrap();
+        assert_eq!(r.steps, 700);
+        let (wa, wb) = (actor_of(&a), actor_of(&b));
+        for (x, y) in wa.vars().iter().zip(wb.vars()) {
+            let (x, y) = (
+                x.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                y.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            );
+            assert_eq!(x, y, "resumed weights differ");
+        }
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    #[test]
+    fn broken_model_folders_are_errors_not_panics() {
+        let dir = std::env::temp_dir().join(format!("guidec-badmodel-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        assert!(LearnedPolicy::load(&dir).is_err(), "no card");
+        std::fs::write(dir.join("card.json"), "{ not json").unwrap();
+        assert!(LearnedPolicy::load(&dir).is_err(), "bad JSON");
+        std::fs::write(
+            dir.join("card.json"),
+            r#"{"name":"x","algorithm":"g-sac","observation":{"variant":"guided","length":12}}"#,
+        )
+        .unwrap();
+        let e = LearnedPolicy::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("observation length"), "{e}");
+        std::fs::write(
+            dir.join("card.json"),
+            r#"{"name":"x","algorithm":"g-sac","observation":{"variant":"state_only","length":11}}"#,
+        )
+        .unwrap();
+        assert!(LearnedPolicy::load(&dir).is_err(), "no weights");
+        std::fs::write(dir.join("actor.safetensors"), b"\x10\x00\x00\x00\x00\x00\x00\x00{}").unwrap();
+        assert!(LearnedPolicy::load(&dir).is_err(), "truncated weights");
+        // weights of the wrong width
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let wrong = super::super::nn::Mlp::new(&[12, 8, 6], &mut rng).unwrap();
+        let named: HashMap<String, Tensor> = wrong.named("actor").into_iter().collect();
+        candle_core::safetensors::save(&named, dir.join("actor.safetensors")).unwrap();
+        let e = LearnedPolicy::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("inputs"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn evaluation_of_a_learned_policy_is_deterministic() {
+        let lake = lake();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mlp = super::super::nn::Mlp::new(&[Algo::Sac.variant().len(), 16, 6], &mut rng).unwrap();
+        let net = mlp.to_fast().unwrap();
+        let a = quick_eval(Algo::Sac, &net, &lake, 1, 2).unwrap();
+        let b = quick_eval(Algo::Sac, &net, &lake, 1, 1).unwrap();
+        assert_eq!(a, b);
+    }
+}
