@@ -21,8 +21,8 @@ observation pipeline, so guidec pays for a far heavier environment.
 
 SB3 trains `SAC("MlpPolicy")` on a small gymnasium environment written
 here: a 2-D point-mass boat steering to a random goal, with the same
-observation width as guidec's G-SAC (38 float32 features: the 11 state
-features, the rest zero where guidec has u, U^tau and the TSUM crop) and a
+observation width as guidec's G-SAC (39 float32 features: the 11 state
+features, the rest zero where guidec has u, U^tau, u/U^tau and the TSUM crop) and a
 2-D continuous action in [-1, 1]; episodes end at the goal or after 300
 steps. The environment is numpy-only and costs a few microseconds a step
 (the script measures and prints it), so SB3's figure is dominated by the
@@ -46,7 +46,7 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-OBS_LEN = 38  # guidec ObsVariant::Guided: STATE_LEN 11 + 2 + 5 x 5 crop
+OBS_LEN = 39  # guidec ObsVariant::Guided: STATE_LEN 11 + 3 + 5 x 5 crop
 STATE_LEN = 11
 MAX_STEPS = 300
 DT = 0.5  # s

@@ -35,7 +35,7 @@ pub enum Command {
     Run(run::RunArgs),
     /// Evaluate methods on the seven task types of Table I; write table.md, table.json, chart.png.
     Eval(eval::EvalArgs),
-    /// Train a policy (g-sac, sac, sac-p): progress, periodic evaluation, curve, checkpoints, --resume.
+    /// Train a policy (g-sac, sac, sac-p, b-sac, cvar, g-ppo): progress, periodic evaluation, curve, checkpoints, --resume.
     Train(train::TrainArgs),
     /// Generate procedural lakes and draw maps.
     #[command(subcommand)]

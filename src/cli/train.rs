@@ -1,4 +1,4 @@
-//! `guidec train --algo g-sac|sac|sac-p`: trains a policy on random
+//! `guidec train --algo g-sac|sac|sac-p|b-sac|cvar|g-ppo`: trains a policy on random
 //! missions of the seven Table I task types (see [`crate::policy::train`]),
 //! with a progress bar, periodic evaluation, a training curve, checkpoints
 //! and `--resume`; then scores the kept actor with the Table I harness and
@@ -17,7 +17,7 @@ use std::sync::Arc;
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// The method: g-sac, sac or sac-p (HEU uses the SAC model).
+    /// The method: g-sac, sac, sac-p, b-sac, cvar or g-ppo (HEU uses the SAC model).
     #[arg(long)]
     pub algo: String,
     /// Environment steps.
@@ -99,7 +99,9 @@ pub fn run(args: &TrainArgs) -> ExitCode {
             match crate::mission::generate::TaskType::ALL.iter().find(|k| k.as_str() == t) {
                 Some(k) => v.push(*k),
                 None => {
-                    eprintln!("error: unknown task type `{t}` (waypoint, context, avoid, perimeter, explore, restricted, multi-goal)");
+                    eprintln!(
+                        "error: unknown task type `{t}` (waypoint, context, avoid, perimeter, explore, restricted, multi-goal)"
+                    );
                     return ExitCode::from(2);
                 }
             }

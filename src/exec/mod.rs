@@ -402,6 +402,7 @@ impl<'a> Session<'a> {
         events.extend(verdict_events);
         let legs_before = self.truth_tracker.current();
         self.truth_tracker.update(judged.pos);
+        let cross_track_m = self.truth_tracker.cross_track(judged.pos);
         let now_along = self.truth_tracker.distance_along();
         let facts = StepFacts {
             progress_m: now_along - self.along,
@@ -411,6 +412,7 @@ impl<'a> Session<'a> {
             dt: DECISION_DT,
             fix,
             violations,
+            cross_track_m,
         };
         self.along = now_along;
         let r = self.opts.reward.reward(&facts, self.gps_cost);

@@ -17,6 +17,7 @@ pub mod eval;
 pub mod learned;
 pub mod nn;
 pub mod observation;
+pub mod ppo;
 pub mod raa;
 pub mod replay;
 pub mod reward;
@@ -27,10 +28,10 @@ pub mod train;
 use crate::map::Map;
 use crate::plan::Plan;
 use crate::world::Action;
+pub use observation::{LegTracker, ObsVariant, Observation, ObservationBuilder};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
-pub use observation::{LegTracker, ObsVariant, Observation, ObservationBuilder};
 
 /// A decision maker.
 pub trait Policy {
@@ -46,7 +47,9 @@ pub trait Policy {
 /// The policies `guidec run` and `guidec eval` know by name: the shipped
 /// models (`models/NAME/`), HEU (the SAC model's navigation with distance
 /// rules for fixes), and the planners and controllers that need no weights.
-pub const POLICY_NAMES: &[&str] = &["g-sac", "sac", "sac-p", "heu", "raa", "tracker"];
+pub const POLICY_NAMES: &[&str] = &[
+    "g-sac", "sac", "sac-p", "b-sac", "cvar", "g-ppo", "heu", "raa", "tracker",
+];
 
 /// Why a policy could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -112,7 +115,7 @@ pub fn by_name(name: &str) -> Result<Box<dyn Policy>, PolicyError> {
     match name {
         "tracker" => Ok(Box::new(tracker::Tracker::new(tracker::TrackerConfig::default()))),
         "raa" => Ok(Box::new(raa::Raa::new(raa::RaaConfig::default()))),
-        "g-sac" | "sac" | "sac-p" => Ok(Box::new(shipped(name)?)),
+        "g-sac" | "sac" | "sac-p" | "b-sac" | "cvar" | "g-ppo" => Ok(Box::new(shipped(name)?)),
         "heu" => Ok(Box::new(shipped("sac")?.with_heu("heu", learned::HeuRules::default()))),
         _ if Path::new(name).join("card.json").is_file() => Ok(Box::new(load_cached(Path::new(name))?)),
         _ => {

@@ -47,12 +47,16 @@ impl Mlp {
 
     /// Input width.
     pub fn inputs(&self) -> usize {
-        self.layers.first().map_or(0, |l| l.w.dims().get(1).copied().unwrap_or(0))
+        self.layers
+            .first()
+            .map_or(0, |l| l.w.dims().get(1).copied().unwrap_or(0))
     }
 
     /// Output width.
     pub fn outputs(&self) -> usize {
-        self.layers.last().map_or(0, |l| l.w.dims().first().copied().unwrap_or(0))
+        self.layers
+            .last()
+            .map_or(0, |l| l.w.dims().first().copied().unwrap_or(0))
     }
 
     fn run(&self, x: &Tensor, detached: bool) -> Result<Tensor> {
@@ -300,8 +304,10 @@ impl Adam {
     /// Restores the moments written by [`Adam::named`].
     pub fn load_named(&mut self, prefix: &str, tensors: &HashMap<String, Tensor>, step: u64) -> Result<()> {
         for i in 0..self.vars.len() {
-            let (Some(m), Some(v)) = (tensors.get(&format!("{prefix}.m{i}")), tensors.get(&format!("{prefix}.v{i}")))
-            else {
+            let (Some(m), Some(v)) = (
+                tensors.get(&format!("{prefix}.m{i}")),
+                tensors.get(&format!("{prefix}.v{i}")),
+            ) else {
                 candle_core::bail!("checkpoint lacks the moments `{prefix}.m{i}`/`{prefix}.v{i}`");
             };
             if m.dims() != self.vars[i].dims() || v.dims() != self.vars[i].dims() {
@@ -327,7 +333,13 @@ mod tests {
         let mlp = Mlp::new(&[13, 32, 32, 6], &mut rng).unwrap();
         let x: Vec<f32> = (0..13).map(|i| (i as f32 * 0.37).sin()).collect();
         let t = Tensor::from_vec(x.clone(), (1, 13), &Device::Cpu).unwrap();
-        let want = mlp.forward(&t).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let want = mlp
+            .forward(&t)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         let got = mlp.to_fast().unwrap().forward(&x);
         assert_eq!(want.len(), got.len());
         for (a, b) in want.iter().zip(&got) {
@@ -340,10 +352,28 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let a = Mlp::new(&[2, 3, 1], &mut rng).unwrap();
         let b = Mlp::new(&[2, 3, 1], &mut rng).unwrap();
-        let before_t = b.layers[0].w.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let src = a.layers[0].w.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let before_t = b.layers[0]
+            .w
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let src = a.layers[0]
+            .w
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         b.polyak_from(&a, 0.25).unwrap();
-        let after = b.layers[0].w.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let after = b.layers[0]
+            .w
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         for ((t, s), n) in before_t.iter().zip(&src).zip(&after) {
             assert!((n - (0.75 * t + 0.25 * s)).abs() < 1e-6);
         }
@@ -363,7 +393,10 @@ mod tests {
         let b = Mlp::from_named("actor", &named).unwrap();
         assert_eq!((b.inputs(), b.outputs()), (4, 2));
         let mut broken = named.clone();
-        broken.insert("actor.l1.weight".into(), Tensor::zeros((2, 7), DType::F32, &Device::Cpu).unwrap());
+        broken.insert(
+            "actor.l1.weight".into(),
+            Tensor::zeros((2, 7), DType::F32, &Device::Cpu).unwrap(),
+        );
         assert!(Mlp::from_named("actor", &broken).is_err());
         assert!(Mlp::from_named("critic", &named).is_err());
     }

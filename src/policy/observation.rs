@@ -13,7 +13,8 @@
 //! U^τ]) is normalised for the networks: positions by the map's extent
 //! (0..1), the heading as (cos ψ̂, sin ψ̂), the speed by 2 m/s, the yaw rate
 //! by 0.5 rad/s, distances by 20 m (capped at 5), the goal bearing relative
-//! to ψ̂ as (cos, sin), u and U^τ by U_MAX (15 m, capped at 2). The TSUM
+//! to ψ̂ as (cos, sin), u and U^τ by U_MAX (15 m, capped at 2), and for the
+//! guided variant also the margin u/U^τ (capped at 4). The TSUM
 //! crop is [`CROP_N`]² samples every [`CROP_STEP_M`] around (x̂, ŷ), in the
 //! world frame (row 0 to the north), normalised like U^τ.
 
@@ -51,7 +52,7 @@ pub const ADVANCE_RADIUS_M: f64 = 5.0;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ObsVariant {
-    /// G-SAC, G-PPO: s̃ = [s, u, U^τ] and the TSUM crop.
+    /// G-SAC, G-PPO: s̃ = [s, u, U^τ, u/U^τ] and the TSUM crop.
     Guided,
     /// SAC-P: s and u, no TSUM.
     WithUncertainty,
@@ -63,7 +64,7 @@ impl ObsVariant {
     /// Length of the feature vector.
     pub fn len(self) -> usize {
         match self {
-            ObsVariant::Guided => STATE_LEN + 2 + CROP_N * CROP_N,
+            ObsVariant::Guided => STATE_LEN + 3 + CROP_N * CROP_N,
             ObsVariant::WithUncertainty => STATE_LEN + 1,
             ObsVariant::StateOnly => STATE_LEN,
         }
@@ -299,6 +300,20 @@ impl LegTracker {
         done + if self.done() { 0.0 } else { self.progress }
     }
 
+    /// How far `p` is from the current leg's route where it is being
+    /// followed (m), on a path or sweep leg; `None` on a goal leg or when
+    /// done. The reward's corridor term.
+    pub fn cross_track(&self, p: Vec2) -> Option<f64> {
+        let r = self.routes.get(self.current)?;
+        if r.goal.is_some() || r.points.len() < 2 {
+            return None;
+        }
+        Some(
+            r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M)
+                .1,
+        )
+    }
+
     /// Remaining route length of the current leg (m).
     pub fn remaining(&self) -> f64 {
         self.routes
@@ -357,6 +372,9 @@ impl Observation {
             ObsVariant::Guided => {
                 f.push(norm_u(self.u));
                 f.push(norm_u(self.u_tau));
+                // the margin u / U^τ: how much of the tolerated uncertainty
+                // is used (≥ 1: more than the task tolerates here)
+                f.push((self.u / self.u_tau.max(0.1)).clamp(0.0, 4.0) as f32);
                 f.extend(self.crop.iter().map(|v| (*v as f64 / U_MAX_M).clamp(0.0, 2.0) as f32));
             }
             ObsVariant::WithUncertainty => f.push(norm_u(self.u)),

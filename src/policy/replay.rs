@@ -7,6 +7,9 @@ use candle_core::{Device, Result, Tensor};
 use rand::Rng;
 use std::collections::HashMap;
 
+/// Tensors with their checkpoint names.
+pub type NamedTensors = Vec<(String, Tensor)>;
+
 /// A minibatch as tensors.
 pub struct Batch {
     pub size: usize,
@@ -22,6 +25,9 @@ pub struct Batch {
     pub next_obs: Tensor,
     /// `[n]`: 1 for a terminal transition (no bootstrap)
     pub done: Tensor,
+    /// `[n, 8]`: bit j of each transition's bootstrap mask (B-SAC's head j
+    /// trains on it when 1)
+    pub mask: Tensor,
     /// Which stored transitions were drawn (for ensembles' masks).
     pub indices: Vec<usize>,
 }
@@ -37,6 +43,7 @@ pub struct Replay {
     reward: Vec<f32>,
     next_obs: Vec<f32>,
     done: Vec<f32>,
+    mask: Vec<u8>,
     /// Next slot to write.
     head: usize,
     len: usize,
@@ -53,6 +60,7 @@ impl Replay {
             reward: Vec::new(),
             next_obs: Vec::new(),
             done: Vec::new(),
+            mask: Vec::new(),
             head: 0,
             len: 0,
         }
@@ -70,9 +78,25 @@ impl Replay {
         self.obs_len
     }
 
-    /// Stores one transition, overwriting the oldest when full. Vectors of
-    /// the wrong length are padded or cut to the buffer's width.
+    /// Stores one transition with every bootstrap bit set.
     pub fn push(&mut self, obs: &[f32], action: [f32; 2], exact: bool, reward: f32, next_obs: &[f32], done: bool) {
+        self.push_masked(obs, action, exact, reward, next_obs, done, 0xFF);
+    }
+
+    /// Stores one transition, overwriting the oldest when full, with its
+    /// bootstrap mask (bit j: ensemble head j trains on it). Vectors of the
+    /// wrong length are padded or cut to the buffer's width.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_masked(
+        &mut self,
+        obs: &[f32],
+        action: [f32; 2],
+        exact: bool,
+        reward: f32,
+        next_obs: &[f32],
+        done: bool,
+        mask: u8,
+    ) {
         let fit = |v: &[f32], n: usize| -> Vec<f32> {
             let mut w: Vec<f32> = v.iter().copied().take(n).collect();
             w.resize(n, 0.0);
@@ -86,6 +110,7 @@ impl Replay {
             self.reward.push(reward);
             self.next_obs.extend(no);
             self.done.push(done as u8 as f32);
+            self.mask.push(mask);
             self.len += 1;
         } else {
             let i = self.head;
@@ -96,6 +121,7 @@ impl Replay {
             self.reward[i] = reward;
             self.next_obs[i * l..(i + 1) * l].copy_from_slice(&no);
             self.done[i] = done as u8 as f32;
+            self.mask[i] = mask;
         }
         self.head = (self.head + 1) % self.capacity;
     }
@@ -117,6 +143,7 @@ impl Replay {
         let mut next = Vec::with_capacity(n * l);
         let mut act = Vec::with_capacity(n * 2);
         let (mut ex, mut rw, mut dn) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        let mut mk: Vec<f32> = Vec::with_capacity(n * 8);
         for &i in indices {
             let i = i.min(self.len.saturating_sub(1));
             obs.extend_from_slice(&self.obs[i * l..(i + 1) * l]);
@@ -125,6 +152,8 @@ impl Replay {
             ex.push(self.exact[i]);
             rw.push(self.reward[i]);
             dn.push(self.done[i]);
+            let m = self.mask.get(i).copied().unwrap_or(0xFF);
+            mk.extend((0..8).map(|j| ((m >> j) & 1) as f32));
         }
         let d = Device::Cpu;
         Ok(Batch {
@@ -135,12 +164,13 @@ impl Replay {
             reward: Tensor::from_vec(rw, n, &d)?,
             next_obs: Tensor::from_vec(next, (n, l), &d)?,
             done: Tensor::from_vec(dn, n, &d)?,
+            mask: Tensor::from_vec(mk, (n, 8), &d)?,
             indices: indices.to_vec(),
         })
     }
 
     /// The buffer as named tensors (for a checkpoint), with its ring state.
-    pub fn named(&self) -> Result<(Vec<(String, Tensor)>, [usize; 3])> {
+    pub fn named(&self) -> Result<(NamedTensors, [usize; 3])> {
         let d = Device::Cpu;
         let n = self.len;
         let l = self.obs_len;
@@ -153,8 +183,15 @@ impl Replay {
                 ("replay.action".into(), Tensor::from_slice(&self.action, (n, 2), &d)?),
                 ("replay.exact".into(), Tensor::from_slice(&self.exact, n, &d)?),
                 ("replay.reward".into(), Tensor::from_slice(&self.reward, n, &d)?),
-                ("replay.next_obs".into(), Tensor::from_slice(&self.next_obs, (n, l), &d)?),
+                (
+                    "replay.next_obs".into(),
+                    Tensor::from_slice(&self.next_obs, (n, l), &d)?,
+                ),
                 ("replay.done".into(), Tensor::from_slice(&self.done, n, &d)?),
+                (
+                    "replay.mask".into(),
+                    Tensor::from_vec(self.mask.iter().map(|m| *m as u32).collect::<Vec<u32>>(), n, &d)?,
+                ),
             ],
             [self.head, n, self.capacity],
         ))
@@ -177,10 +214,15 @@ impl Replay {
         r.reward = get("replay.reward")?.to_vec1()?;
         r.next_obs = get("replay.next_obs")?.flatten_all()?.to_vec1()?;
         r.done = get("replay.done")?.to_vec1()?;
+        // checkpoints from before the masks existed: every bit set
+        r.mask = match t.get("replay.mask") {
+            Some(m) => m.to_vec1::<u32>()?.into_iter().map(|v| v as u8).collect(),
+            None => vec![0xFF; len],
+        };
         let ok = r.obs.len() == len * obs_len
             && r.next_obs.len() == len * obs_len
             && r.action.len() == len * 2
-            && [r.exact.len(), r.reward.len(), r.done.len()] == [len; 3]
+            && [r.exact.len(), r.reward.len(), r.done.len(), r.mask.len()] == [len; 4]
             && len <= capacity
             && head < capacity.max(1);
         if !ok {

@@ -2,7 +2,8 @@
 //! the run log: progress along the current leg, leg and task completion
 //! bonuses, a collision penalty (terminal in training), a time cost, the
 //! mission's GPS cost per exact fix, and penalties for breaking
-//! constraints — all measured on the true state where there is one.
+//! constraints, and a cost per second spent near the edge of a path's
+//! 3.5 m corridor — all measured on the true state where there is one.
 
 use serde::Serialize;
 
@@ -21,6 +22,11 @@ pub struct RewardConfig {
     pub time_cost: f64,
     /// Per constraint newly broken.
     pub violation_penalty: f64,
+    /// Per second spent, on a path or sweep leg, more than
+    /// `corridor_slack_m` from the route: the 3.5 m corridor of the
+    /// perimeter and explore criteria, felt before it is left.
+    pub corridor_penalty: f64,
+    pub corridor_slack_m: f64,
 }
 
 impl Default for RewardConfig {
@@ -32,6 +38,8 @@ impl Default for RewardConfig {
             collision_penalty: 100.0,
             time_cost: 0.1,
             violation_penalty: 20.0,
+            corridor_penalty: 1.0,
+            corridor_slack_m: 2.5,
         }
     }
 }
@@ -53,6 +61,9 @@ pub struct StepFacts {
     pub fix: bool,
     /// Constraints newly broken.
     pub violations: usize,
+    /// Distance of the true position from the route of a path or sweep
+    /// leg (m), when on one.
+    pub cross_track_m: Option<f64>,
 }
 
 impl RewardConfig {
@@ -65,6 +76,10 @@ impl RewardConfig {
             - self.time_cost * f.dt
             - if f.fix { gps_cost } else { 0.0 }
             - self.violation_penalty * f.violations as f64
+            - match f.cross_track_m {
+                Some(d) if d > self.corridor_slack_m => self.corridor_penalty * f.dt,
+                _ => 0.0,
+            }
     }
 }
 
@@ -94,6 +109,16 @@ mod tests {
         assert!((r.reward(&StepFacts { fix: true, ..base }, 2.0) - (b - 2.0)).abs() < 1e-12);
         assert!(r.reward(&StepFacts { collisions: 1, ..base }, 2.0) < b - 99.0);
         assert!(r.reward(&StepFacts { violations: 1, ..base }, 2.0) < b);
+        let inside = StepFacts {
+            cross_track_m: Some(2.0),
+            ..base
+        };
+        let outside = StepFacts {
+            cross_track_m: Some(3.0),
+            ..base
+        };
+        assert!((r.reward(&inside, 2.0) - b).abs() < 1e-12);
+        assert!((r.reward(&outside, 2.0) - (b - 1.0)).abs() < 1e-12);
         assert!(
             r.reward(
                 &StepFacts {

@@ -42,16 +42,26 @@ pub enum Algo {
     Sac,
     /// SAC-P: s and u, reward penalised by ζ·u.
     SacP,
+    /// B-SAC: s and u, bootstrapped critic ensemble.
+    BSac,
+    /// CVaR: s and u, quantile critics, the actor maximises CVaR_α.
+    Cvar,
+    /// G-PPO: G-SAC's observation and action, trained by PPO
+    /// ([`super::ppo`]).
+    GPpo,
 }
 
 impl Algo {
-    pub const ALL: [Algo; 3] = [Algo::GSac, Algo::Sac, Algo::SacP];
+    pub const ALL: [Algo; 6] = [Algo::GSac, Algo::Sac, Algo::SacP, Algo::BSac, Algo::Cvar, Algo::GPpo];
 
     pub fn as_str(self) -> &'static str {
         match self {
             Algo::GSac => "g-sac",
             Algo::Sac => "sac",
             Algo::SacP => "sac-p",
+            Algo::BSac => "b-sac",
+            Algo::Cvar => "cvar",
+            Algo::GPpo => "g-ppo",
         }
     }
 
@@ -62,9 +72,18 @@ impl Algo {
     /// What the method may see.
     pub fn variant(self) -> ObsVariant {
         match self {
-            Algo::GSac => ObsVariant::Guided,
+            Algo::GSac | Algo::GPpo => ObsVariant::Guided,
             Algo::Sac => ObsVariant::StateOnly,
-            Algo::SacP => ObsVariant::WithUncertainty,
+            Algo::SacP | Algo::BSac | Algo::Cvar => ObsVariant::WithUncertainty,
+        }
+    }
+
+    /// The critics of the method.
+    pub fn critics(self, config: &SacConfig) -> CriticKind {
+        match self {
+            Algo::GSac | Algo::Sac | Algo::SacP | Algo::GPpo => CriticKind::Twin,
+            Algo::BSac => CriticKind::Ensemble { k: config.ensemble },
+            Algo::Cvar => CriticKind::Quantile { n: config.quantiles },
         }
     }
 }
@@ -104,6 +123,45 @@ pub struct SacConfig {
     pub reward_scale: f64,
     /// SAC-P's ζ: reward − ζ·u(s) per step, u in metres.
     pub penalty_zeta: f64,
+    /// B-SAC: bootstrapped critic heads, probability a transition trains
+    /// a head, candidate actions scored by UCB and its β.
+    #[serde(default = "default_ensemble")]
+    pub ensemble: usize,
+    #[serde(default = "default_bootstrap_p")]
+    pub bootstrap_p: f64,
+    #[serde(default = "default_ucb_candidates")]
+    pub ucb_candidates: usize,
+    #[serde(default = "default_ucb_beta")]
+    pub ucb_beta: f64,
+    /// CVaR: quantiles per η, the CVaR level α, the Huber threshold κ.
+    #[serde(default = "default_quantiles")]
+    pub quantiles: usize,
+    #[serde(default = "default_cvar_alpha")]
+    pub cvar_alpha: f64,
+    #[serde(default = "default_huber_kappa")]
+    pub huber_kappa: f64,
+}
+
+fn default_ensemble() -> usize {
+    5
+}
+fn default_bootstrap_p() -> f64 {
+    0.5
+}
+fn default_ucb_candidates() -> usize {
+    4
+}
+fn default_ucb_beta() -> f64 {
+    1.0
+}
+fn default_quantiles() -> usize {
+    16
+}
+fn default_cvar_alpha() -> f64 {
+    0.1
+}
+fn default_huber_kappa() -> f64 {
+    1.0
 }
 
 impl Default for SacConfig {
@@ -127,6 +185,13 @@ impl Default for SacConfig {
             log_std_max: 1.0,
             reward_scale: 0.1,
             penalty_zeta: 0.2,
+            ensemble: default_ensemble(),
+            bootstrap_p: default_bootstrap_p(),
+            ucb_candidates: default_ucb_candidates(),
+            ucb_beta: default_ucb_beta(),
+            quantiles: default_quantiles(),
+            cvar_alpha: default_cvar_alpha(),
+            huber_kappa: default_huber_kappa(),
         }
     }
 }
@@ -249,44 +314,120 @@ struct Head {
     logp_d: Tensor,
 }
 
-/// The G-SAC learner: actor, twin critics, their targets, temperatures.
+/// What the critics are.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CriticKind {
+    /// G-SAC, SAC, SAC-P: twin Q networks, the minimum of their targets.
+    Twin,
+    /// B-SAC: `k` bootstrapped heads, each trained on its own masked half of
+    /// the replay data against its own target; their disagreement picks
+    /// exploratory actions (UCB over sampled candidates).
+    Ensemble { k: usize },
+    /// CVaR: twin quantile critics with `n` quantiles per η (QR-DQN's
+    /// Huber loss); the actor maximises the CVaR at `alpha`.
+    Quantile { n: usize },
+}
+
+impl CriticKind {
+    /// Number of critic networks and outputs of each.
+    fn shape(self) -> (usize, usize) {
+        match self {
+            CriticKind::Twin => (2, 2),
+            CriticKind::Ensemble { k } => (k.max(2), 2),
+            CriticKind::Quantile { n } => (2, 2 * n.max(2)),
+        }
+    }
+}
+
+/// QR-DQN's quantile Huber loss: `pred` `[b, n]` are the quantiles at
+/// τ_i = (2i + 1)/2n, `target` `[b, m]` samples of the target
+/// distribution; ρ_τ(u) = |τ − 1{u < 0}| · Huber_κ(u)/κ for every pair
+/// u = target_j − pred_i, averaged over j, summed over i, averaged over b.
+pub fn quantile_huber_loss(pred: &Tensor, target: &Tensor, kappa: f64) -> Result<Tensor> {
+    let (_, n) = pred.dims2()?;
+    let taus: Vec<f32> = (0..n).map(|i| (2 * i + 1) as f32 / (2 * n) as f32).collect();
+    let tau = Tensor::from_vec(taus, (1, n, 1), pred.device())?;
+    let u = target.unsqueeze(1)?.broadcast_sub(&pred.unsqueeze(2)?)?; // [b, n, m]
+    let abs = u.abs()?;
+    let quad = (abs.clamp(0.0, kappa)?.sqr()? * 0.5)?;
+    let lin = ((&abs - abs.clamp(0.0, kappa)?)? * kappa)?;
+    let huber = (quad + lin)?;
+    let below = u.lt(0.0)?.to_dtype(pred.dtype())?;
+    let weight = tau.broadcast_sub(&below)?.abs()?;
+    let per = ((weight * huber)? / kappa)?;
+    per.mean(2)?.sum(1)?.mean_all()
+}
+
+/// CVaR at level `alpha` of a distribution given by `n` sorted quantiles
+/// (at τ_i = (2i + 1)/2n): the mean of the lowest ⌈αn⌉.
+pub fn cvar_of_quantiles(q: &[f32], alpha: f64) -> f32 {
+    let k = cvar_count(q.len(), alpha);
+    q.iter().take(k).sum::<f32>() / k.max(1) as f32
+}
+
+fn cvar_count(n: usize, alpha: f64) -> usize {
+    ((alpha * n as f64).ceil() as usize).clamp(1, n.max(1))
+}
+
+/// Mean and standard deviation over ensemble heads, each `[b, 2]`.
+pub fn ensemble_stats(heads: &[Tensor]) -> Result<(Tensor, Tensor)> {
+    let stacked = Tensor::stack(heads, 0)?; // [k, b, 2]
+    let mean = stacked.mean(0)?;
+    let var = stacked.broadcast_sub(&mean.unsqueeze(0)?)?.sqr()?.mean(0)?;
+    Ok((mean, (var + 1e-12)?.sqrt()?))
+}
+
+/// The SAC-family learner: actor, critics and their targets, temperatures.
 pub struct Agent {
     pub config: SacConfig,
+    pub kind: CriticKind,
     pub obs_len: usize,
     pub actor: Mlp,
-    pub critics: [Mlp; 2],
-    pub targets: [Mlp; 2],
+    pub critics: Vec<Mlp>,
+    pub targets: Vec<Mlp>,
     pub opt_actor: Adam,
-    pub opt_critics: [Adam; 2],
+    pub opt_critics: Vec<Adam>,
     pub log_alpha_c: ScalarAdam,
     pub log_alpha_d: ScalarAdam,
     pub updates: u64,
 }
 
 impl Agent {
+    /// A G-SAC/SAC/SAC-P learner (twin critics).
     pub fn new(config: SacConfig, obs_len: usize, rng: &mut impl Rng) -> Result<Agent> {
+        Agent::with_critics(config, CriticKind::Twin, obs_len, rng)
+    }
+
+    pub fn with_critics(config: SacConfig, kind: CriticKind, obs_len: usize, rng: &mut impl Rng) -> Result<Agent> {
+        let (count, outs) = kind.shape();
         let mut sizes_a = vec![obs_len];
         sizes_a.extend(&config.hidden);
         sizes_a.push(ACTOR_OUT);
         let mut sizes_q = vec![obs_len + ACTION_DIM];
         sizes_q.extend(&config.hidden);
-        sizes_q.push(2);
+        sizes_q.push(outs);
         let actor = Mlp::new(&sizes_a, rng)?;
-        let critics = [Mlp::new(&sizes_q, rng)?, Mlp::new(&sizes_q, rng)?];
-        let targets = [Mlp::new(&sizes_q, rng)?, Mlp::new(&sizes_q, rng)?];
-        targets[0].copy_from(&critics[0])?;
-        targets[1].copy_from(&critics[1])?;
+        let critics = (0..count)
+            .map(|_| Mlp::new(&sizes_q, rng))
+            .collect::<Result<Vec<_>>>()?;
+        let targets = (0..count)
+            .map(|_| Mlp::new(&sizes_q, rng))
+            .collect::<Result<Vec<_>>>()?;
+        for (t, c) in targets.iter().zip(&critics) {
+            t.copy_from(c)?;
+        }
         Ok(Agent {
             opt_actor: Adam::new(actor.vars(), config.lr_actor)?,
-            opt_critics: [
-                Adam::new(critics[0].vars(), config.lr_critic)?,
-                Adam::new(critics[1].vars(), config.lr_critic)?,
-            ],
+            opt_critics: critics
+                .iter()
+                .map(|c| Adam::new(c.vars(), config.lr_critic))
+                .collect::<Result<Vec<_>>>()?,
             log_alpha_c: ScalarAdam::new(config.init_alpha_c.ln(), config.lr_alpha),
             log_alpha_d: ScalarAdam::new(config.init_alpha_d.ln(), config.lr_alpha),
             actor,
             critics,
             targets,
+            kind,
             obs_len,
             config,
             updates: 0,
@@ -327,6 +468,17 @@ impl Agent {
         Ok((z.tanh()?, logp_c, h.logp_d, p_d))
     }
 
+    /// Quantiles `[b, 2, n]` of critic `net` at (s, a).
+    fn quantiles(net: &Mlp, sa: &Tensor, n: usize, detached: bool) -> Result<Tensor> {
+        let out = if detached {
+            net.forward_detached(sa)?
+        } else {
+            net.forward(sa)?
+        };
+        let b = out.dim(0)?;
+        out.reshape((b, 2, n))
+    }
+
     /// One gradient step of the critics, the actor and both temperatures
     /// on `batch` (Algorithm 1, lines 12–16); `rng` draws the
     /// reparameterisation noise, so updates are seeded too.
@@ -338,45 +490,126 @@ impl Agent {
             Tensor::from_vec(v, (n, ACTION_DIM), &dev)
         };
         let (ac, ad) = (self.alpha_c(), self.alpha_d());
-        // ---- critics, eq. (7)–(8)
-        let y = {
-            let (a_next, logp_c_next, logp_d_next, p_next) =
-                self.sample(&batch.next_obs, &noise(rng)?, true)?;
-            let sa = Tensor::cat(&[&batch.next_obs, &a_next], 1)?;
-            let q1 = self.targets[0].forward_detached(&sa)?;
-            let q2 = self.targets[1].forward_detached(&sa)?;
-            let qmin = q1.minimum(&q2)?;
-            soft_target(
-                &batch.reward,
-                &batch.done,
-                self.config.gamma,
-                &p_next,
-                &qmin,
-                &logp_d_next,
-                &logp_c_next,
-                ac,
-                ad,
-            )?
-            .detach()
-        };
         let sa = Tensor::cat(&[&batch.obs, &batch.action], 1)?;
         let idx = batch.exact.unsqueeze(1)?;
+        let (a_next, logp_c_next, logp_d_next, p_next) = self.sample(&batch.next_obs, &noise(rng)?, true)?;
+        let sa_next = Tensor::cat(&[&batch.next_obs, &a_next], 1)?;
         let mut critic_loss = 0.0;
         let mut q_mean = 0.0;
-        for j in 0..2 {
-            let q = self.critics[j].forward(&sa)?.gather(&idx, 1)?.squeeze(1)?;
-            let loss = (q.clone() - &y)?.sqr()?.mean_all()?;
-            critic_loss += loss.to_scalar::<f32>()? as f64;
-            q_mean += q.mean_all()?.to_scalar::<f32>()? as f64 / 2.0;
-            self.opt_critics[j].backward_step(&loss)?;
+        // ---- critics, eq. (7)–(8)
+        match self.kind {
+            CriticKind::Twin => {
+                let q1 = self.targets[0].forward_detached(&sa_next)?;
+                let q2 = self.targets[1].forward_detached(&sa_next)?;
+                let y = soft_target(
+                    &batch.reward,
+                    &batch.done,
+                    self.config.gamma,
+                    &p_next,
+                    &q1.minimum(&q2)?,
+                    &logp_d_next,
+                    &logp_c_next,
+                    ac,
+                    ad,
+                )?
+                .detach();
+                for j in 0..2 {
+                    let q = self.critics[j].forward(&sa)?.gather(&idx, 1)?.squeeze(1)?;
+                    let loss = (q.clone() - &y)?.sqr()?.mean_all()?;
+                    critic_loss += loss.to_scalar::<f32>()? as f64;
+                    q_mean += q.mean_all()?.to_scalar::<f32>()? as f64 / 2.0;
+                    self.opt_critics[j].backward_step(&loss)?;
+                }
+            }
+            CriticKind::Ensemble { .. } => {
+                // each head bootstraps from its own target on its own half
+                // of the data (mask bit j of each transition)
+                let k = self.critics.len();
+                for j in 0..k {
+                    let qt = self.targets[j].forward_detached(&sa_next)?;
+                    let y = soft_target(
+                        &batch.reward,
+                        &batch.done,
+                        self.config.gamma,
+                        &p_next,
+                        &qt,
+                        &logp_d_next,
+                        &logp_c_next,
+                        ac,
+                        ad,
+                    )?
+                    .detach();
+                    let m = batch.mask.narrow(1, j % 8, 1)?.squeeze(1)?;
+                    let q = self.critics[j].forward(&sa)?.gather(&idx, 1)?.squeeze(1)?;
+                    let loss = masked_mse(&q, &y, &m)?;
+                    critic_loss += loss.to_scalar::<f32>()? as f64 / k as f64;
+                    q_mean += q.mean_all()?.to_scalar::<f32>()? as f64 / k as f64;
+                    self.opt_critics[j].backward_step(&loss)?;
+                }
+            }
+            CriticKind::Quantile { n: nq } => {
+                // η' drawn from π_d(·|s'), the target quantiles of both
+                // target critics at (s', a', η'), elementwise minimum, and
+                // both entropy terms subtracted from every quantile
+                let u: Vec<f32> = (0..n).map(|_| rng.random::<f32>()).collect();
+                let p1 = p_next.narrow(1, 1, 1)?.squeeze(1)?.to_vec1::<f32>()?;
+                let eta: Vec<u32> = u.iter().zip(&p1).map(|(u, p)| (*u < *p) as u32).collect();
+                let eta_idx = Tensor::from_vec(eta, (n, 1), &dev)?;
+                let pick = |z: Tensor| -> Result<Tensor> {
+                    // [b, 2, n] → [b, n] at η
+                    let gi = eta_idx.unsqueeze(2)?.broadcast_as((n, 1, nq))?.contiguous()?;
+                    z.gather(&gi, 1)?.squeeze(1)
+                };
+                let z1 = pick(Agent::quantiles(&self.targets[0], &sa_next, nq, true)?)?;
+                let z2 = pick(Agent::quantiles(&self.targets[1], &sa_next, nq, true)?)?;
+                let zmin = z1.minimum(&z2)?;
+                let lp_eta = logp_d_next.gather(&eta_idx, 1)?.squeeze(1)?;
+                let entropy = ((lp_eta * ad)? + (&logp_c_next * ac)?)?;
+                let not_done = (batch.done.neg()? + 1.0)?;
+                let next = zmin.broadcast_sub(&entropy.unsqueeze(1)?)?;
+                let y = batch
+                    .reward
+                    .unsqueeze(1)?
+                    .broadcast_add(&next.broadcast_mul(&(not_done * self.config.gamma)?.unsqueeze(1)?)?)?
+                    .detach();
+                let gi = idx.unsqueeze(2)?.broadcast_as((n, 1, nq))?.contiguous()?;
+                for j in 0..2 {
+                    let z = Agent::quantiles(&self.critics[j], &sa, nq, false)?
+                        .gather(&gi, 1)?
+                        .squeeze(1)?;
+                    let loss = quantile_huber_loss(&z, &y, self.config.huber_kappa)?;
+                    critic_loss += loss.to_scalar::<f32>()? as f64;
+                    q_mean += z.mean_all()?.to_scalar::<f32>()? as f64 / 2.0;
+                    self.opt_critics[j].backward_step(&loss)?;
+                }
+            }
         }
         // ---- actor, eq. (9), through critics held constant
         let (a_new, logp_c, logp_d, p_d) = self.sample(&batch.obs, &noise(rng)?, false)?;
         let sa_new = Tensor::cat(&[&batch.obs, &a_new], 1)?;
-        let qn = self.critics[0]
-            .forward_detached(&sa_new)?
-            .minimum(&self.critics[1].forward_detached(&sa_new)?)?;
-        let per = ((&p_d * ((&logp_d * ad)? - qn)?)?.sum(D::Minus1)? + (&logp_c * ac)?)?;
+        let value = match self.kind {
+            CriticKind::Twin => self.critics[0]
+                .forward_detached(&sa_new)?
+                .minimum(&self.critics[1].forward_detached(&sa_new)?)?,
+            CriticKind::Ensemble { .. } => {
+                let heads = self
+                    .critics
+                    .iter()
+                    .map(|c| c.forward_detached(&sa_new))
+                    .collect::<Result<Vec<_>>>()?;
+                ensemble_stats(&heads)?.0
+            }
+            CriticKind::Quantile { n: nq } => {
+                // CVaR_α: the mean of the lowest ⌈αn⌉ quantiles (output i
+                // is trained to be the τ_i quantile), of the two critics' mean
+                let k = cvar_count(nq, self.config.cvar_alpha);
+                let z = ((Agent::quantiles(&self.critics[0], &sa_new, nq, true)?
+                    + Agent::quantiles(&self.critics[1], &sa_new, nq, true)?)?
+                    * 0.5)?;
+                z.narrow(2, 0, k)?.mean(2)?
+            }
+        };
+        let per = ((&p_d * ((&logp_d * ad)? - value)?)?.sum(D::Minus1)? + (&logp_c * ac)?)?;
         let actor_loss = per.mean_all()?;
         self.opt_actor.backward_step(&actor_loss)?;
         // ---- temperatures, eq. (11)
@@ -387,8 +620,9 @@ impl Agent {
         self.log_alpha_d
             .descend(temperature_grad(entropy_d, self.config.target_entropy_d));
         // ---- targets
-        self.targets[0].polyak_from(&self.critics[0], self.config.tau)?;
-        self.targets[1].polyak_from(&self.critics[1], self.config.tau)?;
+        for (t, c) in self.targets.iter().zip(&self.critics) {
+            t.polyak_from(c, self.config.tau)?;
+        }
         self.updates += 1;
         Ok(Losses {
             critic: critic_loss,
@@ -405,27 +639,27 @@ impl Agent {
     /// checkpoint.
     pub fn named(&self) -> Vec<(String, Tensor)> {
         let mut v = self.actor.named("actor");
-        v.extend(self.critics[0].named("q1"));
-        v.extend(self.critics[1].named("q2"));
-        v.extend(self.targets[0].named("q1_target"));
-        v.extend(self.targets[1].named("q2_target"));
+        for (j, (c, t)) in self.critics.iter().zip(&self.targets).enumerate() {
+            v.extend(c.named(&format!("q{}", j + 1)));
+            v.extend(t.named(&format!("q{}_target", j + 1)));
+        }
         v.extend(self.opt_actor.named("adam_actor"));
-        v.extend(self.opt_critics[0].named("adam_q1"));
-        v.extend(self.opt_critics[1].named("adam_q2"));
+        for (j, o) in self.opt_critics.iter().enumerate() {
+            v.extend(o.named(&format!("adam_q{}", j + 1)));
+        }
         v
     }
 
     /// Restores what [`Agent::named`] wrote (the optimisers' step counts
     /// and temperatures come from the checkpoint's JSON).
     pub fn load_named(&mut self, t: &HashMap<String, Tensor>, state: &AgentState) -> Result<()> {
-        for (name, mlp) in [
-            ("actor", &self.actor),
-            ("q1", &self.critics[0]),
-            ("q2", &self.critics[1]),
-            ("q1_target", &self.targets[0]),
-            ("q2_target", &self.targets[1]),
-        ] {
-            let loaded = Mlp::from_named(name, t)?;
+        let mut nets: Vec<(String, &Mlp)> = vec![("actor".into(), &self.actor)];
+        for (j, (c, tg)) in self.critics.iter().zip(&self.targets).enumerate() {
+            nets.push((format!("q{}", j + 1), c));
+            nets.push((format!("q{}_target", j + 1), tg));
+        }
+        for (name, mlp) in nets {
+            let loaded = Mlp::from_named(&name, t)?;
             if loaded.vars().len() != mlp.vars().len()
                 || loaded.vars().iter().zip(mlp.vars()).any(|(a, b)| a.dims() != b.dims())
             {
@@ -434,8 +668,9 @@ impl Agent {
             mlp.copy_from(&loaded)?;
         }
         self.opt_actor.load_named("adam_actor", t, state.adam_step)?;
-        self.opt_critics[0].load_named("adam_q1", t, state.adam_step)?;
-        self.opt_critics[1].load_named("adam_q2", t, state.adam_step)?;
+        for (j, o) in self.opt_critics.iter_mut().enumerate() {
+            o.load_named(&format!("adam_q{}", j + 1), t, state.adam_step)?;
+        }
         self.log_alpha_c = state.log_alpha_c.clone();
         self.log_alpha_d = state.log_alpha_d.clone();
         self.updates = state.updates;
@@ -452,21 +687,60 @@ impl Agent {
         }
     }
 
-    /// A stochastic action for one observation (training): (a_c, η).
+    /// A stochastic action for one observation (training): (a_c, η). With
+    /// an ensemble, `ucb_candidates` actions are drawn and the one with the
+    /// highest mean + β·std of the heads' Q at its η is taken (SUNRISE's
+    /// UCB exploration: the heads' disagreement guides exploration).
     pub fn explore(&self, obs: &[f32], rng: &mut impl Rng) -> Result<([f32; 2], bool)> {
         let x = Tensor::from_slice(obs, (1, obs.len()), &Device::Cpu)?;
         let h = self.head(&x, true)?;
         let mu = h.mu.flatten_all()?.to_vec1::<f32>()?;
         let ls = h.log_std.flatten_all()?.to_vec1::<f32>()?;
         let pd = h.logp_d.exp()?.flatten_all()?.to_vec1::<f32>()?;
-        let mut a = [0f32; 2];
-        for k in 0..2 {
-            let e: f32 = StandardNormal.sample(rng);
-            a[k] = (mu[k] + ls[k].exp() * e).tanh();
+        let draw = |rng: &mut dyn rand::RngCore| {
+            let mut a = [0f32; 2];
+            for k in 0..2 {
+                let e: f32 = StandardNormal.sample(rng);
+                a[k] = (mu[k] + ls[k].exp() * e).tanh();
+            }
+            let exact = rng.random::<f32>() < pd.get(1).copied().unwrap_or(0.0);
+            (a, exact)
+        };
+        let CriticKind::Ensemble { .. } = self.kind else {
+            return Ok(draw(rng));
+        };
+        let m = self.config.ucb_candidates.max(1);
+        let cands: Vec<([f32; 2], bool)> = (0..m).map(|_| draw(rng)).collect();
+        let mut sa = Vec::with_capacity(m * (obs.len() + 2));
+        for (a, _) in &cands {
+            sa.extend_from_slice(obs);
+            sa.extend_from_slice(a);
         }
-        let exact = rng.random::<f32>() < pd.get(1).copied().unwrap_or(0.0);
-        Ok((a, exact))
+        let sa = Tensor::from_vec(sa, (m, obs.len() + 2), &Device::Cpu)?;
+        let heads = self
+            .critics
+            .iter()
+            .map(|c| c.forward_detached(&sa))
+            .collect::<Result<Vec<_>>>()?;
+        let (mean, std) = ensemble_stats(&heads)?;
+        let ucb = (mean + (std * self.config.ucb_beta)?)?.to_vec2::<f32>()?;
+        let mut best = 0;
+        let mut best_v = f32::NEG_INFINITY;
+        for (i, (_, exact)) in cands.iter().enumerate() {
+            let v = ucb[i][*exact as usize];
+            if v > best_v {
+                best_v = v;
+                best = i;
+            }
+        }
+        Ok(cands[best])
     }
+}
+
+/// Mean of (q − y)² over the transitions whose mask is 1.
+pub fn masked_mse(q: &Tensor, y: &Tensor, mask: &Tensor) -> Result<Tensor> {
+    let count = (mask.sum_all()? + 1e-6)?;
+    ((q - y)?.sqr()? * mask)?.sum_all()?.broadcast_div(&count)
 }
 
 /// The scalar part of a learner's checkpoint.
@@ -538,14 +812,10 @@ mod tests {
             let count = samples.iter().filter(|a| (**a - a0).abs() < h).count();
             let empirical = count as f64 / n as f64 / (2.0 * h);
             let z = a0.atanh();
-            let lp = squashed_log_prob(
-                &t2(&[mu as f32], 1),
-                &t2(&[ls as f32], 1),
-                &t2(&[z as f32], 1),
-            )
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap()[0] as f64;
+            let lp = squashed_log_prob(&t2(&[mu as f32], 1), &t2(&[ls as f32], 1), &t2(&[z as f32], 1))
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()[0] as f64;
             let analytic = lp.exp();
             assert!(
                 (empirical - analytic).abs() < 0.05 * analytic.max(0.2),
@@ -586,8 +856,134 @@ mod tests {
         assert!((b.throttle - THROTTLE_MAX).abs() < 1e-9);
         assert!((b.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
         assert!(b.exact_fix);
-        assert_eq!(greedy(&[0.0, 0.0, 0.0, 0.0, 1.0, 2.0]).1, true);
-        assert_eq!(greedy(&[0.0, 0.0, 0.0, 0.0, 2.0, 1.0]).1, false);
+        assert!(greedy(&[0.0, 0.0, 0.0, 0.0, 1.0, 2.0]).1);
+        assert!(!greedy(&[0.0, 0.0, 0.0, 0.0, 2.0, 1.0]).1);
+    }
+
+    #[test]
+    fn quantile_huber_loss_by_hand() {
+        // one quantile (τ = 0.5), target 1 above it: u = 1 ≤ κ, Huber 0.5,
+        // weight |0.5 − 0| → 0.25
+        let l = quantile_huber_loss(&t2(&[0.0], 1), &t2(&[1.0], 1), 1.0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!((l - 0.25).abs() < 1e-6, "{l}");
+        // two quantiles (τ = 0.25, 0.75) at 0, target 3 below (u = −3 > κ):
+        // Huber = κ(|u| − κ/2) = 2.5; weights |0.25 − 1| and |0.75 − 1|
+        let l = quantile_huber_loss(&t2(&[0.0, 0.0], 1), &t2(&[-3.0], 1), 1.0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!((l - (0.75 * 2.5 + 0.25 * 2.5)).abs() < 1e-5, "{l}");
+        // the loss is smallest when each output sits at its quantile of the
+        // target samples: for samples 0..100, τ = 0.25/0.75 → 25/75
+        let samples: Vec<f32> = (0..100).map(|v| v as f32).collect();
+        let at = |a: f32, b: f32| {
+            quantile_huber_loss(&t2(&[a, b], 1), &t2(&samples, 1), 1.0)
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
+        let best = at(24.5, 74.5);
+        for (a, b) in [(20.0, 74.5), (30.0, 74.5), (24.5, 60.0), (24.5, 90.0), (50.0, 50.0)] {
+            assert!(at(a, b) > best, "({a}, {b})");
+        }
+    }
+
+    #[test]
+    fn cvar_of_known_distributions() {
+        // U[0, 1]: CVaR_0.1 = 0.05
+        let n = 1000;
+        let u: Vec<f32> = (0..n).map(|i| (2 * i + 1) as f32 / (2 * n) as f32).collect();
+        assert!((cvar_of_quantiles(&u, 0.1) - 0.05).abs() < 1e-3);
+        // N(0, 1): CVaR_0.1 = −φ(Φ⁻¹(0.1))/0.1 = −1.7550
+        let normal: Vec<f32> = u.iter().map(|t| inverse_normal(*t as f64) as f32).collect();
+        assert!((cvar_of_quantiles(&normal, 0.1) + 1.755).abs() < 0.01);
+        // α = 1 is the mean
+        assert!(cvar_of_quantiles(&normal, 1.0).abs() < 1e-3);
+    }
+
+    /// Φ⁻¹ by bisection on erf (test helper).
+    fn inverse_normal(p: f64) -> f64 {
+        let cdf = |x: f64| 0.5 * (1.0 + erf(x / std::f64::consts::SQRT_2));
+        let (mut lo, mut hi) = (-10.0, 10.0);
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if cdf(mid) < p { lo = mid } else { hi = mid }
+        }
+        0.5 * (lo + hi)
+    }
+
+    fn erf(x: f64) -> f64 {
+        // Abramowitz–Stegun 7.1.26 is too coarse here; integrate instead
+        let n = 2000;
+        let h = x / n as f64;
+        let mut s = 0.0;
+        for i in 0..n {
+            let t = (i as f64 + 0.5) * h;
+            s += (-t * t).exp();
+        }
+        s * h * 2.0 / std::f64::consts::PI.sqrt()
+    }
+
+    #[test]
+    fn bootstrap_masks_and_ensemble_disagreement() {
+        // equal heads disagree by 0; different heads by their spread
+        let a = t2(&[1.0, 2.0], 1);
+        let (mean, std) = ensemble_stats(&[a.clone(), a.clone(), a.clone()]).unwrap();
+        assert_eq!(mean.to_vec2::<f32>().unwrap(), vec![vec![1.0, 2.0]]);
+        assert!(std.to_vec2::<f32>().unwrap()[0].iter().all(|s| *s < 1e-5));
+        let (mean, std) = ensemble_stats(&[t2(&[0.0, 0.0], 1), t2(&[2.0, 4.0], 1)]).unwrap();
+        assert_eq!(mean.to_vec2::<f32>().unwrap(), vec![vec![1.0, 2.0]]);
+        let sd = std.to_vec2::<f32>().unwrap();
+        assert!((sd[0][0] - 1.0).abs() < 1e-4 && (sd[0][1] - 2.0).abs() < 1e-4);
+        // a masked-out transition does not move a head: only the masked-in
+        // squared errors count
+        let q = t1(&[1.0, 5.0, 2.0]);
+        let y = t1(&[0.0, 0.0, 0.0]);
+        let m = t1(&[1.0, 0.0, 1.0]);
+        let l = masked_mse(&q, &y, &m).unwrap().to_scalar::<f32>().unwrap();
+        assert!((l - 2.5).abs() < 1e-4, "{l}");
+        // the replay's masks come back bit by bit
+        let mut r = Replay::new(1, 4);
+        r.push_masked(&[0.0], [0.0, 0.0], false, 0.0, &[0.0], false, 0b0000_0101);
+        let b = r.batch(&[0]).unwrap();
+        assert_eq!(
+            b.mask.to_vec2::<f32>().unwrap()[0],
+            vec![1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        );
+    }
+
+    #[test]
+    fn ensemble_and_quantile_learners_fit_the_bandit() {
+        for algo in [Algo::BSac, Algo::Cvar] {
+            let mut rng = ChaCha8Rng::seed_from_u64(12);
+            let cfg = SacConfig {
+                hidden: vec![32, 32],
+                batch: 64,
+                lr_actor: 3e-3,
+                lr_critic: 3e-3,
+                ..SacConfig::default()
+            };
+            let kind = algo.critics(&cfg);
+            let mut agent = Agent::with_critics(cfg, kind, 1, &mut rng).unwrap();
+            let mut replay = Replay::new(1, 2000);
+            for i in 0..1000 {
+                let exact = i % 2 == 0;
+                let a = [rng.random_range(-1.0..1.0f32), rng.random_range(-1.0..1.0f32)];
+                let mask = rng.random::<u8>();
+                replay.push_masked(&[1.0], a, exact, if exact { 1.0 } else { 0.0 }, &[1.0], true, mask);
+            }
+            for _ in 0..300 {
+                let b = replay.sample(64, &mut rng).unwrap();
+                agent.update(&b, &mut rng).unwrap();
+            }
+            let out = agent.actor.to_fast().unwrap().forward(&[1.0]);
+            assert!(greedy(&out).1, "{algo:?} should prefer the rewarded η: {out:?}");
+            let (a, _) = agent.explore(&[1.0], &mut rng).unwrap();
+            assert!(a.iter().all(|v| v.abs() <= 1.0));
+        }
     }
 
     #[test]
@@ -615,7 +1011,13 @@ mod tests {
             agent.update(&b, &mut rng).unwrap();
         }
         let sa = Tensor::from_slice(&[1.0f32, 0.0, 0.0], (1, 3), &Device::Cpu).unwrap();
-        let q = agent.critics[0].forward(&sa).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let q = agent.critics[0]
+            .forward(&sa)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         assert!((q[1] - 1.0).abs() < 0.2 && q[0].abs() < 0.2, "{q:?}");
         let out = agent.actor.to_fast().unwrap().forward(&[1.0]);
         assert!(greedy(&out).1, "actor should prefer the rewarded η: {out:?}");

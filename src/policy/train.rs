@@ -60,6 +60,9 @@ pub struct TrainConfig {
     pub eval_trials: usize,
     /// Steps between checkpoints (0: only at the end).
     pub checkpoint_every: u64,
+    /// G-PPO's settings (its networks take `sac.hidden`).
+    #[serde(default)]
+    pub ppo: super::ppo::PpoConfig,
 }
 
 impl TrainConfig {
@@ -74,6 +77,7 @@ impl TrainConfig {
             eval_every: 5_000,
             eval_trials: 6,
             checkpoint_every: 5_000,
+            ppo: super::ppo::PpoConfig::default(),
         }
     }
 }
@@ -124,6 +128,12 @@ pub enum TrainError {
     Episode(String),
 }
 
+/// The first multiple of `every` after `step` (never, for 0).
+fn next_multiple(step: u64, every: u64) -> u64 {
+    step.checked_div(every)
+        .map_or(u64::MAX, |q| (q + 1).saturating_mul(every))
+}
+
 /// The JSON half of a checkpoint.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct CheckpointState {
@@ -159,7 +169,7 @@ pub fn training_episode(cfg: &TrainConfig, lake: &Arc<Map>, k: u64) -> Result<Ep
     };
     let task = tasks[(k % tasks.len() as u64) as usize];
     for attempt in 0..20u64 {
-        let s = mix(mix(cfg.seed ^ 0x7472_6169_6e, k + 1), attempt);
+        let s = mix(mix(cfg.seed ^ 0x0074_7261_696e, k + 1), attempt);
         let generated = (s >> 11) as f64 / (1u64 << 53) as f64 <= cfg.generated_fraction;
         let map = if generated && cfg.generated_fraction > 0.0 {
             Arc::new(crate::map::generate::lake(s % TRAIN_LAKES))
@@ -193,7 +203,11 @@ pub fn quick_eval(
         threads,
     };
     let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> {
-        Ok(Box::new(LearnedPolicy::from_fast(algo.as_str(), algo.variant(), net.clone())))
+        Ok(Box::new(LearnedPolicy::from_fast(
+            algo.as_str(),
+            algo.variant(),
+            net.clone(),
+        )))
     };
     let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| TrainError::Episode(e.to_string()))?;
     let n = table.rows.len().max(1) as f64;
@@ -213,12 +227,15 @@ pub fn train(
     resume: bool,
     progress: &mut Progress,
 ) -> Result<TrainReport, TrainError> {
+    if cfg.algo == Algo::GPpo {
+        return train_ppo(cfg, lake, out, resume, progress);
+    }
     let wall = Instant::now();
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let variant = cfg.algo.variant();
     let obs_len = variant.len();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut agent = Agent::new(cfg.sac.clone(), obs_len, &mut rng)?;
+    let mut agent = Agent::with_critics(cfg.sac.clone(), cfg.algo.critics(&cfg.sac), obs_len, &mut rng)?;
     let mut replay = Replay::new(obs_len, cfg.sac.buffer);
     let (mut step, mut episodes) = (0u64, 0u64);
     let mut curve: Vec<CurvePoint> = Vec::new();
@@ -250,21 +267,16 @@ pub fn train(
         curve = st.curve;
         returns = st.returns;
         best_step = st.best_step;
-        best_tcr = st.best_tcr;
+        best_tcr = if st.best_tcr < 0.0 {
+            f64::NEG_INFINITY
+        } else {
+            st.best_tcr
+        };
         previous_wall = st.total_wall_s;
     }
     let mut last_losses = super::sac::Losses::default();
-    let mut next_eval = if cfg.eval_every > 0 {
-        (step / cfg.eval_every + 1) * cfg.eval_every
-    } else {
-        u64::MAX
-    };
-    let mut next_ck = if cfg.checkpoint_every > 0 {
-        (step / cfg.checkpoint_every + 1) * cfg.checkpoint_every
-    } else {
-        u64::MAX
-    };
-    let start_step = step;
+    let mut next_eval = next_multiple(step, cfg.eval_every);
+    let mut next_ck = next_multiple(step, cfg.checkpoint_every);
     while step < cfg.steps {
         let ep = training_episode(cfg, lake, episodes)?;
         let mut target = SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false)
@@ -306,7 +318,17 @@ pub fn train(
             let terminal = collided || (next.is_none() && session.completed());
             let truncated = !terminal && (next.is_none() || session.time() >= budget);
             let next_f = next.as_ref().map(|o| o.features(variant)).unwrap_or_else(|| f.clone());
-            replay.push(&f, a, exact, (r * cfg.sac.reward_scale) as f32, &next_f, terminal);
+            // B-SAC's bootstrap mask: each head sees a transition with
+            // probability p (drawn only for B-SAC, so the other methods'
+            // random streams do not depend on it)
+            let mask = if cfg.algo == Algo::BSac {
+                (0..8).fold(0u8, |m, j| {
+                    m | (((rng.random::<f64>() < cfg.sac.bootstrap_p) as u8) << j)
+                })
+            } else {
+                0xFF
+            };
+            replay.push_masked(&f, a, exact, (r * cfg.sac.reward_scale) as f32, &next_f, terminal, mask);
             step += 1;
             if step > cfg.sac.warmup_steps && replay.len() >= cfg.sac.batch {
                 for _ in 0..cfg.sac.updates_per_step.max(1) {
@@ -375,7 +397,8 @@ pub fn train(
                 curve: curve.clone(),
                 returns: returns.clone(),
                 best_step,
-                best_tcr,
+                // JSON has no −∞: no evaluation yet is stored as −1
+                best_tcr: if best_tcr.is_finite() { best_tcr } else { -1.0 },
                 total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
             };
             save_checkpoint(&ck_dir, &agent, &replay, best_mlp.as_ref(), st)?;
@@ -393,13 +416,253 @@ pub fn train(
         updates: agent.updates,
         wall_s: elapsed,
         total_wall_s: previous_wall + elapsed,
-        env_steps_per_s: (step - start_step) as f64 / elapsed.max(1e-9),
+        // over every invocation, so a resume that only rewrites the model
+        // keeps the run's figure
+        env_steps_per_s: step as f64 / (previous_wall + elapsed).max(1e-9),
         curve,
         best_step,
         best_tcr: best_tcr.max(0.0),
     };
-    write_model(cfg, out, &agent, best_mlp.as_ref(), &ck_dir, &report)?;
+    write_model(cfg, out, best_mlp.as_ref().unwrap_or(&agent.actor), &ck_dir, &report)?;
     Ok(report)
+}
+
+/// The JSON half of a G-PPO checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct PpoCheckpoint {
+    config: TrainConfig,
+    step: u64,
+    episodes: u64,
+    rng_word_pos: u128,
+    adam_step: u64,
+    curve: Vec<CurvePoint>,
+    returns: Vec<f64>,
+    best_step: u64,
+    best_tcr: f64,
+    total_wall_s: f64,
+    updates: u64,
+}
+
+/// G-PPO's trainer: rollouts of whole episodes (at least `ppo.rollout`
+/// steps) through `exec::Session`, then `ppo.epochs` passes of clipped
+/// updates; the same episode stream, masks, evaluation, curve, card and
+/// checkpoint/resume as the off-policy trainer.
+fn train_ppo(
+    cfg: &TrainConfig,
+    lake: &Arc<Map>,
+    out: &Path,
+    resume: bool,
+    progress: &mut Progress,
+) -> Result<TrainReport, TrainError> {
+    use super::ppo::{Ppo, Step};
+    let wall = Instant::now();
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let variant = cfg.algo.variant();
+    let obs_len = variant.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut ppo = Ppo::new(cfg.ppo.clone(), obs_len, &cfg.sac.hidden, &mut rng)?;
+    let (mut step, mut episodes, mut updates) = (0u64, 0u64, 0u64);
+    let mut curve: Vec<CurvePoint> = Vec::new();
+    let mut returns: Vec<f64> = Vec::new();
+    let (mut best_step, mut best_tcr) = (0u64, f64::NEG_INFINITY);
+    let mut best_mlp: Option<super::nn::Mlp> = None;
+    let mut previous_wall = 0.0;
+    let ck_dir = out.join("checkpoint");
+    if resume && ck_dir.join("state.json").exists() {
+        let text = std::fs::read_to_string(ck_dir.join("state.json")).map_err(|e| io(&ck_dir, e))?;
+        let st: PpoCheckpoint =
+            serde_json::from_str(&text).map_err(|e| TrainError::Resume(format!("state.json: {e}")))?;
+        if st.config.algo != cfg.algo || st.config.seed != cfg.seed || st.config.ppo != cfg.ppo {
+            return Err(TrainError::Resume(format!(
+                "the checkpoint in {} was made by {} seed {} with other settings",
+                ck_dir.display(),
+                st.config.algo.as_str(),
+                st.config.seed
+            )));
+        }
+        let t = candle_core::safetensors::load(ck_dir.join("state.safetensors"), &candle_core::Device::Cpu)
+            .map_err(|e| TrainError::Resume(format!("state.safetensors: {e}")))?;
+        ppo.actor.copy_from(&super::nn::Mlp::from_named("actor", &t)?)?;
+        ppo.critic.copy_from(&super::nn::Mlp::from_named("value", &t)?)?;
+        ppo.opt_actor.load_named("adam_actor", &t, st.adam_step)?;
+        ppo.opt_critic.load_named("adam_value", &t, st.adam_step)?;
+        best_mlp = super::nn::Mlp::from_named("best", &t).ok();
+        rng.set_word_pos(st.rng_word_pos);
+        (step, episodes, updates) = (st.step, st.episodes, st.updates);
+        curve = st.curve;
+        returns = st.returns;
+        (best_step, best_tcr) = (
+            st.best_step,
+            if st.best_tcr < 0.0 {
+                f64::NEG_INFINITY
+            } else {
+                st.best_tcr
+            },
+        );
+        previous_wall = st.total_wall_s;
+    }
+    let mut next_eval = next_multiple(step, cfg.eval_every);
+    let mut next_ck = next_multiple(step, cfg.checkpoint_every);
+    let mut last = super::ppo::PpoLosses::default();
+    while step < cfg.steps {
+        let mut rollout: Vec<Step> = Vec::new();
+        while rollout.len() < cfg.ppo.rollout.max(1) && step < cfg.steps {
+            let ep = training_episode(cfg, lake, episodes)?;
+            let mut target = SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false)
+                .map_err(|e| TrainError::Episode(e.to_string()))?;
+            let budget = default_time_budget(&ep.plan, ep.start.position);
+            let opts = RunOptions {
+                seed: ep.world_seed,
+                start: Some(ep.start),
+                max_time_s: Some(f64::INFINITY),
+                ..RunOptions::default()
+            };
+            let mut session = Session::start(&ep.plan, &ep.map, &mut target, &opts)
+                .map_err(|e| TrainError::Episode(e.to_string()))?;
+            let mut mask = FixMask::new(&ep.plan);
+            let mut ret = 0.0;
+            let mut cur = session.observe().cloned();
+            while let Some(obs) = cur {
+                let f = obs.features(variant);
+                let (z, a, want, logp_want) = ppo.act(&f, &mut rng)?;
+                let exact = mask.apply(want, obs.estimate.pose.position);
+                // a masked η is what was done: log-probability of the η taken
+                let logp = if exact == want {
+                    logp_want
+                } else {
+                    let x = Tensor::from_slice(&f, (1, obs_len), &candle_core::Device::Cpu)?;
+                    let o = ppo.actor.forward_detached(&x)?.flatten_all()?.to_vec1::<f32>()?;
+                    let top = o[4].max(o[5]);
+                    let lse = top + ((o[4] - top).exp() + (o[5] - top).exp()).ln();
+                    logp_want - (o[4 + want as usize] - lse) + (o[4 + exact as usize] - lse)
+                };
+                let action = action_of(a, exact, obs.estimate.pose.heading, obs.theta_goal);
+                let Some(info) = session.step(action) else { break };
+                ret += info.reward;
+                let collided = info.facts.collisions > 0;
+                let next = session.observe().cloned();
+                let terminal = collided || (next.is_none() && session.completed());
+                let truncated = !terminal && (next.is_none() || session.time() >= budget);
+                step += 1;
+                let end = terminal || truncated || step >= cfg.steps;
+                rollout.push(Step {
+                    next_obs: next.as_ref().map(|o| o.features(variant)).unwrap_or_else(|| f.clone()),
+                    obs: f,
+                    z,
+                    exact,
+                    logp,
+                    reward: (info.reward * cfg.ppo.reward_scale) as f32,
+                    terminal,
+                    end,
+                });
+                if step % 200 == 0 {
+                    let recent = &returns[returns.len().saturating_sub(20)..];
+                    let mean = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+                    progress(
+                        step,
+                        cfg.steps,
+                        &format!(
+                            "ep {episodes} · return {mean:.0} · clip {:.2} · best TCR {:.0} %",
+                            last.clip_fraction,
+                            best_tcr.max(0.0) * 100.0
+                        ),
+                    );
+                }
+                if end {
+                    break;
+                }
+                cur = next;
+            }
+            episodes += 1;
+            returns.push(ret);
+        }
+        last = ppo.update(&rollout, obs_len, &mut rng)?;
+        updates += 1;
+        if step >= next_eval || step >= cfg.steps {
+            next_eval = next_eval.saturating_add(cfg.eval_every.max(1));
+            let recent = &returns[returns.len().saturating_sub(20)..];
+            let train_return = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+            let (eval_tcr, eval_return) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
+                let net = ppo.actor.to_fast()?;
+                let (tcr, rew) = quick_eval(cfg.algo, &net, lake, cfg.eval_trials, 2)?;
+                if tcr > best_tcr {
+                    best_tcr = tcr;
+                    best_step = step;
+                    best_mlp = Some(ppo.actor.deep_clone()?);
+                }
+                (Some(tcr), Some(rew))
+            } else {
+                (None, None)
+            };
+            curve.push(CurvePoint {
+                step,
+                episodes,
+                train_return,
+                eval_tcr,
+                eval_return,
+                alpha_c: 0.0,
+                alpha_d: 0.0,
+                critic_loss: last.value,
+            });
+        }
+        if step >= next_ck || step >= cfg.steps {
+            next_ck = next_ck.saturating_add(cfg.checkpoint_every.max(1));
+            let mut named = ppo.actor.named("actor");
+            named.extend(ppo.critic.named("value"));
+            named.extend(ppo.opt_actor.named("adam_actor"));
+            named.extend(ppo.opt_critic.named("adam_value"));
+            if let Some(b) = &best_mlp {
+                named.extend(b.named("best"));
+            }
+            let st = PpoCheckpoint {
+                config: cfg.clone(),
+                step,
+                episodes,
+                rng_word_pos: rng.get_word_pos(),
+                adam_step: ppo.opt_actor.step,
+                curve: curve.clone(),
+                returns: returns.clone(),
+                best_step,
+                // JSON has no −∞: no evaluation yet is stored as −1
+                best_tcr: if best_tcr.is_finite() { best_tcr } else { -1.0 },
+                total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
+                updates,
+            };
+            write_checkpoint(&ck_dir, named, &st)?;
+        }
+    }
+    if cfg.eval_every == 0 || cfg.eval_trials == 0 || best_mlp.is_none() {
+        best_mlp = Some(ppo.actor.deep_clone()?);
+        best_step = step;
+    }
+    let elapsed = wall.elapsed().as_secs_f64();
+    let report = TrainReport {
+        steps: step,
+        episodes,
+        updates,
+        wall_s: elapsed,
+        total_wall_s: previous_wall + elapsed,
+        env_steps_per_s: step as f64 / (previous_wall + elapsed).max(1e-9),
+        curve,
+        best_step,
+        best_tcr: best_tcr.max(0.0),
+    };
+    write_model(cfg, out, best_mlp.as_ref().unwrap_or(&ppo.actor), &ck_dir, &report)?;
+    Ok(report)
+}
+
+/// Writes `state.safetensors` and `state.json` through temporary files.
+fn write_checkpoint(dir: &Path, named: Vec<(String, Tensor)>, st: &impl Serialize) -> Result<(), TrainError> {
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let map: HashMap<String, Tensor> = named.into_iter().collect();
+    let tmp_t = dir.join("state.safetensors.tmp");
+    candle_core::safetensors::save(&map, &tmp_t).map_err(|e| io(&tmp_t, e))?;
+    let tmp_j = dir.join("state.json.tmp");
+    let json = serde_json::to_string(st).map_err(|e| io(&tmp_j, e))?;
+    std::fs::write(&tmp_j, json).map_err(|e| io(&tmp_j, e))?;
+    std::fs::rename(&tmp_t, dir.join("state.safetensors")).map_err(|e| io(dir, e))?;
+    std::fs::rename(&tmp_j, dir.join("state.json")).map_err(|e| io(dir, e))?;
+    Ok(())
 }
 
 fn save_checkpoint(
@@ -409,7 +672,6 @@ fn save_checkpoint(
     best: Option<&super::nn::Mlp>,
     mut st: CheckpointState,
 ) -> Result<(), TrainError> {
-    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let mut named = agent.named();
     let (rn, ring) = replay.named()?;
     named.extend(rn);
@@ -417,16 +679,8 @@ fn save_checkpoint(
         named.extend(b.named("best"));
     }
     st.ring = ring;
-    let map: HashMap<String, Tensor> = named.into_iter().collect();
-    // write to temporary names, then rename: a checkpoint is never half new
-    let tmp_t = dir.join("state.safetensors.tmp");
-    candle_core::safetensors::save(&map, &tmp_t).map_err(|e| io(&tmp_t, e))?;
-    let tmp_j = dir.join("state.json.tmp");
-    let json = serde_json::to_string(&st).map_err(|e| io(&tmp_j, e))?;
-    std::fs::write(&tmp_j, json).map_err(|e| io(&tmp_j, e))?;
-    std::fs::rename(&tmp_t, dir.join("state.safetensors")).map_err(|e| io(dir, e))?;
-    std::fs::rename(&tmp_j, dir.join("state.json")).map_err(|e| io(dir, e))?;
-    Ok(())
+    // temporary names, then renames: a checkpoint is never half new
+    write_checkpoint(dir, named, &st)
 }
 
 /// The feature names of each observation layout, for the card.
@@ -451,6 +705,7 @@ pub fn feature_names(variant: super::ObsVariant) -> Vec<String> {
         super::ObsVariant::Guided => {
             v.push("u/15".into());
             v.push("U_tau/15".into());
+            v.push("min(u/max(U_tau, 0.1), 4)".into());
             for r in 0..super::observation::CROP_N {
                 for c in 0..super::observation::CROP_N {
                     v.push(format!("crop[{r},{c}]/15"));
@@ -466,12 +721,10 @@ pub fn feature_names(variant: super::ObsVariant) -> Vec<String> {
 fn write_model(
     cfg: &TrainConfig,
     out: &Path,
-    agent: &Agent,
-    best: Option<&super::nn::Mlp>,
+    actor: &super::nn::Mlp,
     ck_dir: &Path,
     report: &TrainReport,
 ) -> Result<(), TrainError> {
-    let actor = best.unwrap_or(&agent.actor);
     let map: HashMap<String, Tensor> = actor.named("actor").into_iter().collect();
     let path = out.join("actor.safetensors");
     candle_core::safetensors::save(&map, &path).map_err(|e| io(&path, e))?;
@@ -487,7 +740,7 @@ fn write_model(
             "variant": variant,
             "length": variant.len(),
             "features": feature_names(variant),
-            "normalisation": "see src/policy/observation.rs: positions by the map extent, speed by 2 m/s, yaw rate by 0.5 rad/s, distances by 20 m (cap 5), u and U_tau and the 5x5 TSUM crop (4 m spacing, row 0 south) by 15 m (cap 2)",
+            "normalisation": "see src/policy/observation.rs: positions by the map extent, speed by 2 m/s, yaw rate by 0.5 rad/s, distances by 20 m (cap 5), u and U_tau and the 5x5 TSUM crop (4 m spacing, row 0 south) by 15 m (cap 2), the margin u/U_tau capped at 4",
         },
         "action": "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; exact fix when logit_exact > logit_noisy (masked by the mission's GPS budget and no-GPS zones)",
         "network": {"hidden": cfg.sac.hidden, "activation": "relu", "outputs": super::sac::ACTOR_OUT},
@@ -589,30 +842,49 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
+    fn copy_dir(from: &Path, to: &Path) {
+        std::fs::create_dir_all(to).unwrap();
+        for e in std::fs::read_dir(from).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+
     #[test]
     fn resumed_training_equals_uninterrupted_training() {
+        // run A to the end, snapshotting its checkpoint folder mid-run as a
+        // killed run would leave it; resuming the snapshot must end with
+        // A's weights bit for bit
         let lake = lake();
         let base = std::env::temp_dir().join(format!("guidec-resume-{}", std::process::id()));
         let (a, b) = (base.join("a"), base.join("b"));
         let _ = std::fs::remove_dir_all(&base);
-        let mut whole = tiny(700, 3);
-        whole.sac.warmup_steps = 200;
-        whole.sac.hidden = vec![16];
-        whole.checkpoint_every = 350;
-        train(&whole, &lake, &a, false, &mut |_, _, _| {}).unwrap();
-        let mut first = whole.clone();
-        first.steps = 350;
-        train(&first, &lake, &b, false, &mut |_, _, _| {}).unwrap();
-        let mut rest = whole.clone();
-        rest.steps = 700;
+        let mut cfg = tiny(700, 3);
+        cfg.sac.warmup_steps = 200;
+        cfg.sac.hidden = vec![16];
+        cfg.checkpoint_every = 300;
+        let snapshot = b.join("checkpoint");
+        let mut snapped = false;
+        train(&cfg, &lake, &a, false, &mut |step, _, _| {
+            if step == 600 && a.join("checkpoint/state.json").exists() {
+                copy_dir(&a.join("checkpoint"), &snapshot);
+                snapped = true;
+            }
+        })
+        .unwrap();
+        assert!(snapped, "no checkpoint by step 600");
+        let st: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(snapshot.join("state.json")).unwrap()).unwrap();
+        let at = st["step"].as_u64().unwrap();
+        assert!((300..700).contains(&at), "snapshot at step {at}");
         // a checkpoint made by other settings is refused
-        let mut other = rest.clone();
+        let mut other = cfg.clone();
         other.sac.gamma = 0.5;
         assert!(matches!(
             train(&other, &lake, &b, true, &mut |_, _, _| {}),
             Err(TrainError::Resume(_))
         ));
-        let r = train(&rest, &lake, &b, true, &mut |_, _, _| {}).unwrap();
+        let r = train(&cfg, &lake, &b, true, &mut |_, _, _| {}).unwrap();
         assert_eq!(r.steps, 700);
         let (wa, wb) = (actor_of(&a), actor_of(&b));
         for (x, y) in wa.vars().iter().zip(wb.vars()) {
@@ -623,6 +895,49 @@ mod tests {
             assert_eq!(x, y, "resumed weights differ");
         }
         let _ = std::fs::remove_dir_all(&base);
+    }
+
+    #[test]
+    fn smoke_runs_of_every_learning_method() {
+        let lake = lake();
+        for algo in [Algo::Sac, Algo::SacP, Algo::BSac, Algo::Cvar, Algo::GPpo] {
+            let dir = std::env::temp_dir().join(format!("guidec-smoke-{}-{}", algo.as_str(), std::process::id()));
+            let _ = std::fs::remove_dir_all(&dir);
+            let mut cfg = tiny(500, 1);
+            cfg.algo = algo;
+            cfg.sac.hidden = vec![16, 16];
+            cfg.sac.warmup_steps = 100;
+            cfg.ppo.rollout = 200;
+            cfg.ppo.minibatch = 64;
+            cfg.ppo.epochs = 2;
+            let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+            let init = super::super::nn::Mlp::new(&[algo.variant().len(), 16, 16, 6], &mut rng).unwrap();
+            let r = train(&cfg, &lake, &dir, false, &mut |_, _, _| {}).unwrap();
+            assert_eq!(r.steps, 500, "{algo:?}");
+            assert!(r.updates > 0, "{algo:?}");
+            let p = LearnedPolicy::load(&dir).unwrap();
+            assert_eq!(p.name(), algo.as_str());
+            // the weights moved away from their initial values
+            let trained = actor_of(&dir);
+            let (x, y) = (
+                init.layers[0]
+                    .w
+                    .as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap(),
+                trained.layers[0]
+                    .w
+                    .as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap(),
+            );
+            assert_ne!(x, y, "{algo:?}");
+            let _ = std::fs::remove_dir_all(&dir);
+        }
     }
 
     #[test]

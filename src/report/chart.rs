@@ -102,7 +102,9 @@ pub fn curve_chart(title: &str, curve: &[crate::policy::train::CurvePoint]) -> R
     );
     let max_step = curve.iter().map(|p| p.step).max().unwrap_or(1).max(1) as f64;
     let x_of = |s: u64| left + ((s as f64 / max_step) * (w as i64 - left - right) as f64).round() as i64;
-    let panels: [(&str, i64, i64, Vec<(u64, f64)>); 2] = [
+    // (label, top, bottom, points)
+    type Panel<'a> = (&'a str, i64, i64, Vec<(u64, f64)>);
+    let panels: [Panel; 2] = [
         (
             "mean return, last 20 training episodes",
             50,
@@ -127,10 +129,13 @@ pub fn curve_chart(title: &str, curve: &[crate::policy::train::CurvePoint]) -> R
         if label.starts_with("evaluation") {
             (lo, hi) = (0.0, 100.0);
         }
-        if !lo.is_finite() || !hi.is_finite() || hi - lo < 1e-9 {
-            (lo, hi) = (lo.min(0.0).max(-1e9), hi.max(1.0).min(1e9));
+        if !lo.is_finite() || !hi.is_finite() {
+            (lo, hi) = (0.0, 1.0);
+        } else if hi - lo < 1e-9 {
+            (lo, hi) = (lo - 1.0, hi + 1.0);
         }
-        let y_of = |v: f64| bottom - (((v - lo) / (hi - lo)).clamp(0.0, 1.0) * (bottom - top - 20) as f64).round() as i64;
+        let y_of =
+            |v: f64| bottom - (((v - lo) / (hi - lo)).clamp(0.0, 1.0) * (bottom - top - 20) as f64).round() as i64;
         for k in 0..=4 {
             let v = lo + (hi - lo) * k as f64 / 4.0;
             let y = y_of(v);
