@@ -72,7 +72,18 @@ fn a_signed_paper_mission_runs_on_the_vehicle_and_every_fix_served_is_in_the_log
     let v = vehicle(port, &key, &vlog);
     let out = dir.join("run");
     let run = Command::new(env!("CARGO_BIN_EXE_guidec"))
-        .args(["run", "missions/paper/fig3-fountains.yaml", "--target", "asv", "-q"])
+        // the link and the fix accounting are under test here, so a
+        // deterministic controller drives (the learned policies are scored
+        // by `guidec eval`)
+        .args([
+            "run",
+            "missions/paper/fig3-fountains.yaml",
+            "--target",
+            "asv",
+            "-q",
+            "--policy",
+            "tracker",
+        ])
         .args(["--link", &format!("udpout:127.0.0.1:{port}"), "--signing-key"])
         .arg(&key)
         .arg("--out")

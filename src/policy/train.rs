@@ -111,6 +111,9 @@ pub struct TrainReport {
     /// Step and TCR of the actor that was kept.
     pub best_step: u64,
     pub best_tcr: f64,
+    /// The `--steps` of every invocation that made the model (a resume
+    /// adds one), so the card can list the exact commands.
+    pub segments: Vec<u64>,
 }
 
 /// Why training failed.
@@ -148,6 +151,8 @@ struct CheckpointState {
     best_step: u64,
     best_tcr: f64,
     total_wall_s: f64,
+    #[serde(default)]
+    segments: Vec<u64>,
 }
 
 /// Progress callback: (step, total steps, a short status line).
@@ -243,6 +248,7 @@ pub fn train(
     let (mut best_step, mut best_tcr) = (0u64, f64::NEG_INFINITY);
     let mut best_mlp: Option<super::nn::Mlp> = None;
     let mut previous_wall = 0.0;
+    let mut segments: Vec<u64> = Vec::new();
     let ck_dir = out.join("checkpoint");
     if resume && ck_dir.join("state.json").exists() {
         let text = std::fs::read_to_string(ck_dir.join("state.json")).map_err(|e| io(&ck_dir, e))?;
@@ -273,8 +279,12 @@ pub fn train(
             st.best_tcr
         };
         previous_wall = st.total_wall_s;
+        segments = st.segments;
     }
     let mut last_losses = super::sac::Losses::default();
+    if segments.last() != Some(&cfg.steps) {
+        segments.push(cfg.steps);
+    }
     let mut next_eval = next_multiple(step, cfg.eval_every);
     let mut next_ck = next_multiple(step, cfg.checkpoint_every);
     while step < cfg.steps {
@@ -400,6 +410,7 @@ pub fn train(
                 // JSON has no −∞: no evaluation yet is stored as −1
                 best_tcr: if best_tcr.is_finite() { best_tcr } else { -1.0 },
                 total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
+                segments: segments.clone(),
             };
             save_checkpoint(&ck_dir, &agent, &replay, best_mlp.as_ref(), st)?;
         }
@@ -422,6 +433,7 @@ pub fn train(
         curve,
         best_step,
         best_tcr: best_tcr.max(0.0),
+        segments,
     };
     write_model(cfg, out, best_mlp.as_ref().unwrap_or(&agent.actor), &ck_dir, &report)?;
     Ok(report)
@@ -441,6 +453,8 @@ struct PpoCheckpoint {
     best_tcr: f64,
     total_wall_s: f64,
     updates: u64,
+    #[serde(default)]
+    segments: Vec<u64>,
 }
 
 /// G-PPO's trainer: rollouts of whole episodes (at least `ppo.rollout`
@@ -467,6 +481,7 @@ fn train_ppo(
     let (mut best_step, mut best_tcr) = (0u64, f64::NEG_INFINITY);
     let mut best_mlp: Option<super::nn::Mlp> = None;
     let mut previous_wall = 0.0;
+    let mut segments: Vec<u64> = Vec::new();
     let ck_dir = out.join("checkpoint");
     if resume && ck_dir.join("state.json").exists() {
         let text = std::fs::read_to_string(ck_dir.join("state.json")).map_err(|e| io(&ck_dir, e))?;
@@ -500,6 +515,10 @@ fn train_ppo(
             },
         );
         previous_wall = st.total_wall_s;
+        segments = st.segments;
+    }
+    if segments.last() != Some(&cfg.steps) {
+        segments.push(cfg.steps);
     }
     let mut next_eval = next_multiple(step, cfg.eval_every);
     let mut next_ck = next_multiple(step, cfg.checkpoint_every);
@@ -626,6 +645,7 @@ fn train_ppo(
                 // JSON has no −∞: no evaluation yet is stored as −1
                 best_tcr: if best_tcr.is_finite() { best_tcr } else { -1.0 },
                 total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
+                segments: segments.clone(),
                 updates,
             };
             write_checkpoint(&ck_dir, named, &st)?;
@@ -646,6 +666,7 @@ fn train_ppo(
         curve,
         best_step,
         best_tcr: best_tcr.max(0.0),
+        segments,
     };
     write_model(cfg, out, best_mlp.as_ref().unwrap_or(&ppo.actor), &ck_dir, &report)?;
     Ok(report)
@@ -745,10 +766,18 @@ fn write_model(
         "action": "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; exact fix when logit_exact > logit_noisy (masked by the mission's GPS budget and no-GPS zones)",
         "network": {"hidden": cfg.sac.hidden, "activation": "relu", "outputs": super::sac::ACTOR_OUT},
         "training": {
-            "command": format!(
-                "guidec train --algo {} --steps {} --seed {} --out models/{}",
-                cfg.algo.as_str(), cfg.steps, cfg.seed, cfg.algo.as_str()
-            ),
+            "commands": report
+                .segments
+                .iter()
+                .enumerate()
+                .map(|(i, steps)| format!(
+                    "guidec train --algo {a} --steps {steps} --seed {} --hidden {}{} --out models/{a}",
+                    cfg.seed,
+                    cfg.sac.hidden.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(","),
+                    if i > 0 { " --resume" } else { "" },
+                    a = cfg.algo.as_str(),
+                ))
+                .collect::<Vec<_>>(),
             "config": cfg,
             "steps": report.steps,
             "episodes": report.episodes,
