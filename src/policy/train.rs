@@ -789,7 +789,10 @@ fn write_model(
             "kept_actor_quick_eval_tcr": report.best_tcr,
         },
         "curve": report.curve,
-        "checkpoint": ck_dir.display().to_string(),
+        "checkpoint": format!(
+            "{} beside this card: weights, targets, Adam moments, replay, generator state for --resume (not in the repository)",
+            ck_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+        ),
     });
     let card_path = out.join("card.json");
     let mut text = serde_json::to_string_pretty(&card).map_err(|e| io(&card_path, e))?;
