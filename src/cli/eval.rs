@@ -47,26 +47,28 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
+/// The paper's lake (`maps/lake`), which evaluation and training use.
+pub fn lake_map() -> Result<Arc<Map>, String> {
+    match crate::map::locate("lake", None, &crate::map::default_search_path()).map(|p| Map::load(&p)) {
+        Some(Ok(m)) => Ok(Arc::new(m)),
+        Some(Err(e)) => Err(e.to_string()),
+        None => Err("the lake map was not found (maps/lake)".into()),
+    }
+}
+
 pub fn run(args: &EvalArgs) -> ExitCode {
     let methods = args
         .methods
         .clone()
         .unwrap_or_else(|| crate::policy::POLICY_NAMES.iter().map(|s| s.to_string()).collect());
     let maps = match args.map {
-        EvalMapKind::Lake => {
-            let path = crate::map::locate("lake", None, &crate::map::default_search_path());
-            match path.map(|p| Map::load(&p)) {
-                Some(Ok(m)) => EvalMaps::Lake(Arc::new(m)),
-                Some(Err(e)) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-                None => {
-                    eprintln!("error: the lake map was not found (maps/lake)");
-                    return ExitCode::from(2);
-                }
+        EvalMapKind::Lake => match lake_map() {
+            Ok(m) => EvalMaps::Lake(m),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
             }
-        }
+        },
         EvalMapKind::Generated => EvalMaps::Generated {
             count: args.lakes.max(1),
             first_seed: args.lake_seed,

@@ -75,14 +75,10 @@ pub fn run(args: &TrainArgs) -> ExitCode {
         eprintln!("error: --hidden takes 1 to 4096 units per layer");
         return ExitCode::from(2);
     }
-    let lake = match crate::map::locate("lake", None, &crate::map::default_search_path()).map(|p| Map::load(&p)) {
-        Some(Ok(m)) => Arc::new(m),
-        Some(Err(e)) => {
+    let lake = match super::eval::lake_map() {
+        Ok(m) => m,
+        Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-        None => {
-            eprintln!("error: the lake map was not found (maps/lake)");
             return ExitCode::from(2);
         }
     };

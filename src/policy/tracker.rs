@@ -12,9 +12,8 @@
 //!   tolerates here — unless the mission's GPS budget is spent or the
 //!   estimate is inside a no-GPS zone.
 
+use super::learned::FixMask;
 use super::{Observation, Policy};
-use crate::map::geometry::Shape;
-use crate::mission::ir::ConstraintKind;
 use crate::plan::Plan;
 use crate::world::{Action, THROTTLE_MAX, wrap_2pi};
 
@@ -49,18 +48,14 @@ impl Default for TrackerConfig {
 #[derive(Clone, Debug)]
 pub struct Tracker {
     config: TrackerConfig,
-    budget: Option<u32>,
-    used: u32,
-    no_gps: Vec<Shape>,
+    mask: FixMask,
 }
 
 impl Tracker {
     pub fn new(config: TrackerConfig) -> Tracker {
         Tracker {
             config,
-            budget: None,
-            used: 0,
-            no_gps: Vec::new(),
+            mask: FixMask::default(),
         }
     }
 }
@@ -71,17 +66,7 @@ impl Policy for Tracker {
     }
 
     fn reset(&mut self, plan: &Plan, _map: &crate::map::Map) {
-        self.budget = plan.mission.max_fixes();
-        self.used = 0;
-        self.no_gps = plan
-            .mission
-            .constraints
-            .iter()
-            .filter_map(|c| match &c.kind {
-                ConstraintKind::NoGpsIn { region } => Some(region.shape.clone()),
-                _ => None,
-            })
-            .collect();
+        self.mask = FixMask::new(plan);
     }
 
     fn act(&mut self, obs: &Observation) -> Action {
@@ -93,12 +78,9 @@ impl Policy for Tracker {
             let f = (obs.d_goal / c.arrive_m).clamp(0.0, 1.0);
             throttle = throttle.min(c.min_throttle + (c.cruise_throttle - c.min_throttle) * f);
         }
-        let p = obs.estimate.pose.position;
-        let allowed = self.budget.is_none_or(|b| self.used < b) && !self.no_gps.iter().any(|s| s.contains(p));
-        let exact_fix = allowed && obs.u > c.fix_fraction * obs.u_tau;
-        if exact_fix {
-            self.used += 1;
-        }
+        let exact_fix = self
+            .mask
+            .apply(obs.u > c.fix_fraction * obs.u_tau, obs.estimate.pose.position);
         Action::new(throttle, heading, exact_fix)
     }
 }

@@ -131,6 +131,51 @@ pub enum TrainError {
     Episode(String),
 }
 
+/// The best actor so far, by the periodic quick evaluation.
+struct Best {
+    step: u64,
+    tcr: f64,
+    actor: Option<super::nn::Mlp>,
+}
+
+/// One point of the training curve: the mean return of the last 20
+/// training episodes and, when evaluations are on, the greedy actor's
+/// quick-evaluation TCR and return; an actor better than `best` replaces
+/// it. `stats` are (α_c, α_d, critic or value loss).
+fn curve_point(
+    cfg: &TrainConfig,
+    lake: &Arc<Map>,
+    actor: &super::nn::Mlp,
+    (step, episodes): (u64, u64),
+    returns: &[f64],
+    (alpha_c, alpha_d, loss): (f64, f64, f64),
+    best: &mut Best,
+) -> Result<CurvePoint, TrainError> {
+    let recent = &returns[returns.len().saturating_sub(20)..];
+    let train_return = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+    let (eval_tcr, eval_return) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
+        let (tcr, rew) = quick_eval(cfg.algo, &actor.to_fast()?, lake, cfg.eval_trials, 2)?;
+        if tcr > best.tcr {
+            best.tcr = tcr;
+            best.step = step;
+            best.actor = Some(actor.deep_clone()?);
+        }
+        (Some(tcr), Some(rew))
+    } else {
+        (None, None)
+    };
+    Ok(CurvePoint {
+        step,
+        episodes,
+        train_return,
+        eval_tcr,
+        eval_return,
+        alpha_c,
+        alpha_d,
+        critic_loss: loss,
+    })
+}
+
 /// The first multiple of `every` after `step` (never, for 0).
 fn next_multiple(step: u64, every: u64) -> u64 {
     step.checked_div(every)
@@ -370,30 +415,22 @@ pub fn train(
         returns.push(ret);
         if step >= next_eval || step >= cfg.steps {
             next_eval = next_eval.saturating_add(cfg.eval_every.max(1));
-            let recent = &returns[returns.len().saturating_sub(20)..];
-            let train_return = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
-            let (eval_tcr, eval_return) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
-                let net = agent.actor.to_fast()?;
-                let (tcr, rew) = quick_eval(cfg.algo, &net, lake, cfg.eval_trials, 2)?;
-                if tcr > best_tcr {
-                    best_tcr = tcr;
-                    best_step = step;
-                    best_mlp = Some(agent.actor.deep_clone()?);
-                }
-                (Some(tcr), Some(rew))
-            } else {
-                (None, None)
+            let mut best = Best {
+                step: best_step,
+                tcr: best_tcr,
+                actor: best_mlp.take(),
             };
-            curve.push(CurvePoint {
-                step,
-                episodes,
-                train_return,
-                eval_tcr,
-                eval_return,
-                alpha_c: agent.alpha_c(),
-                alpha_d: agent.alpha_d(),
-                critic_loss: last_losses.critic,
-            });
+            let stats = (agent.alpha_c(), agent.alpha_d(), last_losses.critic);
+            curve.push(curve_point(
+                cfg,
+                lake,
+                &agent.actor,
+                (step, episodes),
+                &returns,
+                stats,
+                &mut best,
+            )?);
+            (best_step, best_tcr, best_mlp) = (best.step, best.tcr, best.actor);
         }
         if step >= next_ck || step >= cfg.steps {
             next_ck = next_ck.saturating_add(cfg.checkpoint_every.max(1));
@@ -599,30 +636,22 @@ fn train_ppo(
         updates += 1;
         if step >= next_eval || step >= cfg.steps {
             next_eval = next_eval.saturating_add(cfg.eval_every.max(1));
-            let recent = &returns[returns.len().saturating_sub(20)..];
-            let train_return = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
-            let (eval_tcr, eval_return) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
-                let net = ppo.actor.to_fast()?;
-                let (tcr, rew) = quick_eval(cfg.algo, &net, lake, cfg.eval_trials, 2)?;
-                if tcr > best_tcr {
-                    best_tcr = tcr;
-                    best_step = step;
-                    best_mlp = Some(ppo.actor.deep_clone()?);
-                }
-                (Some(tcr), Some(rew))
-            } else {
-                (None, None)
+            let mut best = Best {
+                step: best_step,
+                tcr: best_tcr,
+                actor: best_mlp.take(),
             };
-            curve.push(CurvePoint {
-                step,
-                episodes,
-                train_return,
-                eval_tcr,
-                eval_return,
-                alpha_c: 0.0,
-                alpha_d: 0.0,
-                critic_loss: last.value,
-            });
+            let stats = (0.0, 0.0, last.value);
+            curve.push(curve_point(
+                cfg,
+                lake,
+                &ppo.actor,
+                (step, episodes),
+                &returns,
+                stats,
+                &mut best,
+            )?);
+            (best_step, best_tcr, best_mlp) = (best.step, best.tcr, best.actor);
         }
         if step >= next_ck || step >= cfg.steps {
             next_ck = next_ck.saturating_add(cfg.checkpoint_every.max(1));
