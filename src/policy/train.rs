@@ -131,6 +131,69 @@ pub enum TrainError {
     Episode(String),
 }
 
+/// Training episode `k` ready to run: the episode, its simulator, its time
+/// budget and the run options. The trainer truncates at the budget itself
+/// (the session's own limit is off), so the last observation still exists
+/// to bootstrap from.
+fn start_episode(
+    cfg: &TrainConfig,
+    lake: &Arc<Map>,
+    k: u64,
+) -> Result<(Episode, SimTarget, f64, RunOptions), TrainError> {
+    let ep = training_episode(cfg, lake, k)?;
+    let target = SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false)
+        .map_err(|e| TrainError::Episode(e.to_string()))?;
+    let budget = default_time_budget(&ep.plan, ep.start.position);
+    let opts = RunOptions {
+        seed: ep.world_seed,
+        start: Some(ep.start),
+        max_time_s: Some(f64::INFINITY),
+        ..RunOptions::default()
+    };
+    Ok((ep, target, budget, opts))
+}
+
+/// The JSON half of the checkpoint in `dir`.
+fn read_state<T: serde::de::DeserializeOwned>(dir: &Path) -> Result<T, TrainError> {
+    let text = std::fs::read_to_string(dir.join("state.json")).map_err(|e| io(dir, e))?;
+    serde_json::from_str(&text).map_err(|e| TrainError::Resume(format!("state.json: {e}")))
+}
+
+/// The tensor half of the checkpoint in `dir`.
+fn read_tensors(dir: &Path) -> Result<HashMap<String, Tensor>, TrainError> {
+    candle_core::safetensors::load(dir.join("state.safetensors"), &candle_core::Device::Cpu)
+        .map_err(|e| TrainError::Resume(format!("state.safetensors: {e}")))
+}
+
+/// Refuses a checkpoint made by another algorithm, seed or settings
+/// (`same_settings`: the method's own config compared by the caller).
+fn same_run(dir: &Path, made: &TrainConfig, cfg: &TrainConfig, same_settings: bool) -> Result<(), TrainError> {
+    if made.algo != cfg.algo || made.seed != cfg.seed || !same_settings {
+        return Err(TrainError::Resume(format!(
+            "the checkpoint in {} was made by {} seed {} with other settings",
+            dir.display(),
+            made.algo.as_str(),
+            made.seed
+        )));
+    }
+    Ok(())
+}
+
+/// JSON has no −∞: "no evaluation yet" is stored as −1.
+fn best_to_json(tcr: f64) -> f64 {
+    if tcr.is_finite() { tcr } else { -1.0 }
+}
+
+fn best_from_json(tcr: f64) -> f64 {
+    if tcr < 0.0 { f64::NEG_INFINITY } else { tcr }
+}
+
+/// Mean return of the last 20 training episodes.
+fn recent_return(returns: &[f64]) -> f64 {
+    let recent = &returns[returns.len().saturating_sub(20)..];
+    recent.iter().sum::<f64>() / recent.len().max(1) as f64
+}
+
 /// The best actor so far, by the periodic quick evaluation.
 struct Best {
     step: u64,
@@ -151,8 +214,7 @@ fn curve_point(
     (alpha_c, alpha_d, loss): (f64, f64, f64),
     best: &mut Best,
 ) -> Result<CurvePoint, TrainError> {
-    let recent = &returns[returns.len().saturating_sub(20)..];
-    let train_return = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+    let train_return = recent_return(returns);
     let (eval_tcr, eval_return) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
         let (tcr, rew) = quick_eval(cfg.algo, &actor.to_fast()?, lake, cfg.eval_trials, 2)?;
         if tcr > best.tcr {
@@ -296,19 +358,9 @@ pub fn train(
     let mut segments: Vec<u64> = Vec::new();
     let ck_dir = out.join("checkpoint");
     if resume && ck_dir.join("state.json").exists() {
-        let text = std::fs::read_to_string(ck_dir.join("state.json")).map_err(|e| io(&ck_dir, e))?;
-        let st: CheckpointState =
-            serde_json::from_str(&text).map_err(|e| TrainError::Resume(format!("state.json: {e}")))?;
-        if st.config.algo != cfg.algo || st.config.seed != cfg.seed || st.config.sac != cfg.sac {
-            return Err(TrainError::Resume(format!(
-                "the checkpoint in {} was made by {} seed {} with other settings",
-                ck_dir.display(),
-                st.config.algo.as_str(),
-                st.config.seed
-            )));
-        }
-        let tensors = candle_core::safetensors::load(ck_dir.join("state.safetensors"), &candle_core::Device::Cpu)
-            .map_err(|e| TrainError::Resume(format!("state.safetensors: {e}")))?;
+        let st: CheckpointState = read_state(&ck_dir)?;
+        same_run(&ck_dir, &st.config, cfg, st.config.sac == cfg.sac)?;
+        let tensors = read_tensors(&ck_dir)?;
         agent.load_named(&tensors, &st.agent)?;
         replay = Replay::from_named(obs_len, &tensors, st.ring)?;
         best_mlp = super::nn::Mlp::from_named("best", &tensors).ok();
@@ -318,11 +370,7 @@ pub fn train(
         curve = st.curve;
         returns = st.returns;
         best_step = st.best_step;
-        best_tcr = if st.best_tcr < 0.0 {
-            f64::NEG_INFINITY
-        } else {
-            st.best_tcr
-        };
+        best_tcr = best_from_json(st.best_tcr);
         previous_wall = st.total_wall_s;
         segments = st.segments;
     }
@@ -333,18 +381,7 @@ pub fn train(
     let mut next_eval = next_multiple(step, cfg.eval_every);
     let mut next_ck = next_multiple(step, cfg.checkpoint_every);
     while step < cfg.steps {
-        let ep = training_episode(cfg, lake, episodes)?;
-        let mut target = SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false)
-            .map_err(|e| TrainError::Episode(e.to_string()))?;
-        let budget = default_time_budget(&ep.plan, ep.start.position);
-        let opts = RunOptions {
-            seed: ep.world_seed,
-            start: Some(ep.start),
-            // the trainer truncates at the budget itself, so the last
-            // observation still exists to bootstrap from
-            max_time_s: Some(f64::INFINITY),
-            ..RunOptions::default()
-        };
+        let (ep, mut target, budget, opts) = start_episode(cfg, lake, episodes)?;
         let mut session =
             Session::start(&ep.plan, &ep.map, &mut target, &opts).map_err(|e| TrainError::Episode(e.to_string()))?;
         let mut mask = FixMask::new(&ep.plan);
@@ -393,8 +430,7 @@ pub fn train(
                 }
             }
             if step % 200 == 0 {
-                let recent = &returns[returns.len().saturating_sub(20)..];
-                let mean = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+                let mean = recent_return(&returns);
                 progress(
                     step,
                     cfg.steps,
@@ -444,8 +480,7 @@ pub fn train(
                 curve: curve.clone(),
                 returns: returns.clone(),
                 best_step,
-                // JSON has no −∞: no evaluation yet is stored as −1
-                best_tcr: if best_tcr.is_finite() { best_tcr } else { -1.0 },
+                best_tcr: best_to_json(best_tcr),
                 total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
                 segments: segments.clone(),
             };
@@ -521,19 +556,9 @@ fn train_ppo(
     let mut segments: Vec<u64> = Vec::new();
     let ck_dir = out.join("checkpoint");
     if resume && ck_dir.join("state.json").exists() {
-        let text = std::fs::read_to_string(ck_dir.join("state.json")).map_err(|e| io(&ck_dir, e))?;
-        let st: PpoCheckpoint =
-            serde_json::from_str(&text).map_err(|e| TrainError::Resume(format!("state.json: {e}")))?;
-        if st.config.algo != cfg.algo || st.config.seed != cfg.seed || st.config.ppo != cfg.ppo {
-            return Err(TrainError::Resume(format!(
-                "the checkpoint in {} was made by {} seed {} with other settings",
-                ck_dir.display(),
-                st.config.algo.as_str(),
-                st.config.seed
-            )));
-        }
-        let t = candle_core::safetensors::load(ck_dir.join("state.safetensors"), &candle_core::Device::Cpu)
-            .map_err(|e| TrainError::Resume(format!("state.safetensors: {e}")))?;
+        let st: PpoCheckpoint = read_state(&ck_dir)?;
+        same_run(&ck_dir, &st.config, cfg, st.config.ppo == cfg.ppo)?;
+        let t = read_tensors(&ck_dir)?;
         ppo.actor.copy_from(&super::nn::Mlp::from_named("actor", &t)?)?;
         ppo.critic.copy_from(&super::nn::Mlp::from_named("value", &t)?)?;
         ppo.opt_actor.load_named("adam_actor", &t, st.adam_step)?;
@@ -543,14 +568,7 @@ fn train_ppo(
         (step, episodes, updates) = (st.step, st.episodes, st.updates);
         curve = st.curve;
         returns = st.returns;
-        (best_step, best_tcr) = (
-            st.best_step,
-            if st.best_tcr < 0.0 {
-                f64::NEG_INFINITY
-            } else {
-                st.best_tcr
-            },
-        );
+        (best_step, best_tcr) = (st.best_step, best_from_json(st.best_tcr));
         previous_wall = st.total_wall_s;
         segments = st.segments;
     }
@@ -563,16 +581,7 @@ fn train_ppo(
     while step < cfg.steps {
         let mut rollout: Vec<Step> = Vec::new();
         while rollout.len() < cfg.ppo.rollout.max(1) && step < cfg.steps {
-            let ep = training_episode(cfg, lake, episodes)?;
-            let mut target = SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false)
-                .map_err(|e| TrainError::Episode(e.to_string()))?;
-            let budget = default_time_budget(&ep.plan, ep.start.position);
-            let opts = RunOptions {
-                seed: ep.world_seed,
-                start: Some(ep.start),
-                max_time_s: Some(f64::INFINITY),
-                ..RunOptions::default()
-            };
+            let (ep, mut target, budget, opts) = start_episode(cfg, lake, episodes)?;
             let mut session = Session::start(&ep.plan, &ep.map, &mut target, &opts)
                 .map_err(|e| TrainError::Episode(e.to_string()))?;
             let mut mask = FixMask::new(&ep.plan);
@@ -612,8 +621,7 @@ fn train_ppo(
                     end,
                 });
                 if step % 200 == 0 {
-                    let recent = &returns[returns.len().saturating_sub(20)..];
-                    let mean = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+                    let mean = recent_return(&returns);
                     progress(
                         step,
                         cfg.steps,
@@ -671,8 +679,7 @@ fn train_ppo(
                 curve: curve.clone(),
                 returns: returns.clone(),
                 best_step,
-                // JSON has no −∞: no evaluation yet is stored as −1
-                best_tcr: if best_tcr.is_finite() { best_tcr } else { -1.0 },
+                best_tcr: best_to_json(best_tcr),
                 total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
                 segments: segments.clone(),
                 updates,
