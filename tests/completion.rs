@@ -4,9 +4,9 @@
 use guidec::map::Map;
 use guidec::map::geometry::Vec2;
 use guidec::mission::ir::Mission;
-use guidec::mission::resolve::path_samples;
 use guidec::mission::{self, CheckOptions, MapCache};
-use guidec::world::completion::{Sample, evaluate};
+use guidec::plan::legs::{LegKind, plan, references};
+use guidec::world::completion::{Completion, Sample, evaluate};
 use std::path::Path;
 
 fn mission(text: &str) -> (Mission, Map) {
@@ -14,6 +14,11 @@ fn mission(text: &str) -> (Mission, Map) {
     let c = mission::check_source("t.mission", text.as_bytes(), None, &CheckOptions::default(), &mut maps);
     let m = c.mission.unwrap_or_else(|| panic!("{:#?}", c.report.diagnostics));
     (m, Map::load(Path::new("maps/lake")).unwrap())
+}
+
+/// Judges against the plan's reference paths, as a run does.
+fn judge(m: &Mission, map: &Map, samples: &[Sample]) -> Completion {
+    evaluate(m, map, &references(&plan(m, map), m.objectives.len()), samples)
 }
 
 /// A trajectory through `points`, one sample per metre at 1 m/s.
@@ -51,9 +56,9 @@ fn circle(c: Vec2, r: f64, turns: f64) -> Vec<Vec2> {
 #[test]
 fn a_goal_is_met_within_1_5_m_and_missed_at_1_6() {
     let (m, map) = mission("visit (70, 80)");
-    let hit = evaluate(&m, &map, &through(&[Vec2::new(40.0, 20.5), Vec2::new(70.0, 78.6)]));
+    let hit = judge(&m, &map, &through(&[Vec2::new(40.0, 20.5), Vec2::new(70.0, 78.6)]));
     assert!(hit.success, "{:#?}", hit.verdicts);
-    let miss = evaluate(&m, &map, &through(&[Vec2::new(40.0, 20.5), Vec2::new(70.0, 78.4)]));
+    let miss = judge(&m, &map, &through(&[Vec2::new(40.0, 20.5), Vec2::new(70.0, 78.4)]));
     assert!(!miss.success);
     assert!(miss.verdicts[0].detail.contains("1.6"), "{}", miss.verdicts[0].detail);
     assert_eq!(miss.tcr, 0.0);
@@ -70,9 +75,9 @@ fn avoid_keeps_3_m_and_reports_the_violation_point() {
             Vec2::new(56.0, 80.0),
         ])
     };
-    let ok = evaluate(&m, &map, &pass(3.1));
+    let ok = judge(&m, &map, &pass(3.1));
     assert!(ok.verdicts[1].met, "{:#?}", ok.verdicts[1]);
-    let bad = evaluate(&m, &map, &pass(2.9));
+    let bad = judge(&m, &map, &pass(2.9));
     let v = &bad.verdicts[1];
     assert!(!v.met);
     let (_, at) = v.at.unwrap();
@@ -86,13 +91,13 @@ fn circling_stays_in_the_corridor_and_covers_the_circle() {
     let (m, map) = mission("go around the left fountain");
     // the reference circle: 2 m fountain + 5 m clearance around (28, 62)
     let c = Vec2::new(28.0, 62.0);
-    assert!(evaluate(&m, &map, &through(&circle(c, 7.0 + 3.4, 1.0))).success);
+    assert!(judge(&m, &map, &through(&circle(c, 7.0 + 3.4, 1.0))).success);
     assert!(
-        !evaluate(&m, &map, &through(&circle(c, 7.0 + 3.6, 1.0))).success,
+        !judge(&m, &map, &through(&circle(c, 7.0 + 3.6, 1.0))).success,
         "outside the corridor"
     );
     assert!(
-        !evaluate(&m, &map, &through(&circle(c, 7.0, 0.5))).success,
+        !judge(&m, &map, &through(&circle(c, 7.0, 0.5))).success,
         "half a circle is not enough"
     );
 }
@@ -100,11 +105,15 @@ fn circling_stays_in_the_corridor_and_covers_the_circle() {
 #[test]
 fn the_perimeter_is_followed_and_covered() {
     let (m, map) = mission("go around the perimeter");
-    let mut path = path_samples(&map, &m.objectives[0].kind);
+    let legs = plan(&m, &map);
+    let LegKind::Follow { path, .. } = &legs[0].kind else {
+        panic!("{legs:?}")
+    };
+    let mut path = path.clone();
     path.push(path[0]);
-    assert!(evaluate(&m, &map, &through(&path)).success);
+    assert!(judge(&m, &map, &through(&path)).success);
     let half = &path[..path.len() / 2];
-    let r = evaluate(&m, &map, &through(half));
+    let r = judge(&m, &map, &through(half));
     assert!(
         !r.success && r.verdicts[0].detail.contains("covered only"),
         "{:#?}",
@@ -131,8 +140,8 @@ fn exploring_covers_the_region() {
         east = !east;
         y += 6.0;
     }
-    assert!(evaluate(&m, &map, &through(&pts)).success);
-    assert!(!evaluate(&m, &map, &through(&pts[..4])).success);
+    assert!(judge(&m, &map, &through(&pts)).success);
+    assert!(!judge(&m, &map, &through(&pts[..4])).success);
 }
 
 #[test]
@@ -141,20 +150,20 @@ fn gps_and_speed_and_time_constraints() {
         "go to (70, 80). use GPS at most 1 times. no GPS in the north half. at most 1 m/s near the dock. finish within 2 minutes",
     );
     let mut traj = through(&[Vec2::new(40.0, 20.5), Vec2::new(70.0, 80.0)]);
-    let ok = evaluate(&m, &map, &traj);
+    let ok = judge(&m, &map, &traj);
     assert!(ok.success, "{:#?}", ok.verdicts);
     traj[5].fix = true; // south: allowed
-    assert!(evaluate(&m, &map, &traj).success);
+    assert!(judge(&m, &map, &traj).success);
     let last = traj.len() - 2;
     traj[last].fix = true; // a second fix, and in the north half
-    let r = evaluate(&m, &map, &traj);
+    let r = judge(&m, &map, &traj);
     let failed: Vec<&str> = r.verdicts.iter().filter(|v| !v.met).map(|v| v.kind.as_str()).collect();
     assert_eq!(failed, ["gps_budget", "no_gps_in"]);
     traj[2].speed = 1.2; // near the dock, above 1 m/s
-    let r = evaluate(&m, &map, &traj);
+    let r = judge(&m, &map, &traj);
     assert!(r.verdicts.iter().any(|v| v.kind == "speed_limit" && !v.met));
     let slow: Vec<Sample> = traj.iter().map(|s| Sample { t: s.t * 2.0, ..*s }).collect();
-    let r = evaluate(&m, &map, &slow);
+    let r = judge(&m, &map, &slow);
     assert!(r.verdicts.iter().any(|v| v.kind == "time_limit" && !v.met));
 }
 
@@ -162,11 +171,54 @@ fn gps_and_speed_and_time_constraints() {
 fn objectives_are_judged_in_order() {
     let (m, map) = mission("start at the dock, visit (70, 30), then visit (30, 80)");
     // reaches (30, 80) first and (70, 30) last: the second visit is missed
-    let r = evaluate(
+    let r = judge(
         &m,
         &map,
         &through(&[Vec2::new(40.0, 20.5), Vec2::new(30.0, 80.0), Vec2::new(70.0, 30.0)]),
     );
     let met: Vec<bool> = r.verdicts.iter().map(|v| v.met).collect();
     assert_eq!(met, [true, true, false]);
+}
+
+/// The plan's legs of `m` as one polyline (closed paths back to their start).
+fn plan_polyline(m: &Mission, map: &Map) -> Vec<Vec2> {
+    plan(m, map).iter().flat_map(|l| l.route_points()).collect()
+}
+
+/// Regression: a perimeter crossing the dock and sweep lanes cut by a
+/// fountain used to be judged against a path no boat could follow (the
+/// shoreline offset runs through the dock; a cut lane was bridged across
+/// the region), so following the plan exactly missed the criterion or met
+/// it with no slack. Now a boat that follows its plan 1 m off to either
+/// side still meets every path and area criterion of the lake.
+#[test]
+fn following_the_plan_with_1_m_of_tracking_error_meets_every_path_and_area() {
+    let tasks = [
+        "go around the perimeter",
+        "start at the dock. follow the shoreline clockwise",
+        "go around the left fountain",
+        "circle the right fountain clockwise",
+        "go around the central fountain",
+        "explore the north half",
+        "explore the south half",
+        "explore the west half",
+        "explore the east half",
+        "explore the north-east quadrant",
+        "explore the north-west quadrant",
+        "explore the south-east quadrant",
+        "explore the south-west quadrant",
+        "explore the area around the dock",
+        "explore the area around the left fountain",
+        "explore the area around the right fountain",
+        "explore the area around the central fountain",
+    ];
+    for text in tasks {
+        let (m, map) = mission(text);
+        let pts = plan_polyline(&m, &map);
+        for off in [Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(0.0, -1.0)] {
+            let moved: Vec<Vec2> = pts.iter().map(|p| *p + off).collect();
+            let r = judge(&m, &map, &through(&moved));
+            assert!(r.success, "{text} (offset {off:?}): {:#?}", r.verdicts);
+        }
+    }
 }

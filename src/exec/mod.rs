@@ -214,7 +214,7 @@ impl<'a> Session<'a> {
             builder,
             truth_tracker,
             shield: Shield::new(map, opts.shield, start.heading),
-            monitor: Monitor::new(&plan.mission, map),
+            monitor: Monitor::new(&plan.mission, map, &plan.legs),
             gps_cost,
             fixes: 0,
             collisions: 0,

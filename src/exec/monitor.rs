@@ -10,7 +10,9 @@
 //! is no truth, the estimated one (the log says which).
 
 use crate::map::Map;
+use crate::map::geometry::Vec2;
 use crate::mission::ir::Mission;
+use crate::plan::legs::{Leg, references};
 use crate::report::log::{Event, EventKind};
 use crate::world::completion::{Completion, Sample, Verdict, evaluate};
 
@@ -25,6 +27,8 @@ const REJUDGE_COUNT: usize = 80;
 pub struct Monitor<'a> {
     mission: &'a Mission,
     map: &'a Map,
+    /// The reference path of each objective to follow (the plan's legs).
+    references: Vec<Option<Vec<Vec2>>>,
     samples: Vec<Sample>,
     /// Reported already (met objective / broken constraint), per verdict.
     reported: Vec<bool>,
@@ -32,11 +36,13 @@ pub struct Monitor<'a> {
 }
 
 impl<'a> Monitor<'a> {
-    pub fn new(mission: &'a Mission, map: &'a Map) -> Monitor<'a> {
+    /// The monitor of `mission`, judging paths against the plan's `legs`.
+    pub fn new(mission: &'a Mission, map: &'a Map, legs: &[Leg]) -> Monitor<'a> {
         let n = mission.objectives.len() + mission.constraints.len();
         Monitor {
             mission,
             map,
+            references: references(legs, mission.objectives.len()),
             samples: Vec::new(),
             reported: vec![false; n],
             since: 0,
@@ -57,7 +63,7 @@ impl<'a> Monitor<'a> {
             return Vec::new();
         }
         self.since = 0;
-        let c = evaluate(self.mission, self.map, &self.samples);
+        let c = evaluate(self.mission, self.map, &self.references, &self.samples);
         let mut events = Vec::new();
         for (i, v) in c.verdicts.iter().enumerate() {
             let Some(done) = self.reported.get_mut(i) else { continue };
@@ -79,7 +85,7 @@ impl<'a> Monitor<'a> {
     /// The final verdicts, and events for objectives still unmet and
     /// constraints broken but not yet reported.
     pub fn finish(&self) -> (Completion, Vec<Event>) {
-        let c = evaluate(self.mission, self.map, &self.samples);
+        let c = evaluate(self.mission, self.map, &self.references, &self.samples);
         let mut events = Vec::new();
         for (i, v) in c.verdicts.iter().enumerate() {
             let reported = self.reported.get(i).copied().unwrap_or(false);

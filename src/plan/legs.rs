@@ -87,7 +87,16 @@ impl Leg {
     }
 }
 
+/// Clearance (m) a path to follow keeps where the water allows: its
+/// samples closer than this to an obstacle or the shore are dropped and the
+/// gap is bridged on the water at least this clear (a shoreline offset
+/// passing a dock goes around the dock's head with room to turn, instead of
+/// hugging it at the grid's 1 m). Where no such route exists (a narrow
+/// channel) the bridge falls back to all free water.
+pub const FOLLOW_CLEARANCE_M: f64 = 3.0;
+
 /// Open water minus keep-out areas on a 1 m grid.
+#[derive(Clone)]
 struct FreeGrid {
     w: usize,
     h: usize,
@@ -129,6 +138,16 @@ impl FreeGrid {
     fn cell(&self, p: Vec2) -> Option<(usize, usize)> {
         let (i, j) = (p.x.floor(), p.y.floor());
         (i >= 0.0 && j >= 0.0 && (i as usize) < self.w && (j as usize) < self.h).then_some((i as usize, j as usize))
+    }
+
+    /// The grid with cells closer than `min` (m) to an obstacle or the
+    /// shore taken out.
+    fn narrowed(&self, min: f64) -> FreeGrid {
+        let mut g = self.clone();
+        for (f, c) in g.free.iter_mut().zip(&g.clearance) {
+            *f = *f && (*c as f64) >= min;
+        }
+        g
     }
 
     fn is_free(&self, p: Vec2) -> bool {
@@ -265,6 +284,12 @@ const BRIDGE_GAP_M: f64 = 3.0;
 /// obstacle. For a closed path the closing gap is bridged too (the route
 /// ends just before the first sample).
 fn bridge(g: &FreeGrid, path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
+    bridge_on(&[g], path, closed)
+}
+
+/// [`bridge`] trying each grid in turn for every gap (the first that has a
+/// route wins).
+fn bridge_on(grids: &[&FreeGrid], path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
     let n = path.len();
     if n < 2 {
         return path;
@@ -278,8 +303,9 @@ fn bridge(g: &FreeGrid, path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
             continue;
         }
         let b = path[(i + 1) % n];
+        let Some(g) = grids.first() else { continue };
         if (a.dist(b) > BRIDGE_GAP_M || !g.line_free(a, b))
-            && let Some(r) = route(g, a, b)
+            && let Some(r) = grids.iter().find_map(|g| route(g, a, b))
             && r.len() > 2
         {
             out.extend(r[1..r.len() - 1].iter().copied());
@@ -329,16 +355,44 @@ fn lawnmower(map: &Map, g: &FreeGrid, region: &crate::map::geometry::Shape) -> V
             }
             x += 1.0;
         }
-        if let (Some(&x0), Some(&x1)) = (xs.first(), xs.last()) {
-            let (a, c) = (Vec2::new(x0, y), Vec2::new(x1, y));
-            if east {
-                out.extend([a, c]);
-            } else {
-                out.extend([c, a]);
+        // split the lane into its free runs (a fountain or an island cuts
+        // it), so the bridge between two runs hugs what is in between
+        // instead of cutting across the region to the lane's far end
+        let mut runs: Vec<(f64, f64)> = Vec::new();
+        for &x in &xs {
+            match runs.last_mut() {
+                Some(r) if x - r.1 <= 1.5 => r.1 = x,
+                _ => runs.push((x, x)),
+            }
+        }
+        if !runs.is_empty() {
+            if !east {
+                runs = runs.into_iter().rev().map(|(a, b)| (b, a)).collect();
+            }
+            for (x0, x1) in runs {
+                out.push(Vec2::new(x0, y));
+                if x1 != x0 {
+                    out.push(Vec2::new(x1, y));
+                }
             }
             east = !east;
         }
         y += spacing;
+    }
+    out
+}
+
+/// The reference path of each objective (indexed by objective, `n` of
+/// them) that is a path to follow: its leg's path. The completion
+/// evaluator judges the corridor and the coverage against it.
+pub fn references(legs: &[Leg], n: usize) -> Vec<Option<Vec<Vec2>>> {
+    let mut out = vec![None; n];
+    for l in legs {
+        if let LegKind::Follow { path, .. } = &l.kind
+            && let Some(slot) = out.get_mut(l.objective)
+        {
+            *slot = Some(path.clone());
+        }
     }
     out
 }
@@ -356,6 +410,7 @@ pub fn approach_from(map: &Map, mission: &Mission, from: Vec2, to: Vec2) -> Vec<
 /// objective's point when there is one.
 pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
     let g = FreeGrid::new(map, mission);
+    let wide = g.narrowed(FOLLOW_CLEARANCE_M);
     let mut at: Option<Vec2> = None;
     let mut legs = Vec::new();
     for (i, o) in mission.objectives.iter().enumerate() {
@@ -375,10 +430,10 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
             ObjectiveKind::Circumnavigate { direction, .. } | ObjectiveKind::Perimeter { direction, .. } => {
                 let path: Vec<Vec2> = path_samples(map, &o.kind)
                     .into_iter()
-                    .filter(|p| g.is_free(*p))
+                    .filter(|p| wide.is_free(*p))
                     .collect();
                 LegKind::Follow {
-                    path: bridge(&g, rotate_to_nearest(oriented(path, *direction), at), true),
+                    path: bridge_on(&[&wide, &g], rotate_to_nearest(oriented(path, *direction), at), true),
                     closed: true,
                 }
             }

@@ -70,7 +70,7 @@ pub struct Trial {
     pub reward: f64,
     pub fixes: f64,
     pub collisions: f64,
-    /// The criteria not met, with why.
+    /// The criteria not met, with why, when and where.
     pub unmet: Vec<String>,
 }
 
@@ -144,7 +144,13 @@ fn run_trial(ep: &Episode, policy: &mut dyn Policy) -> Result<Trial, String> {
             .verdicts
             .iter()
             .filter(|v| !v.met)
-            .map(|v| format!("{} {}: {}", v.role, v.kind, v.detail))
+            .map(|v| match v.at {
+                Some((t, p)) => format!(
+                    "{} {}: {} (t = {:.0} s at ({:.1}, {:.1}))",
+                    v.role, v.kind, v.detail, t, p.x, p.y
+                ),
+                None => format!("{} {}: {}", v.role, v.kind, v.detail),
+            })
             .collect(),
     })
 }

@@ -3,7 +3,10 @@
 //! caption): goals within their tolerance (1.5 m by default); paths to
 //! follow (circles around landmarks, the shoreline) kept within a 3.5 m
 //! corridor and covered; areas to explore covered to 3.5 m; things to avoid
-//! kept at their distance (3 m by default). Each verdict carries the IR
+//! kept at their distance (3 m by default). A path is judged against the
+//! reference the plan follows (its leg path, which detours around a dock or
+//! a keep-out area the geometric path crosses), so a boat that follows its
+//! plan exactly meets the criterion. Each verdict carries the IR
 //! span, so the monitor and the evaluation can cite the mission text, and,
 //! when missed, where and when it failed. TCR is the fraction of criteria
 //! met.
@@ -11,7 +14,6 @@
 use crate::map::Map;
 use crate::map::geometry::Vec2;
 use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind, GOAL_TOLERANCE_M, Mission, ObjectiveKind};
-use crate::mission::resolve::path_samples;
 use crate::source::Span;
 use serde::Serialize;
 
@@ -175,7 +177,11 @@ fn follow(samples: &[Sample], from: usize, path: &[Vec2], label: &str) -> (bool,
 }
 
 /// Judges `samples` (the true trajectory, in time order) against `mission`.
-pub fn evaluate(mission: &Mission, map: &Map, samples: &[Sample]) -> Completion {
+/// `references[i]` is the reference path of objective `i` when it is a path
+/// to follow (circumnavigate, perimeter): the plan's leg path, see
+/// [`crate::plan::legs::references`]. A path objective without one is
+/// missed ("no reference path").
+pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], samples: &[Sample]) -> Completion {
     let mut verdicts = Vec::new();
     let mut cursor = 0usize;
     for (index, o) in mission.objectives.iter().enumerate() {
@@ -232,11 +238,11 @@ pub fn evaluate(mission: &Mission, map: &Map, samples: &[Sample]) -> Completion 
                     )
                 }
                 ObjectiveKind::Circumnavigate { around, .. } => {
-                    let path = path_samples(map, &o.kind);
+                    let path = references.get(index).and_then(|r| r.as_deref()).unwrap_or(&[]);
                     let (met, end, detail, at) = follow(
                         samples,
                         cursor,
-                        &path,
+                        path,
                         &format!("around {}", around.name.as_deref().unwrap_or("the point")),
                     );
                     if met {
@@ -245,8 +251,8 @@ pub fn evaluate(mission: &Mission, map: &Map, samples: &[Sample]) -> Completion 
                     (met, detail, at)
                 }
                 ObjectiveKind::Perimeter { .. } => {
-                    let path = path_samples(map, &o.kind);
-                    let (met, end, detail, at) = follow(samples, cursor, &path, "perimeter");
+                    let path = references.get(index).and_then(|r| r.as_deref()).unwrap_or(&[]);
+                    let (met, end, detail, at) = follow(samples, cursor, path, "perimeter");
                     if met {
                         cursor = end;
                     }
