@@ -5,13 +5,13 @@
 #   scripts/train-models.sh            # all six
 #   scripts/train-models.sh g-sac sac  # some
 #
-# Each model was trained for 30 000 environment steps, then resumed from
-# that checkpoint to 50 000 (resuming is exact: the checkpoint holds the
-# weights, targets, Adam moments, temperatures, replay buffer and the
-# random generator's position). Runs are independent; RAYON_NUM_THREADS=1
-# lets several share a small machine. About 25 min per model on one core
-# of a 2-core Xeon (B-SAC about twice that), then a 50-trial Table I
-# evaluation is written into each card.
+# Each model is trained for 50 000 environment steps, seed 0, 128-128
+# networks, then a 50-trial Table I evaluation is written into its card.
+# Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core
+# machine (about 15 min per model for the SAC family with two running,
+# B-SAC and CVaR longer). An interrupted run continues exactly with
+# --resume (the checkpoint holds the weights, targets, Adam moments,
+# temperatures, replay buffer and the random generator's position).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release
@@ -20,6 +20,5 @@ algos=("$@")
 for a in "${algos[@]}"; do
   out="models/$a"
   rm -rf "$out"
-  RAYON_NUM_THREADS=1 target/release/guidec train --algo "$a" --steps 30000 --seed 0 --final-trials 0 --out "$out"
-  RAYON_NUM_THREADS=1 target/release/guidec train --algo "$a" --steps 50000 --seed 0 --resume --final-trials 50 --out "$out"
+  RAYON_NUM_THREADS=1 target/release/guidec train --algo "$a" --steps 50000 --seed 0 --final-trials 50 --out "$out"
 done

@@ -223,3 +223,47 @@ fn a_run_killed_with_sigkill_leaves_a_log_whose_every_line_parses() {
     assert_eq!(back.len(), lines.len());
     assert!(!dir.join("summary.json").exists(), "killed before the end");
 }
+
+/// Drives a run step by step and sums how many path corridors the reward
+/// charged as left.
+fn corridors_charged(plan: &Plan, map: &guidec::map::Map, policy: &mut dyn Policy, seed: u64) -> usize {
+    let mut target = SimTarget::new(map, plan.start_pose(map), seed, WorldConfig::default(), false).unwrap();
+    let opts = RunOptions {
+        seed,
+        max_time_s: Some(200.0),
+        ..RunOptions::default()
+    };
+    policy.reset(plan, map);
+    let mut s = exec::Session::start(plan, map, &mut target, &opts).unwrap();
+    let mut left = 0;
+    loop {
+        let a = match s.observe() {
+            Some(o) => policy.act(o),
+            None => break,
+        };
+        match s.step(a) {
+            Some(info) => left += info.facts.corridors_left,
+            None => break,
+        }
+    }
+    left
+}
+
+/// Leaving a circle's 3.5 m corridor fails its criterion for good; the
+/// reward charges it once per leg, however long the boat stays out, and
+/// not at all while the boat keeps to the corridor.
+#[test]
+fn leaving_a_path_corridor_is_charged_once_per_leg() {
+    let (plan, map) = plan_of("missions/paper/perimeter.yaml");
+    assert!(
+        plan.legs
+            .iter()
+            .any(|l| matches!(l.kind, guidec::plan::legs::LegKind::Follow { .. })),
+        "the mission has a path to follow"
+    );
+    assert_eq!(corridors_charged(&plan, &map, &mut Rammer, 1), 1);
+    assert_eq!(
+        corridors_charged(&plan, &map, guidec::policy::by_name("tracker").unwrap().as_mut(), 1),
+        0
+    );
+}

@@ -32,10 +32,10 @@ pub struct TrainArgs {
     #[arg(long)]
     pub resume: bool,
     /// Steps between evaluations of the greedy actor (0: never).
-    #[arg(long, default_value_t = 5_000)]
+    #[arg(long, default_value_t = 2_500)]
     pub eval_every: u64,
     /// Episodes per task type in each periodic evaluation.
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = 10)]
     pub eval_trials: usize,
     /// Steps between checkpoints.
     #[arg(long, default_value_t = 5_000)]

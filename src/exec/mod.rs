@@ -22,8 +22,9 @@ pub mod vehicle;
 use crate::estimate::{Ekf, EkfConfig};
 use crate::map::Map;
 use crate::map::geometry::Vec2;
-use crate::mission::ir::ConstraintKind;
+use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind};
 use crate::plan::Plan;
+use crate::plan::legs::LegKind;
 use crate::policy::reward::{RewardConfig, StepFacts};
 use crate::policy::{Observation, ObservationBuilder, Policy};
 use crate::report::log::{ActionRec, EstimateRec, Event, EventKind, LogLine, Summary, TruthRec};
@@ -167,6 +168,8 @@ pub struct Session<'a> {
     link_lost: bool,
     mode: VehicleMode,
     along: f64,
+    /// The last path leg whose corridor the truth left (charged once).
+    corridor_left_on: Option<usize>,
     ended: Option<String>,
     aborted: bool,
     decisions: u64,
@@ -215,6 +218,7 @@ impl<'a> Session<'a> {
             truth_tracker,
             shield: Shield::new(map, opts.shield, start.heading),
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
+            corridor_left_on: None,
             gps_cost,
             fixes: 0,
             collisions: 0,
@@ -403,6 +407,20 @@ impl<'a> Session<'a> {
         let legs_before = self.truth_tracker.current();
         self.truth_tracker.update(judged.pos);
         let cross_track_m = self.truth_tracker.cross_track(judged.pos);
+        // leaving a path's 3.5 m corridor fails its criterion for good: the
+        // reward charges it once per leg, like a broken constraint
+        let leg = self.truth_tracker.current();
+        let corridors_left = match (cross_track_m, self.plan.legs.get(leg)) {
+            (Some(d), Some(l))
+                if matches!(l.kind, LegKind::Follow { .. })
+                    && d > CORRIDOR_HALF_WIDTH_M
+                    && self.corridor_left_on != Some(leg) =>
+            {
+                self.corridor_left_on = Some(leg);
+                1
+            }
+            _ => 0,
+        };
         let now_along = self.truth_tracker.distance_along();
         let facts = StepFacts {
             progress_m: now_along - self.along,
@@ -413,6 +431,7 @@ impl<'a> Session<'a> {
             fix,
             violations,
             cross_track_m,
+            corridors_left,
         };
         self.along = now_along;
         let r = self.opts.reward.reward(&facts, self.gps_cost);

@@ -2,8 +2,9 @@
 //! the run log: progress along the current leg, leg and task completion
 //! bonuses, a collision penalty (terminal in training), a time cost, the
 //! mission's GPS cost per exact fix, and penalties for breaking
-//! constraints, and a cost per second spent near the edge of a path's
-//! 3.5 m corridor — all measured on the true state where there is one.
+//! constraints, a cost per second spent near the edge of a path's 3.5 m
+//! corridor and a penalty when that corridor is left (the path's criterion
+//! fails there) — all measured on the true state where there is one.
 
 use serde::Serialize;
 
@@ -27,6 +28,9 @@ pub struct RewardConfig {
     /// perimeter and explore criteria, felt before it is left.
     pub corridor_penalty: f64,
     pub corridor_slack_m: f64,
+    /// Once per path leg (circle, perimeter) whose 3.5 m corridor the
+    /// truth leaves: the criterion of that objective is then failed.
+    pub corridor_exit_penalty: f64,
 }
 
 impl Default for RewardConfig {
@@ -40,6 +44,7 @@ impl Default for RewardConfig {
             violation_penalty: 20.0,
             corridor_penalty: 1.0,
             corridor_slack_m: 2.5,
+            corridor_exit_penalty: 20.0,
         }
     }
 }
@@ -64,6 +69,8 @@ pub struct StepFacts {
     /// Distance of the true position from the route of a path or sweep
     /// leg (m), when on one.
     pub cross_track_m: Option<f64>,
+    /// Path legs whose corridor the truth left in this step (0 or 1).
+    pub corridors_left: usize,
 }
 
 impl RewardConfig {
@@ -76,6 +83,7 @@ impl RewardConfig {
             - self.time_cost * f.dt
             - if f.fix { gps_cost } else { 0.0 }
             - self.violation_penalty * f.violations as f64
+            - self.corridor_exit_penalty * f.corridors_left as f64
             - match f.cross_track_m {
                 Some(d) if d > self.corridor_slack_m => self.corridor_penalty * f.dt,
                 _ => 0.0,
@@ -109,6 +117,14 @@ mod tests {
         assert!((r.reward(&StepFacts { fix: true, ..base }, 2.0) - (b - 2.0)).abs() < 1e-12);
         assert!(r.reward(&StepFacts { collisions: 1, ..base }, 2.0) < b - 99.0);
         assert!(r.reward(&StepFacts { violations: 1, ..base }, 2.0) < b);
+        let left = r.reward(
+            &StepFacts {
+                corridors_left: 1,
+                ..base
+            },
+            2.0,
+        );
+        assert!((left - (b - 20.0)).abs() < 1e-12);
         let inside = StepFacts {
             cross_track_m: Some(2.0),
             ..base

@@ -14,9 +14,12 @@
 //! resumed run continues exactly where the checkpoint stopped.
 //!
 //! Every `eval_every` steps the greedy actor is scored on a few episodes
-//! per task type with the evaluation harness (episode seed 1000, not the
-//! seed `guidec eval` uses by default); the best-scoring actor is the one
-//! shipped, the last one is kept in the checkpoint.
+//! per task type with the evaluation harness (episode seed 1000, a
+//! validation set apart from the seed `guidec eval` uses by default); the
+//! best-scoring actor is the one shipped, the last one is kept in the
+//! checkpoint. SAC's greedy TCR swings by ±7 points between checkpoints 5000
+//! steps apart (measured on G-SAC), so the default scores every 2500 steps
+//! on 10 episodes per task type.
 
 use super::episode::Episode;
 use super::eval::{EvalConfig, EvalMaps, evaluate, mix};
@@ -74,8 +77,8 @@ impl TrainConfig {
             sac: SacConfig::default(),
             generated_fraction: 0.5,
             tasks: TaskType::ALL.to_vec(),
-            eval_every: 5_000,
-            eval_trials: 6,
+            eval_every: 2_500,
+            eval_trials: 10,
             checkpoint_every: 5_000,
             ppo: super::ppo::PpoConfig::default(),
         }
