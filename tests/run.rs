@@ -1,6 +1,7 @@
 //! The executor on the simulator: every paper mission runs and writes its
 //! outputs, exit codes, determinism, the shield against a hostile policy,
-//! and a log that survives SIGKILL.
+//! a log that survives SIGKILL, and the reward charging a left path
+//! corridor once per leg.
 
 use guidec::exec::sim::SimTarget;
 use guidec::exec::{self, RunOptions};
@@ -236,11 +237,8 @@ fn corridors_charged(plan: &Plan, map: &guidec::map::Map, policy: &mut dyn Polic
     policy.reset(plan, map);
     let mut s = exec::Session::start(plan, map, &mut target, &opts).unwrap();
     let mut left = 0;
-    loop {
-        let a = match s.observe() {
-            Some(o) => policy.act(o),
-            None => break,
-        };
+    while let Some(o) = s.observe() {
+        let a = policy.act(o);
         match s.step(a) {
             Some(info) => left += info.facts.corridors_left,
             None => break,
