@@ -211,3 +211,32 @@ fn a_perimeter_past_the_dock_never_passes_through_it() {
         }
     }
 }
+
+/// Every path to follow on generated lakes (circles and perimeters of the
+/// training and evaluation episodes) is a real path in open water: the
+/// 3 m clearance filter falls back to all free water where most of a path
+/// runs closer than that, so no path is left empty or a few points long.
+#[test]
+fn paths_on_generated_lakes_are_long_and_in_open_water() {
+    use guidec::mission::generate::TaskType;
+    use guidec::policy::episode::episode;
+    let mut paths = 0;
+    for seed in 0..8u64 {
+        let map = std::sync::Arc::new(guidec::map::generate::lake(seed));
+        for (k, task) in [TaskType::Perimeter, TaskType::MultiGoal].into_iter().enumerate() {
+            let Some(ep) = episode(&map, task, seed * 10 + k as u64) else {
+                continue;
+            };
+            for l in &ep.plan.legs {
+                if let LegKind::Follow { path, .. } = &l.kind {
+                    paths += 1;
+                    assert!(path.len() >= 8, "lake {seed}: {path:?}");
+                    for p in path {
+                        assert!(map.clearance(*p) > 1.0, "lake {seed}: {p:?} is not open water");
+                    }
+                }
+            }
+        }
+    }
+    assert!(paths >= 8, "only {paths} paths were made");
+}

@@ -428,10 +428,13 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
                 tolerance_m: *tolerance_m,
             },
             ObjectiveKind::Circumnavigate { direction, .. } | ObjectiveKind::Perimeter { direction, .. } => {
-                let path: Vec<Vec2> = path_samples(map, &o.kind)
-                    .into_iter()
-                    .filter(|p| wide.is_free(*p))
-                    .collect();
+                let samples = path_samples(map, &o.kind);
+                let mut path: Vec<Vec2> = samples.iter().copied().filter(|p| wide.is_free(*p)).collect();
+                // where most of the path runs closer than the clearance (a
+                // narrow lake), keep every sample in free water instead
+                if path.len() * 2 < samples.len() {
+                    path = samples.into_iter().filter(|p| g.is_free(*p)).collect();
+                }
                 LegKind::Follow {
                     path: bridge_on(&[&wide, &g], rotate_to_nearest(oriented(path, *direction), at), true),
                     closed: true,
