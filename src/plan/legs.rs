@@ -291,6 +291,7 @@ fn bridge(g: &FreeGrid, path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
 /// route wins).
 fn bridge_on(grids: &[&FreeGrid], path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
     let n = path.len();
+    let Some(first) = grids.first() else { return path };
     if n < 2 {
         return path;
     }
@@ -303,8 +304,7 @@ fn bridge_on(grids: &[&FreeGrid], path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
             continue;
         }
         let b = path[(i + 1) % n];
-        let Some(g) = grids.first() else { continue };
-        if (a.dist(b) > BRIDGE_GAP_M || !g.line_free(a, b))
+        if (a.dist(b) > BRIDGE_GAP_M || !first.line_free(a, b))
             && let Some(r) = grids.iter().find_map(|g| route(g, a, b))
             && r.len() > 2
         {

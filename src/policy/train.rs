@@ -355,8 +355,11 @@ pub fn train(
     let (mut step, mut episodes) = (0u64, 0u64);
     let mut curve: Vec<CurvePoint> = Vec::new();
     let mut returns: Vec<f64> = Vec::new();
-    let (mut best_step, mut best_tcr) = (0u64, f64::NEG_INFINITY);
-    let mut best_mlp: Option<super::nn::Mlp> = None;
+    let mut best = Best {
+        step: 0,
+        tcr: f64::NEG_INFINITY,
+        actor: None,
+    };
     let mut previous_wall = 0.0;
     let mut segments: Vec<u64> = Vec::new();
     let ck_dir = out.join("checkpoint");
@@ -366,14 +369,14 @@ pub fn train(
         let tensors = read_tensors(&ck_dir)?;
         agent.load_named(&tensors, &st.agent)?;
         replay = Replay::from_named(obs_len, &tensors, st.ring)?;
-        best_mlp = super::nn::Mlp::from_named("best", &tensors).ok();
+        best.actor = super::nn::Mlp::from_named("best", &tensors).ok();
         rng.set_word_pos(st.rng_word_pos);
         step = st.step;
         episodes = st.episodes;
         curve = st.curve;
         returns = st.returns;
-        best_step = st.best_step;
-        best_tcr = best_from_json(st.best_tcr);
+        best.step = st.best_step;
+        best.tcr = best_from_json(st.best_tcr);
         previous_wall = st.total_wall_s;
         segments = st.segments;
     }
@@ -441,7 +444,7 @@ pub fn train(
                         "ep {episodes} · return {mean:.0} · α {:.3}/{:.3} · best TCR {:.0} %",
                         last_losses.alpha_c,
                         last_losses.alpha_d,
-                        best_tcr.max(0.0) * 100.0
+                        best.tcr.max(0.0) * 100.0
                     ),
                 );
             }
@@ -454,11 +457,6 @@ pub fn train(
         returns.push(ret);
         if step >= next_eval || step >= cfg.steps {
             next_eval = next_eval.saturating_add(cfg.eval_every.max(1));
-            let mut best = Best {
-                step: best_step,
-                tcr: best_tcr,
-                actor: best_mlp.take(),
-            };
             let stats = (agent.alpha_c(), agent.alpha_d(), last_losses.critic);
             curve.push(curve_point(
                 cfg,
@@ -469,7 +467,6 @@ pub fn train(
                 stats,
                 &mut best,
             )?);
-            (best_step, best_tcr, best_mlp) = (best.step, best.tcr, best.actor);
         }
         if step >= next_ck || step >= cfg.steps {
             next_ck = next_ck.saturating_add(cfg.checkpoint_every.max(1));
@@ -482,18 +479,18 @@ pub fn train(
                 ring: [0; 3],
                 curve: curve.clone(),
                 returns: returns.clone(),
-                best_step,
-                best_tcr: best_to_json(best_tcr),
+                best_step: best.step,
+                best_tcr: best_to_json(best.tcr),
                 total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
                 segments: segments.clone(),
             };
-            save_checkpoint(&ck_dir, &agent, &replay, best_mlp.as_ref(), st)?;
+            save_checkpoint(&ck_dir, &agent, &replay, best.actor.as_ref(), st)?;
         }
     }
     // without evaluations the last actor is the one kept
-    if cfg.eval_every == 0 || cfg.eval_trials == 0 || best_tcr == f64::NEG_INFINITY {
-        best_mlp = Some(agent.actor.deep_clone()?);
-        best_step = step;
+    if cfg.eval_every == 0 || cfg.eval_trials == 0 || best.tcr == f64::NEG_INFINITY {
+        best.actor = Some(agent.actor.deep_clone()?);
+        best.step = step;
     }
     let elapsed = wall.elapsed().as_secs_f64();
     let report = TrainReport {
@@ -506,11 +503,11 @@ pub fn train(
         // keeps the run's figure
         env_steps_per_s: step as f64 / (previous_wall + elapsed).max(1e-9),
         curve,
-        best_step,
-        best_tcr: best_tcr.max(0.0),
+        best_step: best.step,
+        best_tcr: best.tcr.max(0.0),
         segments,
     };
-    write_model(cfg, out, best_mlp.as_ref().unwrap_or(&agent.actor), &ck_dir, &report)?;
+    write_model(cfg, out, best.actor.as_ref().unwrap_or(&agent.actor), &ck_dir, &report)?;
     Ok(report)
 }
 
@@ -553,8 +550,11 @@ fn train_ppo(
     let (mut step, mut episodes, mut updates) = (0u64, 0u64, 0u64);
     let mut curve: Vec<CurvePoint> = Vec::new();
     let mut returns: Vec<f64> = Vec::new();
-    let (mut best_step, mut best_tcr) = (0u64, f64::NEG_INFINITY);
-    let mut best_mlp: Option<super::nn::Mlp> = None;
+    let mut best = Best {
+        step: 0,
+        tcr: f64::NEG_INFINITY,
+        actor: None,
+    };
     let mut previous_wall = 0.0;
     let mut segments: Vec<u64> = Vec::new();
     let ck_dir = out.join("checkpoint");
@@ -566,12 +566,12 @@ fn train_ppo(
         ppo.critic.copy_from(&super::nn::Mlp::from_named("value", &t)?)?;
         ppo.opt_actor.load_named("adam_actor", &t, st.adam_step)?;
         ppo.opt_critic.load_named("adam_value", &t, st.adam_step)?;
-        best_mlp = super::nn::Mlp::from_named("best", &t).ok();
+        best.actor = super::nn::Mlp::from_named("best", &t).ok();
         rng.set_word_pos(st.rng_word_pos);
         (step, episodes, updates) = (st.step, st.episodes, st.updates);
         curve = st.curve;
         returns = st.returns;
-        (best_step, best_tcr) = (st.best_step, best_from_json(st.best_tcr));
+        (best.step, best.tcr) = (st.best_step, best_from_json(st.best_tcr));
         previous_wall = st.total_wall_s;
         segments = st.segments;
     }
@@ -631,7 +631,7 @@ fn train_ppo(
                         &format!(
                             "ep {episodes} · return {mean:.0} · clip {:.2} · best TCR {:.0} %",
                             last.clip_fraction,
-                            best_tcr.max(0.0) * 100.0
+                            best.tcr.max(0.0) * 100.0
                         ),
                     );
                 }
@@ -647,11 +647,6 @@ fn train_ppo(
         updates += 1;
         if step >= next_eval || step >= cfg.steps {
             next_eval = next_eval.saturating_add(cfg.eval_every.max(1));
-            let mut best = Best {
-                step: best_step,
-                tcr: best_tcr,
-                actor: best_mlp.take(),
-            };
             let stats = (0.0, 0.0, last.value);
             curve.push(curve_point(
                 cfg,
@@ -662,7 +657,6 @@ fn train_ppo(
                 stats,
                 &mut best,
             )?);
-            (best_step, best_tcr, best_mlp) = (best.step, best.tcr, best.actor);
         }
         if step >= next_ck || step >= cfg.steps {
             next_ck = next_ck.saturating_add(cfg.checkpoint_every.max(1));
@@ -670,7 +664,7 @@ fn train_ppo(
             named.extend(ppo.critic.named("value"));
             named.extend(ppo.opt_actor.named("adam_actor"));
             named.extend(ppo.opt_critic.named("adam_value"));
-            if let Some(b) = &best_mlp {
+            if let Some(b) = &best.actor {
                 named.extend(b.named("best"));
             }
             let st = PpoCheckpoint {
@@ -681,8 +675,8 @@ fn train_ppo(
                 adam_step: ppo.opt_actor.step,
                 curve: curve.clone(),
                 returns: returns.clone(),
-                best_step,
-                best_tcr: best_to_json(best_tcr),
+                best_step: best.step,
+                best_tcr: best_to_json(best.tcr),
                 total_wall_s: previous_wall + wall.elapsed().as_secs_f64(),
                 segments: segments.clone(),
                 updates,
@@ -690,9 +684,9 @@ fn train_ppo(
             write_checkpoint(&ck_dir, named, &st)?;
         }
     }
-    if cfg.eval_every == 0 || cfg.eval_trials == 0 || best_mlp.is_none() {
-        best_mlp = Some(ppo.actor.deep_clone()?);
-        best_step = step;
+    if cfg.eval_every == 0 || cfg.eval_trials == 0 || best.actor.is_none() {
+        best.actor = Some(ppo.actor.deep_clone()?);
+        best.step = step;
     }
     let elapsed = wall.elapsed().as_secs_f64();
     let report = TrainReport {
@@ -703,11 +697,11 @@ fn train_ppo(
         total_wall_s: previous_wall + elapsed,
         env_steps_per_s: step as f64 / (previous_wall + elapsed).max(1e-9),
         curve,
-        best_step,
-        best_tcr: best_tcr.max(0.0),
+        best_step: best.step,
+        best_tcr: best.tcr.max(0.0),
         segments,
     };
-    write_model(cfg, out, best_mlp.as_ref().unwrap_or(&ppo.actor), &ck_dir, &report)?;
+    write_model(cfg, out, best.actor.as_ref().unwrap_or(&ppo.actor), &ck_dir, &report)?;
     Ok(report)
 }
 
