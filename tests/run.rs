@@ -265,3 +265,100 @@ fn leaving_a_path_corridor_is_charged_once_per_leg() {
         0
     );
 }
+
+/// A simulator whose water-speed sensor reads `scale` × the truth, so the
+/// estimate runs behind (< 1) or ahead (> 1) of the boat.
+struct SpeedBias {
+    inner: SimTarget,
+    scale: f64,
+}
+
+impl exec::target::Target for SpeedBias {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+    fn start(&mut self) -> Result<Option<guidec::world::Pose>, exec::target::TargetError> {
+        self.inner.start()
+    }
+    fn step(&mut self, cmd: &exec::target::Command) -> Result<exec::target::Sensed, exec::target::TargetError> {
+        let mut s = self.inner.step(cmd)?;
+        for m in &mut s.samples {
+            m.water_speed *= self.scale;
+        }
+        Ok(s)
+    }
+    fn stop(&mut self) -> Result<(), exec::target::TargetError> {
+        self.inner.stop()
+    }
+}
+
+/// Steers straight for the observation's goal and never takes a fix.
+struct Blind;
+
+impl Policy for Blind {
+    fn name(&self) -> &str {
+        "blind"
+    }
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map) {}
+    fn act(&mut self, o: &Observation) -> Action {
+        Action::new(40.0, o.estimate.pose.heading + o.theta_goal, false)
+    }
+}
+
+/// For one run on a biased sensor: the decision at which the truth first
+/// came within the goal's tolerance, the one at which the estimate's leg
+/// moved on, and the leg bonuses paid (decision, count).
+fn goal_bonus_run(scale: f64) -> (Option<usize>, Option<usize>, Vec<(usize, usize)>) {
+    let (plan, map) = plan_of("missions/paper/waypoint.yaml");
+    let guidec::plan::legs::LegKind::Goal { point, tolerance_m } = plan.legs[0].kind.clone() else {
+        panic!("the waypoint mission's first leg is a goal");
+    };
+    let inner = SimTarget::new(&map, plan.start_pose(&map), 3, WorldConfig::calm(), false).unwrap();
+    let mut target = SpeedBias { inner, scale };
+    let opts = RunOptions {
+        seed: 3,
+        max_time_s: Some(400.0),
+        ..RunOptions::default()
+    };
+    let mut s = exec::Session::start(&plan, &map, &mut target, &opts).unwrap();
+    let (mut truth_met, mut moved_on, mut paid) = (None, None, Vec::new());
+    let mut i = 0;
+    while let Some(o) = s.observe() {
+        let a = Blind.act(o);
+        let Some(info) = s.step(a) else { break };
+        let t = info.line.truth.unwrap();
+        if truth_met.is_none() && (t.x - point.x).hypot(t.y - point.y) <= tolerance_m {
+            truth_met = Some(i);
+        }
+        if info.facts.legs_completed > 0 {
+            paid.push((i, info.facts.legs_completed));
+        }
+        if moved_on.is_none() && s.observe().is_none_or(|o| o.leg > 0) {
+            moved_on = Some(i);
+        }
+        i += 1;
+    }
+    (truth_met, moved_on, paid)
+}
+
+/// The reward's legs are the observation's: a goal's bonus is paid when the
+/// estimate reaches it (the policy then steers for the next leg), and only
+/// if the truth met the goal during the leg. Reached in truth first: paid
+/// once the estimate agrees. Reached in belief only: never paid.
+#[test]
+fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it() {
+    // the estimate lags: the truth passes through the goal first
+    let (truth_met, moved_on, paid) = goal_bonus_run(0.8);
+    let (truth_met, moved_on) = (
+        truth_met.expect("the truth met the goal"),
+        moved_on.expect("the leg ended"),
+    );
+    assert!(truth_met < moved_on, "truth at {truth_met}, estimate at {moved_on}");
+    assert_eq!(paid, vec![(moved_on, 1)], "paid once, when the estimate moved on");
+
+    // the estimate runs ahead: the leg ends in belief while the truth is short
+    let (truth_met, moved_on, paid) = goal_bonus_run(1.5);
+    assert!(moved_on.is_some(), "the leg ended in belief");
+    assert_eq!(truth_met, None, "the truth never came within the tolerance");
+    assert!(paid.is_empty(), "no bonus for a goal met only in belief: {paid:?}");
+}

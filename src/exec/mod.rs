@@ -25,6 +25,7 @@ use crate::map::geometry::Vec2;
 use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind};
 use crate::plan::Plan;
 use crate::plan::legs::LegKind;
+use crate::policy::observation::PATH_END_SLACK_M;
 use crate::policy::reward::{RewardConfig, StepFacts};
 use crate::policy::{Observation, ObservationBuilder, Policy};
 use crate::report::log::{ActionRec, EstimateRec, Event, EventKind, LogLine, Summary, TruthRec};
@@ -154,9 +155,15 @@ pub struct Session<'a> {
     max_time: f64,
     ekf: Ekf,
     builder: ObservationBuilder,
-    /// Progress for the reward, measured on the truth where there is one;
-    /// a goal counts when the truth is within the goal's own tolerance.
+    /// Progress for the reward, measured on the truth where there is one,
+    /// always on the leg the observation's tracker is on (the leg the
+    /// policy steers for): it never moves on by itself.
     truth_tracker: crate::policy::LegTracker,
+    /// Whether the truth met the current leg (within the goal's own
+    /// tolerance, or at the end of the path) since the leg began.
+    leg_met: bool,
+    /// Legs completed with the truth meeting them.
+    legs_met: usize,
     shield: Shield<'a>,
     monitor: Monitor<'a>,
     gps_cost: f64,
@@ -167,7 +174,6 @@ pub struct Session<'a> {
     t: f64,
     link_lost: bool,
     mode: VehicleMode,
-    along: f64,
     /// The last path leg whose corridor the truth left (charged once).
     corridor_left_on: Option<usize>,
     ended: Option<String>,
@@ -219,6 +225,8 @@ impl<'a> Session<'a> {
             shield: Shield::new(map, opts.shield, start.heading),
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
             corridor_left_on: None,
+            leg_met: false,
+            legs_met: 0,
             gps_cost,
             fixes: 0,
             collisions: 0,
@@ -227,7 +235,6 @@ impl<'a> Session<'a> {
             t: 0.0,
             link_lost: false,
             mode: VehicleMode::Guided,
-            along: 0.0,
             ended: None,
             aborted: false,
             decisions: 0,
@@ -261,16 +268,19 @@ impl<'a> Session<'a> {
             return None;
         }
         if self.obs.is_none() {
+            // the first decision; later ones were built by `step`
             let (_, obs) = self.builder.observe(&self.ekf.estimate());
-            if self.builder.tracker().done() {
-                self.ended = Some("completed".into());
-                return None;
-            }
-            if self.t >= self.max_time {
-                self.ended = Some("time_limit".into());
-                return None;
-            }
             self.obs = Some(obs);
+        }
+        if self.builder.tracker().done() {
+            self.ended = Some("completed".into());
+            self.obs = None;
+            return None;
+        }
+        if self.t >= self.max_time {
+            self.ended = Some("time_limit".into());
+            self.obs = None;
+            return None;
         }
         self.obs.as_ref()
     }
@@ -322,18 +332,7 @@ impl<'a> Session<'a> {
                 });
                 self.ended = Some(format!("aborted: {e}"));
                 self.aborted = true;
-                let line = log_line(
-                    self.t,
-                    &est,
-                    None,
-                    &obs,
-                    &cmd,
-                    "aborted",
-                    self.builder.tracker().current(),
-                    false,
-                    0.0,
-                    events,
-                );
+                let line = log_line(self.t, &est, None, &obs, &cmd, "aborted", obs.leg, false, 0.0, events);
                 return Some(StepInfo {
                     reward: 0.0,
                     facts: StepFacts::default(),
@@ -404,8 +403,12 @@ impl<'a> Session<'a> {
             .filter(|e| e.kind == EventKind::ConstraintViolated)
             .count();
         events.extend(verdict_events);
-        let legs_before = self.truth_tracker.current();
-        self.truth_tracker.update(judged.pos);
+        // the reward's progress: the truth along the leg the policy steers for
+        let progress_before = self.truth_tracker.progress();
+        if self.truth_tracker.advance(judged.pos) {
+            self.leg_met = true;
+        }
+        let progress_m = self.truth_tracker.progress() - progress_before;
         let cross_track_m = self.truth_tracker.cross_track(judged.pos);
         // leaving a path's 3.5 m corridor fails its criterion for good: the
         // reward charges it once per leg, like a broken constraint
@@ -421,11 +424,28 @@ impl<'a> Session<'a> {
             }
             _ => 0,
         };
-        let now_along = self.truth_tracker.distance_along();
+        // the next observation: the estimate decides when a leg is done (the
+        // policy then steers for the next one); its bonus is paid if the
+        // truth met the leg, so a goal reached only in belief earns nothing
+        // and one reached in truth earns its bonus once the estimate agrees
+        let (completed, next) = self.builder.observe(&est_after);
+        let mut legs_completed = 0;
+        for k in &completed {
+            let path_end_near = !matches!(self.plan.legs.get(*k).map(|l| &l.kind), Some(LegKind::Goal { .. }))
+                && self.truth_tracker.remaining() <= PATH_END_SLACK_M + CORRIDOR_HALF_WIDTH_M;
+            if self.leg_met || path_end_near {
+                legs_completed += 1;
+                self.legs_met += 1;
+            }
+            self.truth_tracker.enter(k + 1, judged.pos);
+            self.leg_met = false;
+        }
+        let task_done = self.builder.tracker().done() && !completed.is_empty();
+        self.obs = Some(next);
         let facts = StepFacts {
-            progress_m: now_along - self.along,
-            legs_completed: self.truth_tracker.current() - legs_before,
-            task_completed: self.truth_tracker.done() && legs_before < self.truth_tracker.len(),
+            progress_m,
+            legs_completed,
+            task_completed: task_done && self.legs_met == self.truth_tracker.len(),
             collisions: sensed.collisions.len(),
             dt: DECISION_DT,
             fix,
@@ -433,7 +453,6 @@ impl<'a> Session<'a> {
             cross_track_m,
             corridors_left,
         };
-        self.along = now_along;
         let r = self.opts.reward.reward(&facts, self.gps_cost);
         self.reward_sum += r;
         let mode_name = match sensed.mode {
@@ -448,7 +467,7 @@ impl<'a> Session<'a> {
             &obs,
             &cmd,
             mode_name,
-            self.builder.tracker().current(),
+            obs.leg,
             fix,
             r,
             events,

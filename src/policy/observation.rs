@@ -259,28 +259,45 @@ impl LegTracker {
     /// tolerance of the goal, a path leg when its progress reaches the end.
     pub fn update(&mut self, p: Vec2) -> Vec<usize> {
         let mut done = Vec::new();
-        while let Some(r) = self.routes.get(self.current) {
-            let (s, d) = r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M);
-            if d <= ADVANCE_RADIUS_M {
-                self.progress = self.progress.max(s);
-            }
-            let complete = match r.goal {
-                Some((g, tol)) => p.dist(g) <= tol * self.aim,
-                None => r.points.len() < 2 || self.progress >= r.length() - PATH_END_SLACK_M,
-            };
-            if !complete {
-                break;
-            }
+        while !self.done() && self.advance(p) {
             done.push(self.current);
-            self.current += 1;
-            self.progress = 0.0;
-            if let Some(next) = self.routes.get(self.current) {
-                // start the next leg from where the vehicle is now
-                let (s, d) = next.project_dist(p, 0.0, SEARCH_AHEAD_M);
-                self.progress = if d <= ADVANCE_RADIUS_M { s } else { 0.0 };
-            }
+            self.enter(self.current + 1, p);
         }
         done
+    }
+
+    /// Advances progress on the current leg to `p` and says whether `p`
+    /// completes it (within `aim` × the tolerance of a goal, at the end of
+    /// a path); never moves on to the next leg. `false` when done.
+    pub fn advance(&mut self, p: Vec2) -> bool {
+        let Some(r) = self.routes.get(self.current) else {
+            return false;
+        };
+        let (s, d) = r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M);
+        if d <= ADVANCE_RADIUS_M {
+            self.progress = self.progress.max(s);
+        }
+        match r.goal {
+            Some((g, tol)) => p.dist(g) <= tol * self.aim,
+            None => r.points.len() < 2 || self.progress >= r.length() - PATH_END_SLACK_M,
+        }
+    }
+
+    /// Moves on to leg `leg` (every leg done when `leg` ≥ the number of
+    /// legs), its progress starting from where `p` lies near its start.
+    pub fn enter(&mut self, leg: usize, p: Vec2) {
+        self.current = leg.min(self.routes.len());
+        self.progress = 0.0;
+        if let Some(next) = self.routes.get(self.current) {
+            let (s, d) = next.project_dist(p, 0.0, SEARCH_AHEAD_M);
+            self.progress = if d <= ADVANCE_RADIUS_M { s } else { 0.0 };
+        }
+    }
+
+    /// Route length covered on the current leg (m): the reward's progress
+    /// measure.
+    pub fn progress(&self) -> f64 {
+        if self.done() { 0.0 } else { self.progress }
     }
 
     /// The point to steer for: [`LOOKAHEAD_M`] ahead on the current route,
@@ -291,13 +308,6 @@ impl LegTracker {
             return Some(r.at(r.length()));
         }
         Some(r.at(self.progress + LOOKAHEAD_M))
-    }
-
-    /// Route length covered so far over all legs (m): the reward's
-    /// progress measure.
-    pub fn distance_along(&self) -> f64 {
-        let done: f64 = self.routes.iter().take(self.current).map(Route::length).sum();
-        done + if self.done() { 0.0 } else { self.progress }
     }
 
     /// How far `p` is from the current leg's route where it is being
