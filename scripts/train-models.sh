@@ -1,24 +1,55 @@
 #!/usr/bin/env bash
-# Retrains every shipped policy exactly as the models in models/ were made
-# (their card.json lists the same commands under training.commands).
+# Retrains every shipped policy exactly as the models in models/ were made.
 #
 #   scripts/train-models.sh            # all six
 #   scripts/train-models.sh g-sac sac  # some
 #
-# Each model is trained for 50 000 environment steps, seed 0, 128-128
-# networks, then a 50-trial Table I evaluation is written into its card.
-# Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core
-# machine (about 15 min per model for the SAC family with two running,
-# B-SAC and CVaR longer). An interrupted run continues exactly with
-# --resume (the checkpoint holds the weights, targets, Adam moments,
-# temperatures, replay buffer and the random generator's position).
+# Every method gets the same budget and the same selection:
+#   1. two training runs, seeds 0 and 1, each 50 000 environment steps,
+#      128-128 networks, keeping the best greedy actor of the evaluations
+#      every 2500 steps on 10 validation episodes per task type (episode
+#      seed 1000), then a 50-trial Table I evaluation written into its card
+#      (the command is in each card under training.commands);
+#   2. each run's kept actor scored on 30 validation episodes per task type
+#      (`guidec eval --seed 1000`, disjoint from the evaluation's seed 0);
+#   3. the run with the best mean validation TCR is copied to models/NAME,
+#      its card extended with a `selection` record (every seed's score).
+# Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
+# (about 10 min per run for the SAC family and 5 for G-PPO with two running,
+# 15 for B-SAC and 18 for CVaR; about 65 min for all 12 on 2 cores, two
+# lanes, every method's seed 0 first). An interrupted run continues exactly with --resume (the
+# checkpoint holds the weights, targets, Adam moments, temperatures, replay
+# buffer and the random generator's position). Candidates stay in
+# runs/seeds/NAME-sSEED.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release
+# GUIDEC_BIN: a copy of the binary to train with, so a rebuild meanwhile
+# cannot change the runs still to come
+bin=${GUIDEC_BIN:-target/release/guidec}
 algos=("$@")
-[ ${#algos[@]} -eq 0 ] && algos=(g-sac sac sac-p b-sac cvar g-ppo)
-for a in "${algos[@]}"; do
-  out="models/$a"
+[ ${#algos[@]} -eq 0 ] && algos=(g-sac sac sac-p g-ppo b-sac cvar)
+seeds=(0 1)
+mkdir -p runs/seeds
+
+train() { # algo seed
+  local out="runs/seeds/$1-s$2"
   rm -rf "$out"
-  RAYON_NUM_THREADS=1 target/release/guidec train --algo "$a" --steps 50000 --seed 0 --final-trials 50 --out "$out"
-done
+  RAYON_NUM_THREADS=1 "$bin" train --algo "$1" --steps 50000 --seed "$2" --final-trials 50 --out "$out"
+}
+
+# two lanes: odd and even positions of the (algo, seed) list
+jobs=()
+for s in "${seeds[@]}"; do for a in "${algos[@]}"; do jobs+=("$a $s"); done; done
+lane() {
+  local i
+  for ((i = $1; i < ${#jobs[@]}; i += 2)); do
+    # shellcheck disable=SC2086
+    train ${jobs[$i]}
+  done
+}
+lane 0 &
+lane 1 &
+wait
+
+scripts/select-seeds.sh "${algos[@]}"

@@ -362,3 +362,40 @@ fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it
     assert_eq!(truth_met, None, "the truth never came within the tolerance");
     assert!(paid.is_empty(), "no bonus for a goal met only in belief: {paid:?}");
 }
+
+/// Legs already done where a run starts (the estimate is on them) are done
+/// for the reward too: no bonus is paid for them, and progress is measured
+/// on the leg the policy steers for from the first step.
+#[test]
+fn legs_done_at_the_start_earn_nothing_and_progress_counts_on_the_next() {
+    let dir = tmp("start-on-goal");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("here.yaml");
+    std::fs::write(
+        &file,
+        "mission: here\nmap: lake\ntask: Start at (50, 50). Go to (50, 50.3), then go to (62, 50).\n",
+    )
+    .unwrap();
+    let (plan, map) = plan_of(file.to_str().unwrap());
+    let mut target = SimTarget::new(&map, plan.start_pose(&map), 1, WorldConfig::calm(), false).unwrap();
+    let opts = RunOptions {
+        seed: 1,
+        max_time_s: Some(60.0),
+        ..RunOptions::default()
+    };
+    let mut s = exec::Session::start(&plan, &map, &mut target, &opts).unwrap();
+    let first_leg = s.observe().unwrap().leg;
+    assert!(
+        first_leg >= 1,
+        "the goal at the start is done before the first decision"
+    );
+    let (mut paid, mut progress) = (0, 0.0);
+    for _ in 0..5 {
+        let a = Blind.act(s.observe().unwrap());
+        let info = s.step(a).unwrap();
+        paid += info.facts.legs_completed;
+        progress += info.facts.progress_m;
+    }
+    assert_eq!(paid, 0, "nothing was done for the legs met at the start");
+    assert!(progress > 3.0, "progress toward (62, 50) counts: {progress:.2} m");
+}

@@ -268,8 +268,15 @@ impl<'a> Session<'a> {
             return None;
         }
         if self.obs.is_none() {
-            // the first decision; later ones were built by `step`
-            let (_, obs) = self.builder.observe(&self.ekf.estimate());
+            // the first decision; later ones were built by `step`. Legs
+            // done where the run starts are done for the reward too (no
+            // bonus: nothing was done for them)
+            let est = self.ekf.estimate();
+            let (completed, obs) = self.builder.observe(&est);
+            if !completed.is_empty() {
+                self.truth_tracker
+                    .enter(self.builder.tracker().current(), est.pose.position);
+            }
             self.obs = Some(obs);
         }
         if self.builder.tracker().done() {
@@ -430,15 +437,22 @@ impl<'a> Session<'a> {
         // and one reached in truth earns its bonus once the estimate agrees
         let (completed, next) = self.builder.observe(&est_after);
         let mut legs_completed = 0;
-        for k in &completed {
-            let path_end_near = !matches!(self.plan.legs.get(*k).map(|l| &l.kind), Some(LegKind::Goal { .. }))
+        for &k in &completed {
+            if self.truth_tracker.current() != k {
+                // several legs done in one step: judge each on the truth now
+                self.truth_tracker.enter(k, judged.pos);
+                self.leg_met = self.truth_tracker.advance(judged.pos);
+            }
+            let path_end_near = !matches!(self.plan.legs.get(k).map(|l| &l.kind), Some(LegKind::Goal { .. }))
                 && self.truth_tracker.remaining() <= PATH_END_SLACK_M + CORRIDOR_HALF_WIDTH_M;
             if self.leg_met || path_end_near {
                 legs_completed += 1;
                 self.legs_met += 1;
             }
-            self.truth_tracker.enter(k + 1, judged.pos);
             self.leg_met = false;
+        }
+        if !completed.is_empty() {
+            self.truth_tracker.enter(self.builder.tracker().current(), judged.pos);
         }
         let task_done = self.builder.tracker().done() && !completed.is_empty();
         self.obs = Some(next);

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The selection step of scripts/train-models.sh: for each method, scores the
+# kept actor of runs/seeds/NAME-s{0,1} on 30 validation episodes per task
+# type (episode seed 1000, disjoint from the evaluation's seed 0) and copies
+# the best to models/NAME, its card extended with a `selection` record.
+#
+#   scripts/select-seeds.sh g-sac sac ...
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin=target/release/guidec
+seeds=(0 1)
+for a in "$@"; do
+  best="" best_tcr=-1 scores="[]"
+  for s in "${seeds[@]}"; do
+    dir="runs/seeds/$a-s$s"
+    "$bin" eval --methods "$dir" --seed 1000 --trials 30 --out "$dir/validation" > /dev/null
+    tcr=$(jq '[.rows[].tcr] | add / length' "$dir/validation/table.json")
+    scores=$(jq --argjson s "$s" --argjson t "$tcr" '. + [{"seed": $s, "validation_tcr": $t}]' <<< "$scores")
+    if jq -e --argjson t "$tcr" --argjson b "$best_tcr" -n '$t > $b' > /dev/null; then
+      best=$s best_tcr=$tcr
+    fi
+  done
+  rm -rf "models/$a"
+  mkdir -p "models/$a"
+  cp "runs/seeds/$a-s$best"/{actor.safetensors,curve.png} "models/$a/"
+  jq --argjson scores "$scores" --argjson best "$best" \
+    '.selection = {"rule": "of seeds 0 and 1 (50 000 steps each), the kept actor with the best mean TCR on 30 validation episodes per task type: guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
+    "runs/seeds/$a-s$best/card.json" > "models/$a/card.json"
+  echo "$a: kept seed $best (validation TCR $best_tcr)"
+done
