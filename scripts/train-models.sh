@@ -17,10 +17,10 @@
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 5 for G-PPO with two running,
 # 15 for B-SAC and 18 for CVaR; about 65 min for all 12 on 2 cores, two
-# lanes, every method's seed 0 first). An interrupted run continues exactly with --resume (the
-# checkpoint holds the weights, targets, Adam moments, temperatures, replay
-# buffer and the random generator's position). Candidates stay in
-# runs/seeds/NAME-sSEED.
+# lanes, every method's seed 0 first). An interrupted run continues
+# exactly with --resume (the checkpoint holds the weights, targets, Adam
+# moments, temperatures, replay buffer and the random generator's
+# position). Candidates stay in runs/seeds/NAME-sSEED.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release

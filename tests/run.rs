@@ -1,7 +1,9 @@
 //! The executor on the simulator: every paper mission runs and writes its
 //! outputs, exit codes, determinism, the shield against a hostile policy,
-//! a log that survives SIGKILL, and the reward charging a left path
-//! corridor once per leg.
+//! a log that survives SIGKILL, the reward charging a left path corridor
+//! once per leg, and the reward's legs following the observation's (a
+//! goal's bonus paid when the estimate completes it, if the truth met it;
+//! legs done at the start earning nothing).
 
 use guidec::exec::sim::SimTarget;
 use guidec::exec::{self, RunOptions};
