@@ -492,12 +492,10 @@ impl<'a> Session<'a> {
     /// Ends the run: stops the target, lets the monitor give its final
     /// verdicts (appended to the last of `lines`) and sums up.
     pub fn finish(mut self, policy: &str, lines: &mut [LogLine]) -> (Summary, Completion) {
-        // the last decision: leg progress may have completed on the last step
-        if !self.aborted && !self.completed() {
-            self.builder.observe(&self.ekf.estimate());
-            if self.builder.tracker().done() {
-                self.ended = Some("completed".into());
-            }
+        // `step` already moved the legs on from the last estimate; a caller
+        // that stopped before the next `observe` still ends "completed"
+        if !self.aborted && !self.completed() && self.builder.tracker().done() {
+            self.ended = Some("completed".into());
         }
         let stop = self.target.stop();
         let (completion, final_events) = self.monitor.finish();
