@@ -401,3 +401,36 @@ fn legs_done_at_the_start_earn_nothing_and_progress_counts_on_the_next() {
     assert_eq!(paid, 0, "nothing was done for the legs met at the start");
     assert!(progress > 3.0, "progress toward (62, 50) counts: {progress:.2} m");
 }
+
+/// Regression (session 5's known defect): legs done where a run starts were
+/// not counted as met, so "start at …" missions never paid the task bonus.
+#[test]
+fn a_mission_that_starts_on_its_first_goal_pays_the_task_bonus_when_completed() {
+    let dir = tmp("start-task-bonus");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("there.yaml");
+    std::fs::write(
+        &file,
+        "mission: there\nmap: lake\ntask: Start at (50, 50). Go to (58, 50).\n",
+    )
+    .unwrap();
+    let (plan, map) = plan_of(file.to_str().unwrap());
+    let mut target = SimTarget::new(&map, plan.start_pose(&map), 1, WorldConfig::calm(), false).unwrap();
+    let opts = RunOptions {
+        seed: 1,
+        max_time_s: Some(120.0),
+        ..RunOptions::default()
+    };
+    let mut s = exec::Session::start(&plan, &map, &mut target, &opts).unwrap();
+    let (mut bonuses, mut task) = (0, 0);
+    while let Some(o) = s.observe() {
+        // a fix every step: the estimate is the truth to within a metre
+        let a = Action::new(40.0, o.estimate.pose.heading + o.theta_goal, true);
+        let Some(info) = s.step(a) else { break };
+        bonuses += info.facts.legs_completed;
+        task += usize::from(info.facts.task_completed);
+    }
+    assert!(s.completed(), "the run reached (58, 50)");
+    assert_eq!(bonuses, 1, "one bonus: the goal leg, not the start");
+    assert_eq!(task, 1, "the task bonus is paid once");
+}

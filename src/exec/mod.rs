@@ -269,10 +269,12 @@ impl<'a> Session<'a> {
         }
         if self.obs.is_none() {
             // the first decision; later ones were built by `step`. Legs
-            // done where the run starts are done for the reward too (no
-            // bonus: nothing was done for them)
+            // done where the run starts are done for the reward too: met
+            // (the run begins on them, so the task bonus can still be paid)
+            // but with no bonus of their own (nothing was done for them)
             let est = self.ekf.estimate();
             let (completed, obs) = self.builder.observe(&est);
+            self.legs_met += completed.len();
             if !completed.is_empty() {
                 self.truth_tracker
                     .enter(self.builder.tracker().current(), est.pose.position);
