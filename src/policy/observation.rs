@@ -353,7 +353,8 @@ pub struct Observation {
     pub leg_fraction: f64,
     /// Whether the current leg ends at a goal point.
     pub goal_leg: bool,
-    /// The TSUM crop around the estimate, row-major from the south-west.
+    /// The TSUM crop around the estimate (m), row-major, row 0 to the
+    /// north, in the world frame.
     pub crop: Vec<f32>,
     /// Map extent (m), for normalisation.
     pub extent: Vec2,
