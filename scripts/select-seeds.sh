@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The selection step of scripts/train-models.sh: for each method, scores the
-# kept actor of runs/seeds/NAME-s{0,1} on 30 validation episodes per task
+# kept actor of runs/seeds/NAME-s{0,1,2} on 30 validation episodes per task
 # type (episode seed 1000, disjoint from the evaluation's seed 0) and copies
 # the best to models/NAME, its card extended with a `selection` record.
 #
@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=target/release/guidec
-seeds=(0 1)
+seeds=(0 1 2)
 for a in "$@"; do
   best="" best_tcr=-1 scores="[]"
   for s in "${seeds[@]}"; do
@@ -24,7 +24,7 @@ for a in "$@"; do
   mkdir -p "models/$a"
   cp "runs/seeds/$a-s$best"/{actor.safetensors,curve.png} "models/$a/"
   jq --argjson scores "$scores" --argjson best "$best" \
-    '.selection = {"rule": "of seeds 0 and 1 (50 000 steps each), the kept actor with the best mean TCR on 30 validation episodes per task type: guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
+    '.selection = {"rule": "of seeds 0, 1 and 2 (50 000 steps each), the kept actor with the best mean TCR on 30 validation episodes per task type: guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
     "runs/seeds/$a-s$best/card.json" > "models/$a/card.json"
   echo "$a: kept seed $best (validation TCR $best_tcr)"
 done

@@ -5,7 +5,7 @@
 #   scripts/train-models.sh g-sac sac  # some
 #
 # Every method gets the same budget and the same selection:
-#   1. two training runs, seeds 0 and 1, each 50 000 environment steps,
+#   1. three training runs, seeds 0, 1 and 2, each 50 000 environment steps,
 #      128-128 networks, keeping the best greedy actor of the evaluations
 #      every 2500 steps on 10 validation episodes per task type (episode
 #      seed 1000), then a 50-trial Table I evaluation written into its card
@@ -16,8 +16,10 @@
 #      its card extended with a `selection` record (every seed's score).
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 5 for G-PPO with two running,
-# 15 for B-SAC and 18 for CVaR; about 65 min for all 12 on 2 cores, two
-# lanes, every method's seed 0 first). An interrupted run continues
+# 15 for B-SAC and 18 for CVaR; about 100 min for all 18 on 2 cores, two
+# lanes, every method's seed 0 first). SEEDS="2" trains only the seeds
+# named (to complete a set); the selection is always over all three. An
+# interrupted run continues
 # exactly with --resume (the checkpoint holds the weights, targets, Adam
 # moments, temperatures, replay buffer and the random generator's
 # position). Candidates stay in runs/seeds/NAME-sSEED.
@@ -29,7 +31,8 @@ cargo build --release
 bin=${GUIDEC_BIN:-target/release/guidec}
 algos=("$@")
 [ ${#algos[@]} -eq 0 ] && algos=(g-sac sac sac-p g-ppo b-sac cvar)
-seeds=(0 1)
+# shellcheck disable=SC2206
+seeds=(${SEEDS:-0 1 2})
 mkdir -p runs/seeds
 
 train() { # algo seed
