@@ -119,6 +119,16 @@ fn plan_of(path: &str) -> (Plan, std::sync::Arc<guidec::map::Map>) {
     (Plan::compile(c.mission.unwrap(), &map, TsumSource::Reference), map)
 }
 
+/// The plan of a lake mission whose task text is `task`, written to a
+/// fresh folder named `name`.
+fn plan_of_task(name: &str, task: &str) -> (Plan, std::sync::Arc<guidec::map::Map>) {
+    let dir = tmp(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("mission.yaml");
+    std::fs::write(&file, format!("mission: {name}\nmap: lake\ntask: {task}\n")).unwrap();
+    plan_of(file.to_str().unwrap())
+}
+
 fn run_with(plan: &Plan, map: &guidec::map::Map, policy: &mut dyn Policy, seed: u64, max: f64) -> exec::RunOutput {
     let start = plan.start_pose(map);
     let mut target = SimTarget::new(map, start, seed, WorldConfig::default(), false).unwrap();
@@ -370,15 +380,10 @@ fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it
 /// on the leg the policy steers for from the first step.
 #[test]
 fn legs_done_at_the_start_earn_nothing_and_progress_counts_on_the_next() {
-    let dir = tmp("start-on-goal");
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("here.yaml");
-    std::fs::write(
-        &file,
-        "mission: here\nmap: lake\ntask: Start at (50, 50). Go to (50, 50.3), then go to (62, 50).\n",
-    )
-    .unwrap();
-    let (plan, map) = plan_of(file.to_str().unwrap());
+    let (plan, map) = plan_of_task(
+        "start-on-goal",
+        "Start at (50, 50). Go to (50, 50.3), then go to (62, 50).",
+    );
     let mut target = SimTarget::new(&map, plan.start_pose(&map), 1, WorldConfig::calm(), false).unwrap();
     let opts = RunOptions {
         seed: 1,
@@ -406,15 +411,7 @@ fn legs_done_at_the_start_earn_nothing_and_progress_counts_on_the_next() {
 /// not counted as met, so "start at …" missions never paid the task bonus.
 #[test]
 fn a_mission_that_starts_on_its_first_goal_pays_the_task_bonus_when_completed() {
-    let dir = tmp("start-task-bonus");
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("there.yaml");
-    std::fs::write(
-        &file,
-        "mission: there\nmap: lake\ntask: Start at (50, 50). Go to (58, 50).\n",
-    )
-    .unwrap();
-    let (plan, map) = plan_of(file.to_str().unwrap());
+    let (plan, map) = plan_of_task("start-task-bonus", "Start at (50, 50). Go to (58, 50).");
     let mut target = SimTarget::new(&map, plan.start_pose(&map), 1, WorldConfig::calm(), false).unwrap();
     let opts = RunOptions {
         seed: 1,
