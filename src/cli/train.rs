@@ -49,6 +49,10 @@ pub struct TrainArgs {
     /// Gradient updates per environment step.
     #[arg(long, default_value_t = 1)]
     pub updates_per_step: usize,
+    /// Environment steps per stored transition of the SAC family (n-step
+    /// returns; 1 is one-step SAC).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=32))]
+    pub n_step: u64,
     /// Episodes per task type of the final Table I evaluation written into the card (0: none).
     #[arg(long, default_value_t = 50)]
     pub final_trials: usize,
@@ -89,6 +93,7 @@ pub fn run(args: &TrainArgs) -> ExitCode {
     cfg.sac.hidden = args.hidden.clone();
     cfg.sac.updates_per_step = args.updates_per_step.max(1);
     cfg.sac.warmup_steps = args.warmup;
+    cfg.sac.n_step = args.n_step as usize;
     if let Some(tasks) = &args.tasks {
         let mut v = Vec::new();
         for t in tasks {

@@ -95,6 +95,10 @@ pub struct SacConfig {
     pub hidden: Vec<usize>,
     /// Discount γ.
     pub gamma: f64,
+    /// Steps per stored transition (n-step returns, [`super::replay::NStep`]);
+    /// 1 is plain one-step SAC. Cards and checkpoints without it are 1.
+    #[serde(default = "default_n_step")]
+    pub n_step: usize,
     /// Polyak rate τ of the target critics.
     pub tau: f64,
     /// Adam learning rates (no weight decay: SAC uses none).
@@ -142,6 +146,9 @@ pub struct SacConfig {
     pub huber_kappa: f64,
 }
 
+fn default_n_step() -> usize {
+    1
+}
 fn default_ensemble() -> usize {
     5
 }
@@ -169,6 +176,7 @@ impl Default for SacConfig {
         SacConfig {
             hidden: vec![256, 256],
             gamma: 0.99,
+            n_step: 3,
             tau: 0.005,
             lr_actor: 3e-4,
             lr_critic: 3e-4,
@@ -233,15 +241,45 @@ pub fn squashed_log_prob(mu: &Tensor, log_std: &Tensor, z: &Tensor) -> Result<Te
     (log_normal? - log1m_tanh_sq(z)?)?.sum(D::Minus1)
 }
 
+/// The discount of each transition's bootstrap: γ^k for the k steps it
+/// spans (`steps`, `[batch]`), or γ itself for one-step transitions
+/// (`None`: every k = 1).
+pub enum Discount<'a> {
+    OneStep(f64),
+    Steps { gamma: f64, steps: &'a Tensor },
+}
+
+impl Discount<'_> {
+    /// `not_done · γ^k · v` for `[batch]` tensors.
+    fn bootstrap(&self, not_done: &Tensor, v: &Tensor) -> Result<Tensor> {
+        match self {
+            Discount::OneStep(gamma) => (not_done * v)?.affine(*gamma, 0.0),
+            Discount::Steps { gamma, steps } => {
+                let g = steps.affine(gamma.ln(), 0.0)?.exp()?;
+                (not_done * g)? * v
+            }
+        }
+    }
+
+    /// The per-transition factor `not_done · γ^k` (`[batch]`).
+    fn factor(&self, not_done: &Tensor) -> Result<Tensor> {
+        match self {
+            Discount::OneStep(gamma) => not_done * *gamma,
+            Discount::Steps { gamma, steps } => not_done * steps.affine(gamma.ln(), 0.0)?.exp()?,
+        }
+    }
+}
+
 /// Eq. (7)–(8): the soft Bellman target for a batch. `p_next` and
 /// `logp_d_next` are `[batch, 2]` (π_d at s'), `q_next_min` is
 /// min_j Q̄_j(s', a_c', ·) `[batch, 2]`, `logp_c_next` is `[batch]`,
-/// `reward` and `done` are `[batch]`.
+/// `reward` and `done` are `[batch]`; the bootstrap is discounted by
+/// `discount` (γ, or γ^k for n-step transitions).
 #[allow(clippy::too_many_arguments)]
 pub fn soft_target(
     reward: &Tensor,
     done: &Tensor,
-    gamma: f64,
+    discount: &Discount,
     p_next: &Tensor,
     q_next_min: &Tensor,
     logp_d_next: &Tensor,
@@ -252,7 +290,7 @@ pub fn soft_target(
     let inner = (q_next_min - (logp_d_next * alpha_d)?)?;
     let v_next = ((p_next * inner)?.sum(D::Minus1)? - (logp_c_next * alpha_c)?)?;
     let not_done = (done.neg()? + 1.0)?;
-    reward + (not_done * v_next)?.affine(gamma, 0.0)?
+    reward + discount.bootstrap(&not_done, &v_next)?
 }
 
 /// Eq. (11) for one head, in log α: J = −log α · (log π + H̄), so
@@ -490,6 +528,14 @@ impl Agent {
             Tensor::from_vec(v, (n, ACTION_DIM), &dev)
         };
         let (ac, ad) = (self.alpha_c(), self.alpha_d());
+        let discount = if self.config.n_step > 1 {
+            Discount::Steps {
+                gamma: self.config.gamma,
+                steps: &batch.steps,
+            }
+        } else {
+            Discount::OneStep(self.config.gamma)
+        };
         let sa = Tensor::cat(&[&batch.obs, &batch.action], 1)?;
         let idx = batch.exact.unsqueeze(1)?;
         let (a_next, logp_c_next, logp_d_next, p_next) = self.sample(&batch.next_obs, &noise(rng)?, true)?;
@@ -504,7 +550,7 @@ impl Agent {
                 let y = soft_target(
                     &batch.reward,
                     &batch.done,
-                    self.config.gamma,
+                    &discount,
                     &p_next,
                     &q1.minimum(&q2)?,
                     &logp_d_next,
@@ -530,7 +576,7 @@ impl Agent {
                     let y = soft_target(
                         &batch.reward,
                         &batch.done,
-                        self.config.gamma,
+                        &discount,
                         &p_next,
                         &qt,
                         &logp_d_next,
@@ -570,7 +616,7 @@ impl Agent {
                 let y = batch
                     .reward
                     .unsqueeze(1)?
-                    .broadcast_add(&next.broadcast_mul(&(not_done * self.config.gamma)?.unsqueeze(1)?)?)?
+                    .broadcast_add(&next.broadcast_mul(&discount.factor(&not_done)?.unsqueeze(1)?)?)?
                     .detach();
                 let gi = idx.unsqueeze(2)?.broadcast_as((n, 1, nq))?.contiguous()?;
                 for j in 0..2 {
@@ -783,7 +829,7 @@ mod tests {
         let lpd = t2(&[0.25f32.ln(), 0.75f32.ln(), 0.5f32.ln(), 0.5f32.ln()], 2);
         let lpc = t1(&[-1.5, 0.3]);
         let (gamma, ac, ad) = (0.9, 0.2, 0.1);
-        let y = soft_target(&reward, &done, gamma, &p, &q, &lpd, &lpc, ac, ad)
+        let y = soft_target(&reward, &done, &Discount::OneStep(gamma), &p, &q, &lpd, &lpc, ac, ad)
             .unwrap()
             .to_vec1::<f32>()
             .unwrap();
@@ -792,6 +838,42 @@ mod tests {
         assert!((y[0] as f64 - want0).abs() < 1e-4, "{} vs {want0}", y[0]);
         // done: no bootstrap, whatever the next values are
         assert!((y[1] - -2.0).abs() < 1e-6);
+        // an n-step transition over k = 3 steps bootstraps with γ³; k = 1
+        // gives the one-step target again
+        let steps = t1(&[3.0, 1.0]);
+        let y3 = soft_target(
+            &reward,
+            &done,
+            &Discount::Steps { gamma, steps: &steps },
+            &p,
+            &q,
+            &lpd,
+            &lpc,
+            ac,
+            ad,
+        )
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+        let want3 = 1.0 + 0.9f64.powi(3) * v0;
+        assert!((y3[0] as f64 - want3).abs() < 1e-4, "{} vs {want3}", y3[0]);
+        assert!((y3[1] - -2.0).abs() < 1e-6);
+        let ones = t1(&[1.0, 1.0]);
+        let y1 = soft_target(
+            &reward,
+            &done,
+            &Discount::Steps { gamma, steps: &ones },
+            &p,
+            &q,
+            &lpd,
+            &lpc,
+            ac,
+            ad,
+        )
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+        assert!((y1[0] - y[0]).abs() < 1e-4);
     }
 
     #[test]

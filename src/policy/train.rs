@@ -25,7 +25,7 @@ use super::episode::Episode;
 use super::eval::{EvalConfig, EvalMaps, evaluate, mix};
 use super::learned::{FixMask, LearnedPolicy};
 use super::nn::FastMlp;
-use super::replay::Replay;
+use super::replay::{NStep, Replay};
 use super::sac::{Agent, AgentState, Algo, SacConfig, action_of};
 use super::{Policy, PolicyError};
 use crate::exec::sim::SimTarget;
@@ -393,6 +393,8 @@ pub fn train(
         let mut mask = FixMask::new(&ep.plan);
         let mut ret = 0.0;
         let mut cur = session.observe().cloned();
+        // n-step transitions of this episode (DESIGN §6; one-step with n = 1)
+        let mut nstep = NStep::new(cfg.sac.n_step, cfg.sac.gamma);
         while let Some(obs) = cur {
             let f = obs.features(variant);
             let (a, want) = if step < cfg.sac.warmup_steps {
@@ -405,7 +407,14 @@ pub fn train(
             };
             let exact = mask.apply(want, obs.estimate.pose.position);
             let action = action_of(a, exact, obs.estimate.pose.heading, obs.theta_goal);
-            let Some(info) = session.step(action) else { break };
+            let Some(info) = session.step(action) else {
+                // the session ended before this step: what waits bootstraps
+                // from the observation it was taken in
+                for t in nstep.flush(&f, false) {
+                    replay.push_transition(&t);
+                }
+                break;
+            };
             let mut r = info.reward;
             if cfg.algo == Algo::SacP {
                 r -= cfg.sac.penalty_zeta * obs.u;
@@ -426,8 +435,20 @@ pub fn train(
             } else {
                 0xFF
             };
-            replay.push_masked(&f, a, exact, (r * cfg.sac.reward_scale) as f32, &next_f, terminal, mask);
             step += 1;
+            let end = terminal || truncated || step >= cfg.steps;
+            for t in nstep.push(
+                &f,
+                a,
+                exact,
+                (r * cfg.sac.reward_scale) as f32,
+                mask,
+                &next_f,
+                terminal,
+                end,
+            ) {
+                replay.push_transition(&t);
+            }
             if step > cfg.sac.warmup_steps && replay.len() >= cfg.sac.batch {
                 for _ in 0..cfg.sac.updates_per_step.max(1) {
                     if let Some(b) = replay.sample(cfg.sac.batch, &mut rng) {
@@ -794,7 +815,7 @@ fn write_model(
             "variant": variant,
             "length": variant.len(),
             "features": feature_names(variant),
-            "normalisation": "see src/policy/observation.rs: positions by the map extent, speed by 2 m/s, yaw rate by 0.5 rad/s, distances by 20 m (cap 5), u and U_tau and the 5x5 TSUM crop (4 m spacing, row 0 south) by 15 m (cap 2), the margin u/U_tau capped at 4",
+            "normalisation": "see src/policy/observation.rs: positions by the map extent, speed by 2 m/s, yaw rate by 0.5 rad/s, distances by 20 m (cap 5), u and U_tau and the 5x5 TSUM crop (4 m spacing, row 0 north) by 15 m (cap 2), the margin u/U_tau capped at 4",
         },
         "action": "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; exact fix when logit_exact > logit_noisy (masked by the mission's GPS budget and no-GPS zones)",
         "network": {"hidden": cfg.sac.hidden, "activation": "relu", "outputs": super::sac::ACTOR_OUT},
