@@ -242,8 +242,8 @@ pub fn squashed_log_prob(mu: &Tensor, log_std: &Tensor, z: &Tensor) -> Result<Te
 }
 
 /// The discount of each transition's bootstrap: γ^k for the k steps it
-/// spans (`steps`, `[batch]`), or γ itself for one-step transitions
-/// (`None`: every k = 1).
+/// spans (`steps`, `[batch]`), or γ itself when every transition is one
+/// step (`n_step` = 1).
 pub enum Discount<'a> {
     OneStep(f64),
     Steps { gamma: f64, steps: &'a Tensor },

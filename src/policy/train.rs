@@ -393,7 +393,7 @@ pub fn train(
         let mut mask = FixMask::new(&ep.plan);
         let mut ret = 0.0;
         let mut cur = session.observe().cloned();
-        // n-step transitions of this episode (DESIGN §6; one-step with n = 1)
+        // n-step transitions of this episode (one-step with n = 1)
         let mut nstep = NStep::new(cfg.sac.n_step, cfg.sac.gamma);
         while let Some(obs) = cur {
             let f = obs.features(variant);
