@@ -840,39 +840,28 @@ mod tests {
         assert!((y[1] - -2.0).abs() < 1e-6);
         // an n-step transition over k = 3 steps bootstraps with γ³; k = 1
         // gives the one-step target again
-        let steps = t1(&[3.0, 1.0]);
-        let y3 = soft_target(
-            &reward,
-            &done,
-            &Discount::Steps { gamma, steps: &steps },
-            &p,
-            &q,
-            &lpd,
-            &lpc,
-            ac,
-            ad,
-        )
-        .unwrap()
-        .to_vec1::<f32>()
-        .unwrap();
+        let with_steps = |k: &[f32]| {
+            let steps = t1(k);
+            soft_target(
+                &reward,
+                &done,
+                &Discount::Steps { gamma, steps: &steps },
+                &p,
+                &q,
+                &lpd,
+                &lpc,
+                ac,
+                ad,
+            )
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()
+        };
+        let y3 = with_steps(&[3.0, 1.0]);
         let want3 = 1.0 + 0.9f64.powi(3) * v0;
         assert!((y3[0] as f64 - want3).abs() < 1e-4, "{} vs {want3}", y3[0]);
         assert!((y3[1] - -2.0).abs() < 1e-6);
-        let ones = t1(&[1.0, 1.0]);
-        let y1 = soft_target(
-            &reward,
-            &done,
-            &Discount::Steps { gamma, steps: &ones },
-            &p,
-            &q,
-            &lpd,
-            &lpc,
-            ac,
-            ad,
-        )
-        .unwrap()
-        .to_vec1::<f32>()
-        .unwrap();
+        let y1 = with_steps(&[1.0, 1.0]);
         assert!((y1[0] - y[0]).abs() < 1e-4);
     }
 
