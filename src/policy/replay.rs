@@ -105,31 +105,38 @@ impl Replay {
         done: bool,
         mask: u8,
     ) {
-        self.push_transition(&Transition {
-            obs: obs.to_vec(),
-            action,
-            exact,
-            reward,
-            next_obs: next_obs.to_vec(),
-            done,
-            mask,
-            steps: 1,
-        });
+        self.store(obs, action, exact, reward, next_obs, done, mask, 1);
     }
 
-    /// Stores one transition, overwriting the oldest when full. Vectors of
-    /// the wrong length are padded or cut to the buffer's width.
+    /// Stores one transition, overwriting the oldest when full.
     pub fn push_transition(&mut self, t: &Transition) {
-        let Transition {
-            ref obs,
-            action,
-            exact,
-            reward,
-            ref next_obs,
-            done,
-            mask,
-            steps,
-        } = *t;
+        self.store(
+            &t.obs,
+            t.action,
+            t.exact,
+            t.reward,
+            &t.next_obs,
+            t.done,
+            t.mask,
+            t.steps,
+        );
+    }
+
+    /// Writes one transition into the ring. Vectors of the wrong length are
+    /// padded or cut to the buffer's width; k is at least 1.
+    #[allow(clippy::too_many_arguments)]
+    fn store(
+        &mut self,
+        obs: &[f32],
+        action: [f32; 2],
+        exact: bool,
+        reward: f32,
+        next_obs: &[f32],
+        done: bool,
+        mask: u8,
+        steps: u8,
+    ) {
+        let steps = steps.max(1);
         let fit = |v: &[f32], n: usize| -> Vec<f32> {
             let mut w: Vec<f32> = v.iter().copied().take(n).collect();
             w.resize(n, 0.0);
@@ -144,7 +151,7 @@ impl Replay {
             self.next_obs.extend(no);
             self.done.push(done as u8 as f32);
             self.mask.push(mask);
-            self.steps.push(steps.max(1));
+            self.steps.push(steps);
             self.len += 1;
         } else {
             let i = self.head;
@@ -156,7 +163,7 @@ impl Replay {
             self.next_obs[i * l..(i + 1) * l].copy_from_slice(&no);
             self.done[i] = done as u8 as f32;
             self.mask[i] = mask;
-            self.steps[i] = steps.max(1);
+            self.steps[i] = steps;
         }
         self.head = (self.head + 1) % self.capacity;
     }

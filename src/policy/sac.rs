@@ -254,10 +254,7 @@ impl Discount<'_> {
     fn bootstrap(&self, not_done: &Tensor, v: &Tensor) -> Result<Tensor> {
         match self {
             Discount::OneStep(gamma) => (not_done * v)?.affine(*gamma, 0.0),
-            Discount::Steps { gamma, steps } => {
-                let g = steps.affine(gamma.ln(), 0.0)?.exp()?;
-                (not_done * g)? * v
-            }
+            Discount::Steps { .. } => self.factor(not_done)? * v,
         }
     }
 
