@@ -107,7 +107,20 @@ pub fn run(args: &EvalArgs) -> ExitCode {
         }
     };
     bar.finish_and_clear();
-    let md = table.markdown();
+    let mut md = table.markdown();
+    // G-SAC (else the first method) against each other method, paired by episode
+    let reference = cfg
+        .methods
+        .iter()
+        .find(|m| m.as_str() == "g-sac")
+        .or(cfg.methods.first())
+        .cloned()
+        .unwrap_or_default();
+    let pairs = crate::policy::eval::paired_markdown(&crate::policy::eval::paired(&trials, &reference), &reference);
+    if !pairs.is_empty() {
+        md.push('\n');
+        md.push_str(&pairs);
+    }
     println!("{md}");
     match write(&args.out, &table, &md, &trials) {
         Ok(()) => {

@@ -244,6 +244,117 @@ pub fn evaluate_trials(
     Ok((Table { rows }, trials))
 }
 
+/// One paired comparison: `method`'s TCR minus the reference method's on
+/// the same episodes of one task type.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Paired {
+    pub method: String,
+    pub task_type: String,
+    /// Mean of the per-episode TCR differences (reference − method), a
+    /// fraction.
+    pub diff: f64,
+    /// Half-width of its 95 % confidence interval (normal approximation,
+    /// 1.96 · sd / √n of the differences).
+    pub half_width: f64,
+    /// Episodes paired.
+    pub n: usize,
+}
+
+impl Paired {
+    /// Whether the interval excludes zero.
+    pub fn significant(&self) -> bool {
+        self.diff.abs() > self.half_width
+    }
+}
+
+/// The reference method against every other method, per task type, on
+/// the episodes both ran (trial `k` of a task type is the same episode
+/// for every method, so the differences are paired). A method with no
+/// trial of a task type gets no entry for it.
+pub fn paired(trials: &[Trial], reference: &str) -> Vec<Paired> {
+    let mut methods: Vec<&str> = Vec::new();
+    for t in trials {
+        if t.method != reference && !methods.contains(&t.method.as_str()) {
+            methods.push(&t.method);
+        }
+    }
+    let find = |m: &str, task: &str, k: usize| {
+        trials
+            .iter()
+            .find(|t| t.method == m && t.task_type == task && t.trial == k)
+    };
+    let mut out = Vec::new();
+    for m in methods {
+        for task in TaskType::ALL {
+            let d: Vec<f64> = trials
+                .iter()
+                .filter(|t| t.method == reference && t.task_type == task.as_str())
+                .filter_map(|r| find(m, task.as_str(), r.trial).map(|o| r.tcr - o.tcr))
+                .collect();
+            if d.is_empty() {
+                continue;
+            }
+            let n = d.len() as f64;
+            let mean = d.iter().sum::<f64>() / n;
+            let var = if d.len() > 1 {
+                d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0)
+            } else {
+                0.0
+            };
+            out.push(Paired {
+                method: m.to_string(),
+                task_type: task.as_str().to_string(),
+                diff: mean,
+                half_width: 1.96 * (var / n).sqrt(),
+                n: d.len(),
+            });
+        }
+    }
+    out
+}
+
+/// [`paired`] as a markdown table: TCR points, reference minus method,
+/// ± the 95 % half-width; `*` where the interval excludes zero.
+pub fn paired_markdown(pairs: &[Paired], reference: &str) -> String {
+    let mut methods: Vec<&str> = Vec::new();
+    for p in pairs {
+        if !methods.contains(&p.method.as_str()) {
+            methods.push(&p.method);
+        }
+    }
+    if methods.is_empty() {
+        return String::new();
+    }
+    let mut s = format!(
+        "TCR points, {reference} minus each method on the same episodes, ± 95 % confidence half-width \
+         (paired; * where the interval excludes 0)\n\n| task type |"
+    );
+    for m in &methods {
+        s.push_str(&format!(" {m} |"));
+    }
+    s.push_str("\n|---|");
+    for _ in &methods {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    for t in TaskType::ALL {
+        s.push_str(&format!("| {} |", t.as_str()));
+        for m in &methods {
+            match pairs.iter().find(|p| p.method == *m && p.task_type == t.as_str()) {
+                Some(p) => s.push_str(&format!(
+                    " {:+.1} ± {:.1}{} |",
+                    p.diff * 100.0,
+                    p.half_width * 100.0,
+                    if p.significant() { " *" } else { "" }
+                )),
+                None => s.push_str(" – |"),
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
 /// The paper's Table I for reference (TCR %, DESIGN §6), by method and
 /// task type.
 pub const PAPER_TCR: &[(&str, [f64; 7])] = &[
@@ -310,5 +421,66 @@ impl Table {
             s.push('\n');
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trial(method: &str, task: &str, k: usize, tcr: f64) -> Trial {
+        Trial {
+            method: method.into(),
+            task_type: task.into(),
+            trial: k,
+            tcr,
+            ..Trial::default()
+        }
+    }
+
+    #[test]
+    fn paired_differences_by_hand() {
+        // waypoint: g-sac 1, 1, 0, 1 against sac 1, 0, 0, 0 → d = 0, 1, 0, 1
+        let mut t = Vec::new();
+        for (k, (a, b)) in [(1.0, 1.0), (1.0, 0.0), (0.0, 0.0), (1.0, 0.0)].into_iter().enumerate() {
+            t.push(trial("g-sac", "waypoint", k, a));
+            t.push(trial("sac", "waypoint", k, b));
+        }
+        // avoid: identical results → no difference, zero width
+        t.push(trial("g-sac", "avoid", 0, 0.5));
+        t.push(trial("sac", "avoid", 0, 0.5));
+        // a trial the other method lacks is not paired
+        t.push(trial("g-sac", "explore", 3, 1.0));
+        let p = paired(&t, "g-sac");
+        assert_eq!(p.len(), 2, "{p:?}");
+        let w = &p[0];
+        assert_eq!((w.method.as_str(), w.task_type.as_str(), w.n), ("sac", "waypoint", 4));
+        assert!((w.diff - 0.5).abs() < 1e-12);
+        // sample variance of 0, 1, 0, 1 is 1/3; half-width 1.96 √(1/12)
+        assert!((w.half_width - 1.96 * (1.0f64 / 12.0).sqrt()).abs() < 1e-12);
+        assert!(!w.significant(), "0.5 ± 0.566 straddles zero");
+        let a = &p[1];
+        assert_eq!(a.task_type, "avoid");
+        assert_eq!((a.diff, a.half_width, a.n), (0.0, 0.0, 1));
+        assert!(!a.significant());
+        let md = paired_markdown(&p, "g-sac");
+        assert!(md.contains("| waypoint | +50.0 ± 56.6 |"), "{md}");
+        assert!(md.contains("| avoid | +0.0 ± 0.0 |"), "{md}");
+        assert!(md.contains("| explore | – |"), "{md}");
+        assert_eq!(paired_markdown(&[], "g-sac"), "");
+    }
+
+    #[test]
+    fn a_clear_difference_is_significant() {
+        let mut t = Vec::new();
+        for k in 0..50 {
+            t.push(trial("g-sac", "perimeter", k, 1.0));
+            t.push(trial("raa", "perimeter", k, if k % 5 == 0 { 1.0 } else { 0.0 }));
+        }
+        let p = paired(&t, "g-sac");
+        assert_eq!(p.len(), 1);
+        assert!((p[0].diff - 0.8).abs() < 1e-12);
+        assert!(p[0].significant());
+        assert!(paired_markdown(&p, "g-sac").contains("+80.0 ± 11.2 *"));
     }
 }
