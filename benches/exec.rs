@@ -36,7 +36,7 @@ impl Policy for Null {
     fn name(&self) -> &str {
         "null"
     }
-    fn reset(&mut self, _: &Plan, _: &guidec::map::Map) {
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {
         self.0 = 0;
     }
     fn act(&mut self, _: &Observation) -> Action {

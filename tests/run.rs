@@ -177,7 +177,7 @@ impl Policy for Rammer {
     fn name(&self) -> &str {
         "rammer"
     }
-    fn reset(&mut self, _: &Plan, _: &guidec::map::Map) {}
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
     fn act(&mut self, _: &Observation) -> Action {
         Action::new(85.0, std::f64::consts::FRAC_PI_2, false)
     }
@@ -246,7 +246,7 @@ fn corridors_charged(plan: &Plan, map: &guidec::map::Map, policy: &mut dyn Polic
         max_time_s: Some(200.0),
         ..RunOptions::default()
     };
-    policy.reset(plan, map);
+    policy.reset(plan, map, seed);
     let mut s = exec::Session::start(plan, map, &mut target, &opts).unwrap();
     let mut left = 0;
     while let Some(o) = s.observe() {
@@ -311,7 +311,7 @@ impl Policy for Blind {
     fn name(&self) -> &str {
         "blind"
     }
-    fn reset(&mut self, _: &Plan, _: &guidec::map::Map) {}
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
     fn act(&mut self, o: &Observation) -> Action {
         Action::new(40.0, o.estimate.pose.heading + o.theta_goal, false)
     }

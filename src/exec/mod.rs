@@ -553,7 +553,7 @@ pub fn execute(
     sink: &mut dyn FnMut(&LogLine) -> std::io::Result<()>,
 ) -> Result<RunOutput, ExecError> {
     let mut session = Session::start(plan, map, target, opts)?;
-    policy.reset(plan, map);
+    policy.reset(plan, map, opts.seed);
     let mut lines = Vec::new();
     while let Some(obs) = session.observe() {
         let proposed = policy.act(obs);

@@ -1,6 +1,10 @@
 //! Trained policies behind the [`Policy`] interface: a shipped model
 //! folder (`models/NAME/`: `actor.safetensors` + `card.json`) read into a
-//! [`FastMlp`], acting greedily (a_c = tanh μ, η = the likelier value).
+//! [`FastMlp`], acting greedily on the continuous part (a_c = tanh μ) and
+//! on η as its card says ([`EtaMode`]): the likelier value (the SAC
+//! family), or drawn from the head's probabilities by a generator seeded
+//! with the run's seed (G-PPO, whose Bernoulli stays soft: see
+//! [`EtaMode::Sampled`]).
 //!
 //! Every learned method gets the same two masks on η, in training and in
 //! execution alike ([`FixMask`]): no fix once the mission's GPS budget is
@@ -12,13 +16,15 @@
 
 use super::nn::{FastMlp, Mlp};
 use super::observation::ObsVariant;
-use super::sac::{Algo, action_of, greedy};
+use super::sac::{Algo, action_of, greedy, p_exact};
 use super::{Observation, Policy, PolicyError};
 use crate::map::Map;
 use crate::map::geometry::{Shape, Vec2};
 use crate::mission::ir::ConstraintKind;
 use crate::plan::Plan;
 use crate::world::Action;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -63,6 +69,32 @@ impl FixMask {
     }
 }
 
+/// How a learned policy turns its η logits into a decision.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EtaMode {
+    /// The likelier value (logit_exact > logit_noisy). The SAC family
+    /// tunes η's entropy down to a small target, so its head is sharp.
+    #[default]
+    Greedy,
+    /// Drawn with the head's probability, from a generator seeded with the
+    /// run's seed (deterministic per run). PPO optimises the stochastic
+    /// policy and its Bernoulli stays soft: the shipped G-PPO fixes with
+    /// a probability that depends on the state but rarely passes 0.5, so
+    /// its greedy form hardly ever fixes.
+    Sampled,
+}
+
+impl EtaMode {
+    /// η from actor outputs `out`; `rng` is drawn only when sampling.
+    pub fn decide(self, out: &[f32], rng: &mut impl Rng) -> bool {
+        match self {
+            EtaMode::Greedy => greedy(out).1,
+            EtaMode::Sampled => rng.random::<f64>() < p_exact(out),
+        }
+    }
+}
+
 /// HEU's fixed distance rules: an exact fix when u exceeds `near_u_m`
 /// within `near_m` of an obstacle or the shore or of the current goal,
 /// and when it exceeds `far_u_m` anywhere.
@@ -97,6 +129,9 @@ pub struct ModelCard {
     pub name: String,
     pub algorithm: String,
     pub observation: ObservationCard,
+    /// How η is decided; cards without it are greedy.
+    #[serde(default)]
+    pub eta: EtaMode,
     #[serde(flatten)]
     pub rest: HashMap<String, serde_json::Value>,
 }
@@ -118,6 +153,8 @@ pub struct LearnedPolicy {
     name: String,
     variant: ObsVariant,
     net: FastMlp,
+    eta: EtaMode,
+    rng: ChaCha8Rng,
     heu: Option<HeuRules>,
     mask: FixMask,
     map: Option<std::sync::Arc<Map>>,
@@ -138,6 +175,8 @@ impl LearnedPolicy {
             name: name.to_string(),
             variant,
             net,
+            eta: EtaMode::Greedy,
+            rng: ChaCha8Rng::seed_from_u64(0),
             heu: None,
             mask: FixMask::default(),
             map: None,
@@ -182,7 +221,19 @@ impl LearnedPolicy {
             return Err(err(format!("unknown algorithm `{}` in the card", card.algorithm)));
         }
         p.name = card.name;
+        p.eta = card.eta;
         Ok(p)
+    }
+
+    /// The same policy deciding η by `mode`.
+    pub fn with_eta(mut self, mode: EtaMode) -> LearnedPolicy {
+        self.eta = mode;
+        self
+    }
+
+    /// How this policy decides η.
+    pub fn eta(&self) -> EtaMode {
+        self.eta
     }
 
     /// HEU: this policy's navigation, η from `rules`.
@@ -198,20 +249,61 @@ impl Policy for LearnedPolicy {
         &self.name
     }
 
-    fn reset(&mut self, plan: &Plan, map: &Map) {
+    fn reset(&mut self, plan: &Plan, map: &Map, seed: u64) {
         self.mask = FixMask::new(plan);
+        // its own stream: not the world's, which is seeded from the same seed
+        self.rng = ChaCha8Rng::seed_from_u64(super::eval::mix(seed, 0x6574_612d_6472_6177));
         self.map = self.heu.map(|_| std::sync::Arc::new(map.clone()));
     }
 
     fn act(&mut self, obs: &Observation) -> Action {
         let f = obs.features(self.variant);
         let out = self.net.forward(&f);
-        let (a, mut exact) = greedy(&out);
+        let (a, _) = greedy(&out);
+        let mut exact = self.eta.decide(&out, &mut self.rng);
         if let (Some(rules), Some(map)) = (&self.heu, &self.map) {
             exact = rules.wants_fix(obs, map.clearance(obs.estimate.pose.position));
         }
         let p = obs.estimate.pose.position;
         let exact = self.mask.apply(exact, p);
         action_of(a, exact, obs.estimate.pose.heading, obs.theta_goal)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eta_greedy_takes_the_likelier_value_and_sampled_draws_its_probability() {
+        // logits (noisy, exact) = (0, ln 0.3/0.7): p(exact) = 0.3
+        let out = [0.0, 0.0, 0.0, 0.0, 0.0, (0.3f32 / 0.7).ln()];
+        assert!((p_exact(&out) - 0.3).abs() < 1e-6);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        assert!(!EtaMode::Greedy.decide(&out, &mut rng));
+        let flipped = [0.0, 0.0, 0.0, 0.0, -1.0, 0.0];
+        assert!(EtaMode::Greedy.decide(&flipped, &mut rng));
+        let draws = |seed: u64| {
+            let mut r = ChaCha8Rng::seed_from_u64(seed);
+            (0..4000)
+                .map(|_| EtaMode::Sampled.decide(&out, &mut r))
+                .collect::<Vec<_>>()
+        };
+        let a = draws(1);
+        let share = a.iter().filter(|x| **x).count() as f64 / a.len() as f64;
+        assert!((share - 0.3).abs() < 0.03, "{share}");
+        assert_eq!(a, draws(1), "the same seed draws the same decisions");
+        assert_ne!(a, draws(2));
+        // a card without the field is greedy
+        let card: ModelCard = serde_json::from_str(
+            r#"{"name": "x", "algorithm": "g-sac", "observation": {"variant": "guided", "length": 39}}"#,
+        )
+        .unwrap();
+        assert_eq!(card.eta, EtaMode::Greedy);
+        let card: ModelCard = serde_json::from_str(
+            r#"{"name": "x", "algorithm": "g-ppo", "eta": "sampled", "observation": {"variant": "guided", "length": 39}}"#,
+        )
+        .unwrap();
+        assert_eq!(card.eta, EtaMode::Sampled);
     }
 }

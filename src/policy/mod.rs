@@ -39,7 +39,7 @@ pub trait Policy {
     fn name(&self) -> &str;
     /// Prepares for a run of `plan` on `map` (budgets, zones, planning,
     /// recurrent state).
-    fn reset(&mut self, plan: &Plan, map: &Map);
+    fn reset(&mut self, plan: &Plan, map: &Map, seed: u64);
     /// The action for this decision.
     fn act(&mut self, obs: &Observation) -> Action;
 }

@@ -294,7 +294,7 @@ impl Policy for Raa {
         "raa"
     }
 
-    fn reset(&mut self, plan: &Plan, map: &Map) {
+    fn reset(&mut self, plan: &Plan, map: &Map, _seed: u64) {
         self.grid = Some(RiskGrid::of_map(map));
         self.waypoints.clear();
         for leg in &plan.legs {

@@ -70,6 +70,14 @@ impl Algo {
     }
 
     /// What the method may see.
+    /// How the shipped actor decides η (see [`super::learned::EtaMode`]).
+    pub fn eta_mode(self) -> super::learned::EtaMode {
+        match self {
+            Algo::GPpo => super::learned::EtaMode::Sampled,
+            _ => super::learned::EtaMode::Greedy,
+        }
+    }
+
     pub fn variant(self) -> ObsVariant {
         match self {
             Algo::GSac | Algo::GPpo => ObsVariant::Guided,
@@ -797,6 +805,14 @@ pub struct AgentState {
 
 /// The deterministic decision of a trained actor's outputs (`[μ, log σ,
 /// logits]`): a_c = tanh(μ), η = the likelier value.
+/// The probability of an exact fix in actor outputs: softmax of the two
+/// η logits.
+pub fn p_exact(out: &[f32]) -> f64 {
+    let g = |i: usize| out.get(i).copied().unwrap_or(0.0) as f64;
+    let d = g(4) - g(5);
+    if d.is_finite() { 1.0 / (1.0 + d.exp()) } else { 0.0 }
+}
+
 pub fn greedy(out: &[f32]) -> ([f32; 2], bool) {
     let g = |i: usize| out.get(i).copied().unwrap_or(0.0);
     ([g(0).tanh(), g(1).tanh()], g(5) > g(4))

@@ -65,7 +65,7 @@ impl Policy for Tracker {
         "tracker"
     }
 
-    fn reset(&mut self, plan: &Plan, _map: &crate::map::Map) {
+    fn reset(&mut self, plan: &Plan, _map: &crate::map::Map, _seed: u64) {
         self.mask = FixMask::new(plan);
     }
 

@@ -301,8 +301,9 @@ pub fn training_episode(cfg: &TrainConfig, lake: &Arc<Map>, k: u64) -> Result<Ep
     )))
 }
 
-/// The greedy actor's mean TCR and return on `trials` episodes per task
-/// type of the lake (episode seed 1000).
+/// The actor's mean TCR and return on `trials` episodes per task type of
+/// the lake (episode seed 1000), acting as it will ship (greedy a_c, η by
+/// the algorithm's [`Algo::eta_mode`]).
 pub fn quick_eval(
     algo: Algo,
     net: &FastMlp,
@@ -318,11 +319,9 @@ pub fn quick_eval(
         threads,
     };
     let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> {
-        Ok(Box::new(LearnedPolicy::from_fast(
-            algo.as_str(),
-            algo.variant(),
-            net.clone(),
-        )))
+        Ok(Box::new(
+            LearnedPolicy::from_fast(algo.as_str(), algo.variant(), net.clone()).with_eta(algo.eta_mode()),
+        ))
     };
     let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| TrainError::Episode(e.to_string()))?;
     let n = table.rows.len().max(1) as f64;
@@ -817,7 +816,15 @@ fn write_model(
             "features": feature_names(variant),
             "normalisation": "see src/policy/observation.rs: positions by the map extent, speed by 2 m/s, yaw rate by 0.5 rad/s, distances by 20 m (cap 5), u and U_tau and the 5x5 TSUM crop (4 m spacing, row 0 north) by 15 m (cap 2), the margin u/U_tau capped at 4",
         },
-        "action": "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; exact fix when logit_exact > logit_noisy (masked by the mission's GPS budget and no-GPS zones)",
+        "action": format!(
+            "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; {} (masked by the mission's GPS budget and no-GPS zones)",
+            match cfg.algo.eta_mode() {
+                super::learned::EtaMode::Greedy => "exact fix when logit_exact > logit_noisy",
+                super::learned::EtaMode::Sampled =>
+                    "exact fix drawn with probability softmax(logits)[exact] from a generator seeded by the run's seed",
+            }
+        ),
+        "eta": cfg.algo.eta_mode(),
         "network": {"hidden": cfg.sac.hidden, "activation": "relu", "outputs": super::sac::ACTOR_OUT},
         "training": {
             "commands": report
