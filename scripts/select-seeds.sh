@@ -24,7 +24,7 @@ for a in "$@"; do
   mkdir -p "models/$a"
   cp "runs/seeds/$a-s$best"/{actor.safetensors,curve.png} "models/$a/"
   jq --argjson scores "$scores" --argjson best "$best" \
-    '.selection = {"rule": "of seeds 0, 1 and 2 (50 000 steps each), the kept actor with the best mean TCR on 30 validation episodes per task type: guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
+    '.selection = {"rule": "of seeds 0, 1 and 2 (\(.training.steps) steps each), the kept actor with the best mean TCR on 30 validation episodes per task type: guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
     "runs/seeds/$a-s$best/card.json" > "models/$a/card.json"
   echo "$a: kept seed $best (validation TCR $best_tcr)"
 done

@@ -8,17 +8,18 @@
 #   1. three training runs, seeds 0, 1 and 2, each 50 000 environment steps
 #      (G-PPO 200 000: on-policy, it needs more samples, and 200 000 take
 #      about the wall time of a CVaR run), 128-128 networks, keeping the
-#      best actor (greedy; G-PPO's η sampled, as it ships) of the evaluations
-#      every 2500 steps on 10 validation episodes per task type (episode
-#      seed 1000), then a 50-trial Table I evaluation written into its card
-#      (the command is in each card under training.commands);
+#      best actor of the evaluations every 2500 steps on 10 validation
+#      episodes per task type (episode seed 1000; G-PPO, whose η is sampled,
+#      keeps its final actor, see ARCHITECTURE.md), then a 50-trial Table I
+#      evaluation written into its card (the command is in each card under
+#      training.commands);
 #   2. each run's kept actor scored on 30 validation episodes per task type
 #      (`guidec eval --seed 1000`, disjoint from the evaluation's seed 0);
 #   3. the run with the best mean validation TCR is copied to models/NAME,
 #      its card extended with a `selection` record (every seed's score).
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 20 for G-PPO with two running,
-# 15 for B-SAC and 18 for CVaR; about 100 min for all 18 on 2 cores, two
+# 15 for B-SAC and 18 for CVaR; about 130 min for all 18 on 2 cores, two
 # lanes, every method's seed 0 first). SEEDS="2" trains only the seeds
 # named (to complete a set); the selection is always over all three. An
 # interrupted run continues

@@ -92,7 +92,8 @@ pub struct CurvePoint {
     pub episodes: u64,
     /// Mean return of the last 20 training episodes.
     pub train_return: f64,
-    /// Mean TCR and return of the greedy actor, when evaluated here.
+    /// Mean TCR and return of the actor as it ships (greedy, G-PPO's η
+    /// sampled), when evaluated here.
     pub eval_tcr: Option<f64>,
     pub eval_return: Option<f64>,
     pub alpha_c: f64,
@@ -552,7 +553,11 @@ struct PpoCheckpoint {
 /// G-PPO's trainer: rollouts of whole episodes (at least `ppo.rollout`
 /// steps) through `exec::Session`, then `ppo.epochs` passes of clipped
 /// updates; the same episode stream, masks, evaluation, curve, card and
-/// checkpoint/resume as the off-policy trainer.
+/// checkpoint/resume as the off-policy trainer — but it ships its *final*
+/// actor, not the best evaluated one. With η sampled (as G-PPO acts), the
+/// first evaluations are of a head that still fixes about half the time:
+/// they score the highest TCR of the run (0.95–0.97 at 2 500–7 500 steps,
+/// at half the return of the end), so keeping the best would ship that.
 fn train_ppo(
     cfg: &TrainConfig,
     lake: &Arc<Map>,
@@ -704,10 +709,14 @@ fn train_ppo(
             write_checkpoint(&ck_dir, named, &st)?;
         }
     }
-    if cfg.eval_every == 0 || cfg.eval_trials == 0 || best.actor.is_none() {
-        best.actor = Some(ppo.actor.deep_clone()?);
-        best.step = step;
-    }
+    // the final actor (see above); its TCR is the last evaluation's
+    best.actor = Some(ppo.actor.deep_clone()?);
+    best.step = step;
+    best.tcr = curve
+        .last()
+        .filter(|c| c.step == step)
+        .and_then(|c| c.eval_tcr)
+        .unwrap_or(f64::NEG_INFINITY);
     let elapsed = wall.elapsed().as_secs_f64();
     let report = TrainReport {
         steps: step,
@@ -1010,6 +1019,10 @@ mod tests {
             assert!(r.updates > 0, "{algo:?}");
             let p = LearnedPolicy::load(&dir).unwrap();
             assert_eq!(p.name(), algo.as_str());
+            assert_eq!(p.eta(), algo.eta_mode(), "{algo:?}: the card's η mode");
+            if algo == Algo::GPpo {
+                assert_eq!(r.best_step, r.steps, "G-PPO ships its final actor");
+            }
             // the weights moved away from their initial values
             let trained = actor_of(&dir);
             let (x, y) = (
