@@ -279,6 +279,9 @@ mod tests {
         // logits (noisy, exact) = (0, ln 0.3/0.7): p(exact) = 0.3
         let out = [0.0, 0.0, 0.0, 0.0, 0.0, (0.3f32 / 0.7).ln()];
         assert!((p_exact(&out) - 0.3).abs() < 1e-6);
+        assert_eq!(p_exact(&[0.0, 0.0, 0.0, 0.0, 0.0, f32::INFINITY]), 1.0);
+        assert_eq!(p_exact(&[0.0, 0.0, 0.0, 0.0, f32::INFINITY, 0.0]), 0.0);
+        assert_eq!(p_exact(&[0.0, 0.0, 0.0, 0.0, f32::NAN, 0.0]), 0.0);
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         assert!(!EtaMode::Greedy.decide(&out, &mut rng));
         let flipped = [0.0, 0.0, 0.0, 0.0, -1.0, 0.0];

@@ -38,7 +38,8 @@ pub trait Policy {
     /// Its name as the CLI and the logs spell it.
     fn name(&self) -> &str;
     /// Prepares for a run of `plan` on `map` (budgets, zones, planning,
-    /// recurrent state).
+    /// recurrent state); `seed` is the run's, for a policy that draws
+    /// (G-PPO's sampled η), so a run stays deterministic per seed.
     fn reset(&mut self, plan: &Plan, map: &Map, seed: u64);
     /// The action for this decision.
     fn act(&mut self, obs: &Observation) -> Action;

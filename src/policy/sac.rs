@@ -69,7 +69,6 @@ impl Algo {
         Algo::ALL.into_iter().find(|a| a.as_str() == s)
     }
 
-    /// What the method may see.
     /// How the shipped actor decides η (see [`super::learned::EtaMode`]).
     pub fn eta_mode(self) -> super::learned::EtaMode {
         match self {
@@ -78,6 +77,7 @@ impl Algo {
         }
     }
 
+    /// What the method may see.
     pub fn variant(self) -> ObsVariant {
         match self {
             Algo::GSac | Algo::GPpo => ObsVariant::Guided,
@@ -803,16 +803,17 @@ pub struct AgentState {
     pub updates: u64,
 }
 
-/// The deterministic decision of a trained actor's outputs (`[μ, log σ,
-/// logits]`): a_c = tanh(μ), η = the likelier value.
 /// The probability of an exact fix in actor outputs: softmax of the two
 /// η logits.
 pub fn p_exact(out: &[f32]) -> f64 {
     let g = |i: usize| out.get(i).copied().unwrap_or(0.0) as f64;
     let d = g(4) - g(5);
-    if d.is_finite() { 1.0 / (1.0 + d.exp()) } else { 0.0 }
+    // ±∞ give 0 and 1; a NaN logit never asks for a fix
+    if d.is_nan() { 0.0 } else { 1.0 / (1.0 + d.exp()) }
 }
 
+/// The deterministic decision of a trained actor's outputs (`[μ, log σ,
+/// logits]`): a_c = tanh(μ), η = the likelier value.
 pub fn greedy(out: &[f32]) -> ([f32; 2], bool) {
     let g = |i: usize| out.get(i).copied().unwrap_or(0.0);
     ([g(0).tanh(), g(1).tanh()], g(5) > g(4))

@@ -1088,5 +1088,11 @@ mod tests {
         let a = quick_eval(Algo::Sac, &net, &lake, 1, 2).unwrap();
         let b = quick_eval(Algo::Sac, &net, &lake, 1, 1).unwrap();
         assert_eq!(a, b);
+        // G-PPO draws η: still the same for a seed, whatever the threads
+        let mlp = super::super::nn::Mlp::new(&[Algo::GPpo.variant().len(), 16, 6], &mut rng).unwrap();
+        let net = mlp.to_fast().unwrap();
+        let a = quick_eval(Algo::GPpo, &net, &lake, 1, 2).unwrap();
+        let b = quick_eval(Algo::GPpo, &net, &lake, 1, 1).unwrap();
+        assert_eq!(a, b);
     }
 }
