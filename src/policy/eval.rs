@@ -278,18 +278,17 @@ pub fn paired(trials: &[Trial], reference: &str) -> Vec<Paired> {
             methods.push(&t.method);
         }
     }
-    let find = |m: &str, task: &str, k: usize| {
-        trials
-            .iter()
-            .find(|t| t.method == m && t.task_type == task && t.trial == k)
-    };
+    let by_key: std::collections::HashMap<(&str, &str, usize), f64> = trials
+        .iter()
+        .map(|t| ((t.method.as_str(), t.task_type.as_str(), t.trial), t.tcr))
+        .collect();
     let mut out = Vec::new();
     for m in methods {
         for task in TaskType::ALL {
             let d: Vec<f64> = trials
                 .iter()
                 .filter(|t| t.method == reference && t.task_type == task.as_str())
-                .filter_map(|r| find(m, task.as_str(), r.trial).map(|o| r.tcr - o.tcr))
+                .filter_map(|r| by_key.get(&(m, task.as_str(), r.trial)).map(|o| r.tcr - o))
                 .collect();
             if d.is_empty() {
                 continue;

@@ -105,37 +105,32 @@ impl Replay {
         done: bool,
         mask: u8,
     ) {
-        self.store(obs, action, exact, reward, next_obs, done, mask, 1);
+        self.push_transition(&Transition {
+            obs: obs.to_vec(),
+            action,
+            exact,
+            reward,
+            next_obs: next_obs.to_vec(),
+            done,
+            mask,
+            steps: 1,
+        });
     }
 
-    /// Stores one transition, overwriting the oldest when full.
+    /// Stores one transition, overwriting the oldest when full. Vectors of
+    /// the wrong length are padded or cut to the buffer's width; k is at
+    /// least 1.
     pub fn push_transition(&mut self, t: &Transition) {
-        self.store(
-            &t.obs,
-            t.action,
-            t.exact,
-            t.reward,
-            &t.next_obs,
-            t.done,
-            t.mask,
-            t.steps,
-        );
-    }
-
-    /// Writes one transition into the ring. Vectors of the wrong length are
-    /// padded or cut to the buffer's width; k is at least 1.
-    #[allow(clippy::too_many_arguments)]
-    fn store(
-        &mut self,
-        obs: &[f32],
-        action: [f32; 2],
-        exact: bool,
-        reward: f32,
-        next_obs: &[f32],
-        done: bool,
-        mask: u8,
-        steps: u8,
-    ) {
+        let Transition {
+            ref obs,
+            action,
+            exact,
+            reward,
+            ref next_obs,
+            done,
+            mask,
+            steps,
+        } = *t;
         let steps = steps.max(1);
         let fit = |v: &[f32], n: usize| -> Vec<f32> {
             let mut w: Vec<f32> = v.iter().copied().take(n).collect();

@@ -206,9 +206,9 @@ struct Best {
 }
 
 /// One point of the training curve: the mean return of the last 20
-/// training episodes and, when evaluations are on, the greedy actor's
-/// quick-evaluation TCR and return; an actor better than `best` replaces
-/// it. `stats` are (α_c, α_d, critic or value loss).
+/// training episodes and, when evaluations are on, the quick-evaluation
+/// TCR and return of the actor as it ships; an actor better than `best`
+/// replaces it. `stats` are (α_c, α_d, critic or value loss).
 fn curve_point(
     cfg: &TrainConfig,
     lake: &Arc<Map>,
@@ -591,7 +591,6 @@ fn train_ppo(
         ppo.critic.copy_from(&super::nn::Mlp::from_named("value", &t)?)?;
         ppo.opt_actor.load_named("adam_actor", &t, st.adam_step)?;
         ppo.opt_critic.load_named("adam_value", &t, st.adam_step)?;
-        best.actor = super::nn::Mlp::from_named("best", &t).ok();
         rng.set_word_pos(st.rng_word_pos);
         (step, episodes, updates) = (st.step, st.episodes, st.updates);
         curve = st.curve;
@@ -689,9 +688,6 @@ fn train_ppo(
             named.extend(ppo.critic.named("value"));
             named.extend(ppo.opt_actor.named("adam_actor"));
             named.extend(ppo.opt_critic.named("adam_value"));
-            if let Some(b) = &best.actor {
-                named.extend(b.named("best"));
-            }
             let st = PpoCheckpoint {
                 config: cfg.clone(),
                 step,
