@@ -845,6 +845,7 @@ fn write_model(
                 ))
                 .collect::<Vec<_>>(),
             "config": cfg,
+            "reward": crate::policy::reward::RewardConfig::default(),
             "steps": report.steps,
             "episodes": report.episodes,
             "updates": report.updates,
@@ -1039,6 +1040,32 @@ mod tests {
             );
             assert_ne!(x, y, "{algo:?}");
             let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+
+    /// A tidy check: the reward is part of what a model learned, so a
+    /// change to its weights must come with retrained models.
+    #[test]
+    fn shipped_models_were_trained_with_the_current_reward() {
+        let want = serde_json::to_value(crate::policy::reward::RewardConfig::default()).unwrap();
+        for algo in [Algo::GSac, Algo::Sac, Algo::SacP, Algo::BSac, Algo::Cvar, Algo::GPpo] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("models")
+                .join(algo.as_str())
+                .join("card.json");
+            let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            let got = card.pointer("/training/reward").and_then(|r| r.as_object());
+            let got = got.unwrap_or_else(|| panic!("{}: no training.reward", path.display()));
+            let want = want.as_object().unwrap();
+            assert_eq!(got.len(), want.len(), "{}: the reward's terms", path.display());
+            for (k, v) in want {
+                assert_eq!(
+                    got.get(k).and_then(|g| g.as_f64()),
+                    v.as_f64(),
+                    "{}: trained with {k} other than RewardConfig::default()'s",
+                    path.display()
+                );
+            }
         }
     }
 
