@@ -378,8 +378,11 @@ fn a_silence_longer_than_the_abort_timeout_is_link_lost() {
     let waited = t0.elapsed();
     assert!(matches!(err, TargetError::LinkLost(_)), "{err}");
     assert!(err.to_string().contains("abort timeout 2.0 s"), "{err}");
+    // the 2 s run from the last message heard, which arrived a little
+    // before `t0` (the streams run at the vehicle's 20× speed-up): a
+    // CI run measured 1.99995 s
     assert!(
-        waited >= Duration::from_secs(2) && waited < Duration::from_secs(4),
+        waited >= Duration::from_millis(1750) && waited < Duration::from_secs(4),
         "{waited:?}"
     );
     assert!(t.stop().is_err(), "no vehicle answers while the link is silent");
