@@ -112,6 +112,8 @@ fn a_signed_paper_mission_runs_on_the_vehicle_and_every_fix_served_is_in_the_log
     for f in ["trajectory.png", "trajectory.svg", "report.html"] {
         assert!(out.join(f).exists(), "{f}");
     }
+    // passed: the outputs go (a failing test leaves them to look at)
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -159,6 +161,8 @@ fn a_vehicle_that_dies_mid_run_aborts_the_run_cleanly() {
         last["events"].as_array().unwrap().iter().any(|e| e["kind"] == "abort"),
         "{last}"
     );
+    // passed: the outputs go (a failing test leaves them to look at)
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -181,4 +185,5 @@ fn asv_runs_refuse_bad_links_and_missing_keys() {
     let (code, err) = run(&["--link", "carrier-pigeon:1", "--insecure"]);
     assert_eq!(code, Some(2));
     assert!(err.contains("udpin"), "{err}");
+    let _ = std::fs::remove_dir_all(tmp("bad"));
 }

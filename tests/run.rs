@@ -74,6 +74,8 @@ fn every_paper_mission_runs_in_sim_and_writes_its_outputs() {
                 "{err}"
             );
         }
+        // passed: the outputs go (a failing test leaves them to look at)
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
 
@@ -93,6 +95,7 @@ fn exit_codes() {
     ]);
     assert_eq!(code, 2);
     assert!(err.contains("did you mean `tracker`"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
     // an invalid mission: its diagnostics, exit 2
     let (code, _, err) = guidec(&["run", "missions/invalid/unknown-landmark.yaml"]);
     assert_eq!(code, 2, "{err}");
@@ -110,6 +113,8 @@ fn exit_codes() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("objective-unmet"), "{err}");
     assert!(err.contains("go around the right fountain"), "{err}");
+    // passed: the outputs go (a failing test leaves them to look at)
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn plan_of(path: &str) -> (Plan, std::sync::Arc<guidec::map::Map>) {
@@ -126,7 +131,10 @@ fn plan_of_task(name: &str, task: &str) -> (Plan, std::sync::Arc<guidec::map::Ma
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("mission.yaml");
     std::fs::write(&file, format!("mission: {name}\nmap: lake\ntask: {task}\n")).unwrap();
-    plan_of(file.to_str().unwrap())
+    let plan = plan_of(file.to_str().unwrap());
+    // the plan holds the mission in memory; the file is not read again
+    let _ = std::fs::remove_dir_all(&dir);
+    plan
 }
 
 fn run_with(plan: &Plan, map: &guidec::map::Map, policy: &mut dyn Policy, seed: u64, max: f64) -> exec::RunOutput {
@@ -235,6 +243,8 @@ fn a_run_killed_with_sigkill_leaves_a_log_whose_every_line_parses() {
     let back = guidec::report::log::read_log(&log).unwrap();
     assert_eq!(back.len(), lines.len());
     assert!(!dir.join("summary.json").exists(), "killed before the end");
+    // passed: the outputs go (a failing test leaves them to look at)
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Drives a run step by step and sums how many path corridors the reward
