@@ -1048,6 +1048,7 @@ mod tests {
     #[test]
     fn shipped_models_were_trained_with_the_current_reward() {
         let want = serde_json::to_value(crate::policy::reward::RewardConfig::default()).unwrap();
+        let want = want.as_object().unwrap();
         for algo in [Algo::GSac, Algo::Sac, Algo::SacP, Algo::BSac, Algo::Cvar, Algo::GPpo] {
             let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("models")
@@ -1056,7 +1057,6 @@ mod tests {
             let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
             let got = card.pointer("/training/reward").and_then(|r| r.as_object());
             let got = got.unwrap_or_else(|| panic!("{}: no training.reward", path.display()));
-            let want = want.as_object().unwrap();
             assert_eq!(got.len(), want.len(), "{}: the reward's terms", path.display());
             for (k, v) in want {
                 assert_eq!(
