@@ -45,6 +45,20 @@ pub struct EvalArgs {
     /// Worker threads (default: the machine's cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// A goal leg ends when the estimate is within this fraction of the
+    /// goal's tolerance (an experiment's knob; the executor's is 0.3).
+    #[arg(long, default_value_t = crate::policy::observation::GOAL_AIM, value_parser = parse_goal_aim)]
+    pub goal_aim: f64,
+}
+
+/// `--goal-aim`: a fraction of the goal's tolerance, 0.05 to 1.
+pub fn parse_goal_aim(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if (0.05..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} is outside 0.05 to 1 (a fraction of the goal's tolerance)"))
+    }
 }
 
 /// The paper's lake (`maps/lake`), which evaluation and training use.
@@ -82,6 +96,7 @@ pub fn run(args: &EvalArgs) -> ExitCode {
         threads: args
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)),
+        goal_aim: args.goal_aim,
     };
     let bar = if std::io::stderr().is_terminal() {
         let b = ProgressBar::new(0);

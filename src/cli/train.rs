@@ -59,6 +59,11 @@ pub struct TrainArgs {
     /// Only these task types (comma-separated; default all seven).
     #[arg(long, value_delimiter = ',')]
     pub tasks: Option<Vec<String>>,
+    /// A goal leg ends when the estimate is within this fraction of the
+    /// goal's tolerance, in training and its periodic evaluations (the
+    /// final evaluation always uses the executor's, 0.3).
+    #[arg(long, default_value_t = crate::policy::observation::GOAL_AIM, value_parser = super::eval::parse_goal_aim)]
+    pub goal_aim: f64,
 }
 
 pub fn run(args: &TrainArgs) -> ExitCode {
@@ -94,6 +99,7 @@ pub fn run(args: &TrainArgs) -> ExitCode {
     cfg.sac.updates_per_step = args.updates_per_step.max(1);
     cfg.sac.warmup_steps = args.warmup;
     cfg.sac.n_step = args.n_step as usize;
+    cfg.goal_aim = args.goal_aim;
     if let Some(tasks) = &args.tasks {
         let mut v = Vec::new();
         for t in tasks {
@@ -177,6 +183,7 @@ fn final_eval(algo: Algo, dir: &std::path::Path, trials: usize, lake: &Arc<Map>)
         seed: 0,
         maps: EvalMaps::Lake(lake.clone()),
         threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        goal_aim: crate::policy::observation::GOAL_AIM,
     };
     let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> { Ok(Box::new(policy.clone())) };
     let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| e.to_string())?;
@@ -185,6 +192,7 @@ fn final_eval(algo: Algo, dir: &std::path::Path, trials: usize, lake: &Arc<Map>)
     let mut card: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
     card["evaluation"] = serde_json::json!({
         "command": format!("guidec eval --methods {} --trials {trials} --map lake --seed 0", algo.as_str()),
+        "goal_aim": crate::policy::observation::GOAL_AIM,
         "rows": table.rows,
     });
     let mut out = serde_json::to_string_pretty(&card).map_err(|e| e.to_string())?;

@@ -57,6 +57,9 @@ pub struct RunOptions {
     pub reward: RewardConfig,
     pub shield: ShieldConfig,
     pub ekf: EkfConfig,
+    /// A goal leg ends when the estimate is within this fraction of the
+    /// goal's tolerance ([`crate::policy::observation::GOAL_AIM`]).
+    pub goal_aim: f64,
 }
 
 impl Default for RunOptions {
@@ -68,6 +71,7 @@ impl Default for RunOptions {
             reward: RewardConfig::default(),
             shield: ShieldConfig::default(),
             ekf: EkfConfig::DEFAULT,
+            goal_aim: crate::policy::observation::GOAL_AIM,
         }
     }
 }
@@ -201,7 +205,7 @@ impl<'a> Session<'a> {
             .unwrap_or_else(|| default_time_budget(plan, start.position));
         let ekf = Ekf::new(start, opts.ekf);
         let gps_cost = plan.mission.localization.gps_cost;
-        let mut builder = ObservationBuilder::new(plan, map.extent());
+        let mut builder = ObservationBuilder::with_aim(plan, map.extent(), opts.goal_aim);
         let mut truth_tracker = crate::policy::LegTracker::with_aim(plan, 1.0);
         // a run that does not begin where the plan does reaches the first
         // leg by a water route, not a straight line over whatever is between

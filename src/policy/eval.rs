@@ -34,6 +34,9 @@ pub struct EvalConfig {
     pub seed: u64,
     pub maps: EvalMaps,
     pub threads: usize,
+    /// When a goal leg ends ([`super::observation::GOAL_AIM`] unless an
+    /// experiment says otherwise).
+    pub goal_aim: f64,
 }
 
 /// One cell group of the table: a method on a task type.
@@ -120,13 +123,14 @@ pub fn trial_episode(cfg: &EvalConfig, task_index: usize, trial: usize) -> Resul
     })
 }
 
-fn run_trial(ep: &Episode, policy: &mut dyn Policy) -> Result<Trial, String> {
+fn run_trial(ep: &Episode, policy: &mut dyn Policy, goal_aim: f64) -> Result<Trial, String> {
     let mut target =
         SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false).map_err(|e| e.to_string())?;
     let mut sink = |_: &LogLine| Ok(());
     let opts = RunOptions {
         seed: ep.world_seed,
         start: Some(ep.start),
+        goal_aim,
         ..RunOptions::default()
     };
     let out = exec::execute(&ep.plan, &ep.map, &mut target, policy, &opts, &mut sink).map_err(|e| e.to_string())?;
@@ -192,7 +196,7 @@ pub fn evaluate_trials(
                     let task = TaskType::ALL[t].as_str();
                     let r = trial_episode(cfg, t, k).and_then(|ep| {
                         let mut p = make(&cfg.methods[m])?;
-                        run_trial(&ep, p.as_mut())
+                        run_trial(&ep, p.as_mut(), cfg.goal_aim)
                             .map(|t| Trial {
                                 method: cfg.methods[m].clone(),
                                 trial: k,

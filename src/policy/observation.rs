@@ -36,8 +36,17 @@ pub const CROP_STEP_M: f64 = 4.0;
 const SEARCH_BACK_M: f64 = 5.0;
 const SEARCH_AHEAD_M: f64 = 20.0;
 /// A goal leg is done when the estimate is within this fraction of the
-/// goal's tolerance: the estimate is off by up to u, so aim for the middle.
-pub const GOAL_AIM: f64 = 0.5;
+/// goal's tolerance (0.45 m of a 1.5 m goal). The estimate is off by up to
+/// u, and even just after a fix (σ 0.5 m, r95 ≈ 1.2 m) the truth lies more
+/// than 0.75 m from the estimate about a third of the time, so an estimate
+/// that has only just crossed the middle of the tolerance (0.5, the value
+/// until session 10) leaves a near miss: G-SAC's misses were estimates
+/// within 0.75 m with the truth 1.6 m away. Chosen on the validation
+/// episodes (`guidec eval --seed 1000 --trials 30`, aims 0.5 / 0.4 / 0.3 /
+/// 0.2): 0.3 raised every method's TCR, most G-SAC's (91.5 → 94.7 %), for a
+/// few reward units of extra time; 0.2 cost more reward (circling for the
+/// smaller disc) for less gain. ARCHITECTURE.md has the figures.
+pub const GOAL_AIM: f64 = 0.3;
 /// A closed path's route runs this far past its start again (m).
 pub const CLOSED_OVERLAP_M: f64 = 4.0;
 /// A path leg is done when its progress is this close to its end (m).
@@ -415,6 +424,15 @@ impl ObservationBuilder {
             tracker: LegTracker::new(plan),
             tsum: plan.tsum.clone(),
             extent,
+        }
+    }
+
+    /// A builder whose goal legs end within `aim` × their tolerance (see
+    /// [`GOAL_AIM`]).
+    pub fn with_aim(plan: &Plan, extent: Vec2, aim: f64) -> ObservationBuilder {
+        ObservationBuilder {
+            tracker: LegTracker::with_aim(plan, aim),
+            ..ObservationBuilder::new(plan, extent)
         }
     }
 

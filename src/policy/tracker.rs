@@ -8,9 +8,11 @@
 //! - Throttle λ: cruise, eased off in sharp turns and on a goal leg's last
 //!   metres so the boat stops inside the tolerance instead of overshooting.
 //! - η: an exact fix when the uncertainty u(s) has grown past
-//!   `fix_fraction` × U^τ(x̂) — the TSUM says how much uncertainty the task
-//!   tolerates here — unless the mission's GPS budget is spent or the
-//!   estimate is inside a no-GPS zone.
+//!   `fix_fraction` × the smallest U^τ at x̂ and `fix_ahead_steps` crop
+//!   steps (4 m each) ahead toward the steering goal — the TSUM says how
+//!   much uncertainty the task tolerates here and just ahead, so the fix
+//!   comes before a tight corridor is entered, not inside it — unless the
+//!   mission's GPS budget is spent or the estimate is inside a no-GPS zone.
 
 use super::learned::FixMask;
 use super::{Observation, Policy};
@@ -28,8 +30,16 @@ pub struct TrackerConfig {
     pub turn_slowdown_rad: f64,
     /// Distance to a goal (m) inside which the throttle ramps down.
     pub arrive_m: f64,
-    /// A fix is taken when u > fix_fraction × U^τ.
+    /// A fix is taken when u > fix_fraction × U^τ (the smallest nearby).
     pub fix_fraction: f64,
+    /// How far ahead the TSUM counts, in crop steps (4 m) along the bearing
+    /// to the steering goal (0: U^τ(x̂) alone). 1 since session 10: on the
+    /// validation episodes (`guidec eval --methods tracker --seed 1000
+    /// --trials 30`) 0, 1, 2 steps gave mean TCR 95.9, 96.8, 97.3 % with
+    /// 14.4, 17.0, 22.0 fixes per episode; with 0 it entered the central
+    /// fountain's circle of `missions/paper/fig3-fountains.yaml` with u at
+    /// 3.7 m and left the corridor.
+    pub fix_ahead_steps: usize,
 }
 
 impl Default for TrackerConfig {
@@ -40,6 +50,7 @@ impl Default for TrackerConfig {
             turn_slowdown_rad: 1.2,
             arrive_m: 6.0,
             fix_fraction: 0.6,
+            fix_ahead_steps: 1,
         }
     }
 }
@@ -78,9 +89,102 @@ impl Policy for Tracker {
             let f = (obs.d_goal / c.arrive_m).clamp(0.0, 1.0);
             throttle = throttle.min(c.min_throttle + (c.cruise_throttle - c.min_throttle) * f);
         }
-        let exact_fix = self
-            .mask
-            .apply(obs.u > c.fix_fraction * obs.u_tau, obs.estimate.pose.position);
+        let exact_fix = self.mask.apply(
+            obs.u > c.fix_fraction * nearby_tolerance(obs, c.fix_ahead_steps),
+            obs.estimate.pose.position,
+        );
         Action::new(throttle, heading, exact_fix)
+    }
+}
+
+/// The smallest U^τ at x̂ and ahead of it: the TSUM crop sampled
+/// (bilinearly) every crop step along the bearing to the steering goal, up
+/// to `steps` steps (m).
+fn nearby_tolerance(obs: &Observation, steps: usize) -> f64 {
+    use super::observation::{CROP_N, CROP_STEP_M};
+    let mut m = obs.u_tau;
+    if obs.crop.len() != CROP_N * CROP_N {
+        return m;
+    }
+    let here = obs.estimate.pose.position;
+    let (dx, dy) = (obs.goal.x - here.x, obs.goal.y - here.y);
+    let len = (dx * dx + dy * dy).sqrt();
+    if !(len > 1e-6) {
+        return m;
+    }
+    let c = (CROP_N / 2) as f64;
+    let at = |r: usize, k: usize| obs.crop[r * CROP_N + k] as f64;
+    for s in 1..=steps {
+        let d = s as f64 * CROP_STEP_M;
+        // crop coordinates: column east, row south of the centre
+        let col = (c + d * dx / len / CROP_STEP_M).clamp(0.0, (CROP_N - 1) as f64);
+        let row = (c - d * dy / len / CROP_STEP_M).clamp(0.0, (CROP_N - 1) as f64);
+        let (r0, k0) = (row.floor() as usize, col.floor() as usize);
+        let (r1, k1) = ((r0 + 1).min(CROP_N - 1), (k0 + 1).min(CROP_N - 1));
+        let (fr, fk) = (row - r0 as f64, col - k0 as f64);
+        let v =
+            (1.0 - fr) * ((1.0 - fk) * at(r0, k0) + fk * at(r0, k1)) + fr * ((1.0 - fk) * at(r1, k0) + fk * at(r1, k1));
+        if v.is_finite() && v > 0.0 {
+            m = m.min(v);
+        }
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::Estimate;
+    use crate::map::geometry::Vec2;
+    use crate::world::Pose;
+
+    /// An observation at (50, 50) with U^τ 10 m everywhere but one crop
+    /// sample, 4 m east of the estimate, at 2 m.
+    fn obs_steering_to(goal: Vec2) -> Observation {
+        let mut crop = vec![10.0f32; 25];
+        crop[2 * 5 + 3] = 2.0; // row 2 (the centre row), column 3 (east)
+        Observation {
+            estimate: Estimate {
+                pose: Pose {
+                    position: Vec2::new(50.0, 50.0),
+                    heading: 0.0,
+                },
+                speed: 1.0,
+                yaw_rate: 0.0,
+                r95: 3.0,
+            },
+            u: 3.0,
+            u_tau: 10.0,
+            goal,
+            d_goal: goal.dist(Vec2::new(50.0, 50.0)),
+            theta_goal: 0.0,
+            leg: 0,
+            leg_fraction: 0.0,
+            goal_leg: false,
+            crop,
+            extent: Vec2::new(112.0, 112.0),
+        }
+    }
+
+    #[test]
+    fn the_fix_rule_sees_a_tight_tolerance_ahead_but_not_behind() {
+        // steering east: the 2 m sample is one crop step ahead
+        let east = obs_steering_to(Vec2::new(53.0, 50.0));
+        assert!((nearby_tolerance(&east, 1) - 2.0).abs() < 1e-9);
+        assert!(
+            (nearby_tolerance(&east, 0) - 10.0).abs() < 1e-9,
+            "0 steps: U^τ(x̂) alone"
+        );
+        // steering west: it is behind
+        let west = obs_steering_to(Vec2::new(47.0, 50.0));
+        assert!((nearby_tolerance(&west, 1) - 10.0).abs() < 1e-9);
+        // north-east: halfway between samples, bilinear
+        let ne = obs_steering_to(Vec2::new(52.0, 52.0));
+        let v = nearby_tolerance(&ne, 1);
+        assert!(v > 2.0 && v < 10.0, "{v}");
+        // and the rule: u 3 m > 0.6 × 2 m ahead, a fix; not for the west
+        let mut t = Tracker::new(TrackerConfig::default());
+        assert!(t.act(&east).exact_fix);
+        assert!(!t.act(&west).exact_fix);
     }
 }

@@ -66,6 +66,16 @@ pub struct TrainConfig {
     /// G-PPO's settings (its networks take `sac.hidden`).
     #[serde(default)]
     pub ppo: super::ppo::PpoConfig,
+    /// When a goal leg ends, in training and in its periodic evaluations
+    /// ([`super::observation::GOAL_AIM`]; a checkpoint without the field
+    /// was made before it existed, at 0.5).
+    #[serde(default = "aim_before_session_10")]
+    pub goal_aim: f64,
+}
+
+/// The goal aim of every run before the field existed.
+fn aim_before_session_10() -> f64 {
+    0.5
 }
 
 impl TrainConfig {
@@ -81,6 +91,7 @@ impl TrainConfig {
             eval_trials: 10,
             checkpoint_every: 5_000,
             ppo: super::ppo::PpoConfig::default(),
+            goal_aim: super::observation::GOAL_AIM,
         }
     }
 }
@@ -152,6 +163,7 @@ fn start_episode(
         seed: ep.world_seed,
         start: Some(ep.start),
         max_time_s: Some(f64::INFINITY),
+        goal_aim: cfg.goal_aim,
         ..RunOptions::default()
     };
     Ok((ep, target, budget, opts))
@@ -220,7 +232,7 @@ fn curve_point(
 ) -> Result<CurvePoint, TrainError> {
     let train_return = recent_return(returns);
     let (eval_tcr, eval_return) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
-        let (tcr, rew) = quick_eval(cfg.algo, &actor.to_fast()?, lake, cfg.eval_trials, 2)?;
+        let (tcr, rew) = quick_eval(cfg.algo, &actor.to_fast()?, lake, cfg.eval_trials, 2, cfg.goal_aim)?;
         if tcr > best.tcr {
             best.tcr = tcr;
             best.step = step;
@@ -311,6 +323,7 @@ pub fn quick_eval(
     lake: &Arc<Map>,
     trials: usize,
     threads: usize,
+    goal_aim: f64,
 ) -> Result<(f64, f64), TrainError> {
     let cfg = EvalConfig {
         methods: vec![algo.as_str().to_string()],
@@ -318,6 +331,7 @@ pub fn quick_eval(
         seed: 1000,
         maps: EvalMaps::Lake(lake.clone()),
         threads,
+        goal_aim,
     };
     let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> {
         Ok(Box::new(
@@ -820,6 +834,8 @@ fn write_model(
             "length": variant.len(),
             "features": feature_names(variant),
             "normalisation": "see src/policy/observation.rs: positions by the map extent, speed by 2 m/s, yaw rate by 0.5 rad/s, distances by 20 m (cap 5), u and U_tau and the 5x5 TSUM crop (4 m spacing, row 0 north) by 15 m (cap 2), the margin u/U_tau capped at 4",
+            // when a goal leg ended in training (d_goal moves on to the next leg)
+            "goal_aim": cfg.goal_aim,
         },
         "action": format!(
             "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; {} (masked by the mission's GPS budget and no-GPS zones)",
@@ -1070,6 +1086,39 @@ mod tests {
     }
 
     #[test]
+    fn shipped_cards_record_their_goal_aim_and_figures_at_the_current_one() {
+        // when a goal leg ends is part of what a policy saw in training (d_goal
+        // and the goal-leg flag move on to the next leg there), and it moves
+        // every method's TCR: a card says which aim its model was trained
+        // with, and its evaluation figures must be at the aim the code runs
+        let aim = super::super::observation::GOAL_AIM;
+        for algo in [Algo::GSac, Algo::Sac, Algo::SacP, Algo::BSac, Algo::Cvar, Algo::GPpo] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("models")
+                .join(algo.as_str())
+                .join("card.json");
+            let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            let trained = card.pointer("/observation/goal_aim").and_then(|a| a.as_f64());
+            assert!(
+                trained.is_some_and(|a| a > 0.0 && a <= 1.0),
+                "{}: no observation.goal_aim in (0, 1]",
+                path.display()
+            );
+            for section in ["/evaluation/goal_aim", "/evaluation_generated_lakes/goal_aim"] {
+                if section.contains("generated") && card.pointer("/evaluation_generated_lakes").is_none() {
+                    continue;
+                }
+                assert_eq!(
+                    card.pointer(section).and_then(|a| a.as_f64()),
+                    Some(aim),
+                    "{}: {section} is not observation::GOAL_AIM; rerun the card's evaluation",
+                    path.display()
+                );
+            }
+        }
+    }
+
+    #[test]
     fn broken_model_folders_are_errors_not_panics() {
         let dir = std::env::temp_dir().join(format!("guidec-badmodel-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -1108,14 +1157,14 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let mlp = super::super::nn::Mlp::new(&[Algo::Sac.variant().len(), 16, 6], &mut rng).unwrap();
         let net = mlp.to_fast().unwrap();
-        let a = quick_eval(Algo::Sac, &net, &lake, 1, 2).unwrap();
-        let b = quick_eval(Algo::Sac, &net, &lake, 1, 1).unwrap();
+        let a = quick_eval(Algo::Sac, &net, &lake, 1, 2, crate::policy::observation::GOAL_AIM).unwrap();
+        let b = quick_eval(Algo::Sac, &net, &lake, 1, 1, crate::policy::observation::GOAL_AIM).unwrap();
         assert_eq!(a, b);
         // G-PPO draws η: still the same for a seed, whatever the threads
         let mlp = super::super::nn::Mlp::new(&[Algo::GPpo.variant().len(), 16, 6], &mut rng).unwrap();
         let net = mlp.to_fast().unwrap();
-        let a = quick_eval(Algo::GPpo, &net, &lake, 1, 2).unwrap();
-        let b = quick_eval(Algo::GPpo, &net, &lake, 1, 1).unwrap();
+        let a = quick_eval(Algo::GPpo, &net, &lake, 1, 2, crate::policy::observation::GOAL_AIM).unwrap();
+        let b = quick_eval(Algo::GPpo, &net, &lake, 1, 1, crate::policy::observation::GOAL_AIM).unwrap();
         assert_eq!(a, b);
     }
 }
