@@ -109,7 +109,7 @@ fn nearby_tolerance(obs: &Observation, steps: usize) -> f64 {
     let here = obs.estimate.pose.position;
     let (dx, dy) = (obs.goal.x - here.x, obs.goal.y - here.y);
     let len = (dx * dx + dy * dy).sqrt();
-    if !(len > 1e-6) {
+    if !len.is_finite() || len <= 1e-6 {
         return m;
     }
     let c = (CROP_N / 2) as f64;
