@@ -420,11 +420,7 @@ pub struct ObservationBuilder {
 impl ObservationBuilder {
     /// A builder for `plan`, whose map has extent `extent` (m).
     pub fn new(plan: &Plan, extent: Vec2) -> ObservationBuilder {
-        ObservationBuilder {
-            tracker: LegTracker::new(plan),
-            tsum: plan.tsum.clone(),
-            extent,
-        }
+        ObservationBuilder::with_aim(plan, extent, GOAL_AIM)
     }
 
     /// A builder whose goal legs end within `aim` × their tolerance (see
@@ -432,7 +428,8 @@ impl ObservationBuilder {
     pub fn with_aim(plan: &Plan, extent: Vec2, aim: f64) -> ObservationBuilder {
         ObservationBuilder {
             tracker: LegTracker::with_aim(plan, aim),
-            ..ObservationBuilder::new(plan, extent)
+            tsum: plan.tsum.clone(),
+            extent,
         }
     }
 

@@ -1059,18 +1059,28 @@ mod tests {
         }
     }
 
+    /// Every shipped learned model's card, with its path.
+    fn shipped_cards() -> Vec<(std::path::PathBuf, serde_json::Value)> {
+        [Algo::GSac, Algo::Sac, Algo::SacP, Algo::BSac, Algo::Cvar, Algo::GPpo]
+            .iter()
+            .map(|algo| {
+                let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("models")
+                    .join(algo.as_str())
+                    .join("card.json");
+                let card = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+                (path, card)
+            })
+            .collect()
+    }
+
     /// A tidy check: the reward is part of what a model learned, so a
     /// change to its weights must come with retrained models.
     #[test]
     fn shipped_models_were_trained_with_the_current_reward() {
         let want = serde_json::to_value(crate::policy::reward::RewardConfig::default()).unwrap();
         let want = want.as_object().unwrap();
-        for algo in [Algo::GSac, Algo::Sac, Algo::SacP, Algo::BSac, Algo::Cvar, Algo::GPpo] {
-            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("models")
-                .join(algo.as_str())
-                .join("card.json");
-            let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        for (path, card) in shipped_cards() {
             let got = card.pointer("/training/reward").and_then(|r| r.as_object());
             let got = got.unwrap_or_else(|| panic!("{}: no training.reward", path.display()));
             assert_eq!(got.len(), want.len(), "{}: the reward's terms", path.display());
@@ -1085,33 +1095,30 @@ mod tests {
         }
     }
 
+    /// A tidy check: when a goal leg ends is part of what a policy saw in
+    /// training (d_goal and the goal-leg flag move on to the next leg
+    /// there) and it moves every method's TCR, so a card says which aim its
+    /// model was trained with, and its figures must be at the aim the code
+    /// runs.
     #[test]
     fn shipped_cards_record_their_goal_aim_and_figures_at_the_current_one() {
-        // when a goal leg ends is part of what a policy saw in training (d_goal
-        // and the goal-leg flag move on to the next leg there), and it moves
-        // every method's TCR: a card says which aim its model was trained
-        // with, and its evaluation figures must be at the aim the code runs
         let aim = super::super::observation::GOAL_AIM;
-        for algo in [Algo::GSac, Algo::Sac, Algo::SacP, Algo::BSac, Algo::Cvar, Algo::GPpo] {
-            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("models")
-                .join(algo.as_str())
-                .join("card.json");
-            let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        for (path, card) in shipped_cards() {
             let trained = card.pointer("/observation/goal_aim").and_then(|a| a.as_f64());
             assert!(
                 trained.is_some_and(|a| a > 0.0 && a <= 1.0),
                 "{}: no observation.goal_aim in (0, 1]",
                 path.display()
             );
-            for section in ["/evaluation/goal_aim", "/evaluation_generated_lakes/goal_aim"] {
-                if section.contains("generated") && card.pointer("/evaluation_generated_lakes").is_none() {
+            for section in ["evaluation", "evaluation_generated_lakes"] {
+                let Some(figures) = card.get(section) else {
+                    assert_ne!(section, "evaluation", "{}: no evaluation", path.display());
                     continue;
-                }
+                };
                 assert_eq!(
-                    card.pointer(section).and_then(|a| a.as_f64()),
+                    figures.get("goal_aim").and_then(|a| a.as_f64()),
                     Some(aim),
-                    "{}: {section} is not observation::GOAL_AIM; rerun the card's evaluation",
+                    "{}: {section}.goal_aim is not observation::GOAL_AIM; rerun the card's evaluation",
                     path.display()
                 );
             }
