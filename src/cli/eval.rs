@@ -46,7 +46,8 @@ pub struct EvalArgs {
     #[arg(long)]
     pub threads: Option<usize>,
     /// A goal leg ends when the estimate is within this fraction of the
-    /// goal's tolerance (an experiment's knob; the executor's is 0.3).
+    /// goal's tolerance (an experiment's knob; the default is the
+    /// executor's).
     #[arg(long, default_value_t = crate::policy::observation::GOAL_AIM, value_parser = parse_goal_aim)]
     pub goal_aim: f64,
 }

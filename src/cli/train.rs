@@ -61,7 +61,7 @@ pub struct TrainArgs {
     pub tasks: Option<Vec<String>>,
     /// A goal leg ends when the estimate is within this fraction of the
     /// goal's tolerance, in training and its periodic evaluations (the
-    /// final evaluation always uses the executor's, 0.3).
+    /// final evaluation always uses the executor's, the default).
     #[arg(long, default_value_t = crate::policy::observation::GOAL_AIM, value_parser = super::eval::parse_goal_aim)]
     pub goal_aim: f64,
 }

@@ -97,9 +97,9 @@ impl Policy for Tracker {
     }
 }
 
-/// The smallest U^τ at x̂ and ahead of it: the TSUM crop sampled
-/// (bilinearly) every crop step along the bearing to the steering goal, up
-/// to `steps` steps (m).
+/// The smallest U^τ (m) at x̂ and ahead of it: the TSUM crop sampled
+/// (bilinearly) every crop step along the bearing to the steering goal, for
+/// `steps` steps.
 fn nearby_tolerance(obs: &Observation, steps: usize) -> f64 {
     use super::observation::{CROP_N, CROP_STEP_M};
     let mut m = obs.u_tau;
