@@ -3,7 +3,9 @@
 //! a log that survives SIGKILL, the reward charging a left path corridor
 //! once per leg, and the reward's legs following the observation's (a
 //! goal's bonus paid when the estimate completes it, if the truth met it;
-//! legs done at the start earning nothing).
+//! legs done at the start earning nothing), and the objectives the monitor
+//! judges met counted once each in the step that met them, the last
+//! decision's "end at" included.
 
 use guidec::exec::sim::SimTarget;
 use guidec::exec::{self, RunOptions};
@@ -11,6 +13,7 @@ use guidec::mission::{self, CheckOptions, MapCache};
 use guidec::plan::{Plan, TsumSource};
 use guidec::policy::{Observation, Policy};
 use guidec::report::log::{EventKind, LogLine};
+use guidec::world::completion::Completion;
 use guidec::world::{Action, WorldConfig};
 use std::path::Path;
 use std::process::Command;
@@ -417,11 +420,12 @@ fn legs_done_at_the_start_earn_nothing_and_progress_counts_on_the_next() {
     assert!(progress > 3.0, "progress toward (62, 50) counts: {progress:.2} m");
 }
 
-/// Regression (session 5's known defect): legs done where a run starts were
-/// not counted as met, so "start at …" missions never paid the task bonus.
-#[test]
-fn a_mission_that_starts_on_its_first_goal_pays_the_task_bonus_when_completed() {
-    let (plan, map) = plan_of_task("start-task-bonus", "Start at (50, 50). Go to (58, 50).");
+/// Runs `task` in calm water with a fix every step (the estimate is the
+/// truth to within a metre), steering at the observation's goal; returns
+/// every step, whether the run completed, the final verdicts and the log
+/// lines (the final report's events added to the last).
+fn run_fixing_every_step(name: &str, task: &str) -> (Vec<exec::StepInfo>, bool, Completion, Vec<LogLine>) {
+    let (plan, map) = plan_of_task(name, task);
     let mut target = SimTarget::new(&map, plan.start_pose(&map), 1, WorldConfig::calm(), false).unwrap();
     let opts = RunOptions {
         seed: 1,
@@ -429,15 +433,52 @@ fn a_mission_that_starts_on_its_first_goal_pays_the_task_bonus_when_completed() 
         ..RunOptions::default()
     };
     let mut s = exec::Session::start(&plan, &map, &mut target, &opts).unwrap();
-    let (mut bonuses, mut task) = (0, 0);
+    let mut steps = Vec::new();
     while let Some(o) = s.observe() {
-        // a fix every step: the estimate is the truth to within a metre
         let a = Action::new(40.0, o.estimate.pose.heading + o.theta_goal, true);
         let Some(info) = s.step(a) else { break };
-        bonuses += info.facts.legs_completed;
-        task += usize::from(info.facts.task_completed);
+        steps.push(info);
     }
-    assert!(s.completed(), "the run reached (58, 50)");
+    let completed = s.completed();
+    let mut lines: Vec<LogLine> = steps.iter().map(|i| i.line.clone()).collect();
+    let (_, completion) = s.finish("test", &mut lines);
+    (steps, completed, completion, lines)
+}
+
+/// Regression (session 5's known defect): legs done where a run starts were
+/// not counted as met, so "start at …" missions never paid the task bonus.
+#[test]
+fn a_mission_that_starts_on_its_first_goal_pays_the_task_bonus_when_completed() {
+    let (steps, completed, _, _) = run_fixing_every_step("start-task-bonus", "Start at (50, 50). Go to (58, 50).");
+    assert!(completed, "the run reached (58, 50)");
+    let bonuses: usize = steps.iter().map(|i| i.facts.legs_completed).sum();
+    let task: usize = steps.iter().map(|i| usize::from(i.facts.task_completed)).sum();
     assert_eq!(bonuses, 1, "one bonus: the goal leg, not the start");
     assert_eq!(task, 1, "the task bonus is paid once");
+}
+
+/// The reward's objective term counts what the monitor judges: each
+/// objective met once, in the step that met it, and the one met on the
+/// last decision (an "end at", judged on the last sample) in that step and
+/// not only in the final report.
+#[test]
+fn objectives_met_are_counted_once_each_in_the_step_that_met_them() {
+    let (steps, completed, completion, lines) =
+        run_fixing_every_step("objectives-met", "Start at (50, 50). Go to (58, 50). End at (64, 50).");
+    assert!(completed, "the run ended at (64, 50)");
+    let objectives = completion.verdicts.iter().filter(|v| v.role == "objective");
+    assert_eq!(objectives.clone().count(), 3);
+    assert!(objectives.clone().all(|v| v.met), "{:?}", completion.verdicts);
+    let met: usize = steps.iter().map(|i| i.facts.objectives_met).sum();
+    assert_eq!(met, 3, "start, visit and end, once each");
+    let last = steps.last().expect("the run took steps");
+    assert!(last.facts.objectives_met >= 1, "the end is met on the last decision");
+    let ends_reported = |lines: &mut dyn Iterator<Item = &LogLine>| {
+        lines
+            .flat_map(|l| &l.events)
+            .filter(|e| e.kind == EventKind::ObjectiveMet && e.message.contains("End at"))
+            .count()
+    };
+    assert_eq!(ends_reported(&mut steps.iter().map(|i| &i.line)), 1, "in a step");
+    assert_eq!(ends_reported(&mut lines.iter()), 1, "and not again in the final report");
 }

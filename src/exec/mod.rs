@@ -410,12 +410,7 @@ impl<'a> Session<'a> {
         }
         let est_after = self.ekf.estimate();
         let judged = sample_of(self.t, sensed.truth.as_ref(), &est_after, fix);
-        let verdict_events = self.monitor.observe(judged);
-        let violations = verdict_events
-            .iter()
-            .filter(|e| e.kind == EventKind::ConstraintViolated)
-            .count();
-        events.extend(verdict_events);
+        let mut verdict_events = self.monitor.observe(judged);
         // the reward's progress: the truth along the leg the policy steers for
         let progress_before = self.truth_tracker.progress();
         if self.truth_tracker.advance(judged.pos) {
@@ -461,6 +456,14 @@ impl<'a> Session<'a> {
             self.truth_tracker.enter(self.builder.tracker().current(), judged.pos);
         }
         let task_done = self.builder.tracker().done() && !completed.is_empty();
+        if task_done {
+            // the run's last decision: judge now, so a verdict reached here
+            // is this step's (and in its reward), not only the final report's
+            verdict_events.extend(self.monitor.rejudge(true));
+        }
+        let count = |k: EventKind| verdict_events.iter().filter(|e| e.kind == k).count();
+        let (violations, objectives_met) = (count(EventKind::ConstraintViolated), count(EventKind::ObjectiveMet));
+        events.extend(verdict_events);
         self.obs = Some(next);
         let facts = StepFacts {
             progress_m,
@@ -470,6 +473,7 @@ impl<'a> Session<'a> {
             dt: DECISION_DT,
             fix,
             violations,
+            objectives_met,
             cross_track_m,
             corridors_left,
         };

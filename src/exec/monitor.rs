@@ -62,6 +62,15 @@ impl<'a> Monitor<'a> {
         if self.since < stride {
             return Vec::new();
         }
+        self.rejudge(false)
+    }
+
+    /// Re-judges the trajectory so far now, whatever the stride; returns
+    /// the events of verdicts not reported before. The executor calls it
+    /// with `last` on the last decision of a run, so a verdict reached
+    /// there, an "end at" included (judged on the last sample), is an event
+    /// of that step (and in its reward) and not only of the final report.
+    pub fn rejudge(&mut self, last: bool) -> Vec<Event> {
         self.since = 0;
         let c = evaluate(self.mission, self.map, &self.references, &self.samples);
         let mut events = Vec::new();
@@ -71,7 +80,7 @@ impl<'a> Monitor<'a> {
                 continue;
             }
             let news = match v.role {
-                "objective" => v.met && v.kind != "end",
+                "objective" => v.met && (last || v.kind != "end"),
                 _ => !v.met,
             };
             if news {

@@ -4,7 +4,9 @@
 //! mission's GPS cost per exact fix, and penalties for breaking
 //! constraints, a cost per second spent near the edge of a path's 3.5 m
 //! corridor and a penalty when that corridor is left (the path's criterion
-//! fails there) — all measured on the true state where there is one.
+//! fails there), and a bonus per objective the monitor judges met (0 until
+//! the models are retrained with it) — all measured on the true state
+//! where there is one.
 
 use serde::Serialize;
 
@@ -31,6 +33,11 @@ pub struct RewardConfig {
     /// Once per path leg (circle, perimeter) whose 3.5 m corridor the
     /// truth leaves: the criterion of that objective is then failed.
     pub corridor_exit_penalty: f64,
+    /// Per objective the monitor judges met (the Table I criterion, on the
+    /// truth: a goal within its tolerance, a path followed inside its
+    /// corridor, an area covered): the reward pays what TCR counts. 0 in
+    /// every shipped model (see ARCHITECTURE.md, session 12).
+    pub objective_bonus: f64,
 }
 
 impl Default for RewardConfig {
@@ -45,6 +52,7 @@ impl Default for RewardConfig {
             corridor_penalty: 1.0,
             corridor_slack_m: 2.5,
             corridor_exit_penalty: 20.0,
+            objective_bonus: 0.0,
         }
     }
 }
@@ -66,6 +74,8 @@ pub struct StepFacts {
     pub fix: bool,
     /// Constraints newly broken.
     pub violations: usize,
+    /// Objectives newly judged met by the monitor.
+    pub objectives_met: usize,
     /// Distance of the true position from the route of a path or sweep
     /// leg (m), when on one.
     pub cross_track_m: Option<f64>,
@@ -83,6 +93,7 @@ impl RewardConfig {
             - self.time_cost * f.dt
             - if f.fix { gps_cost } else { 0.0 }
             - self.violation_penalty * f.violations as f64
+            + self.objective_bonus * f.objectives_met as f64
             - self.corridor_exit_penalty * f.corridors_left as f64
             - match f.cross_track_m {
                 Some(d) if d > self.corridor_slack_m => self.corridor_penalty * f.dt,
@@ -117,6 +128,17 @@ mod tests {
         assert!((r.reward(&StepFacts { fix: true, ..base }, 2.0) - (b - 2.0)).abs() < 1e-12);
         assert!(r.reward(&StepFacts { collisions: 1, ..base }, 2.0) < b - 99.0);
         assert!(r.reward(&StepFacts { violations: 1, ..base }, 2.0) < b);
+        // no objective bonus by default; paid per objective when set
+        let met = StepFacts {
+            objectives_met: 2,
+            ..base
+        };
+        assert!((r.reward(&met, 2.0) - b).abs() < 1e-12);
+        let paying = RewardConfig {
+            objective_bonus: 15.0,
+            ..r
+        };
+        assert!((paying.reward(&met, 2.0) - (b + 30.0)).abs() < 1e-12);
         let left = r.reward(
             &StepFacts {
                 corridors_left: 1,

@@ -107,6 +107,10 @@ pub struct CurvePoint {
     /// sampled), when evaluated here.
     pub eval_tcr: Option<f64>,
     pub eval_return: Option<f64>,
+    /// Mean GPS fixes per episode of the same evaluation (absent from
+    /// curves recorded before session 12).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_fixes: Option<f64>,
     pub alpha_c: f64,
     pub alpha_d: f64,
     pub critic_loss: f64,
@@ -231,16 +235,16 @@ fn curve_point(
     best: &mut Best,
 ) -> Result<CurvePoint, TrainError> {
     let train_return = recent_return(returns);
-    let (eval_tcr, eval_return) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
-        let (tcr, rew) = quick_eval(cfg.algo, &actor.to_fast()?, lake, cfg.eval_trials, 2, cfg.goal_aim)?;
-        if tcr > best.tcr {
-            best.tcr = tcr;
+    let (eval_tcr, eval_return, eval_fixes) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
+        let q = quick_eval(cfg.algo, &actor.to_fast()?, lake, cfg.eval_trials, 2, cfg.goal_aim)?;
+        if q.tcr > best.tcr {
+            best.tcr = q.tcr;
             best.step = step;
             best.actor = Some(actor.deep_clone()?);
         }
-        (Some(tcr), Some(rew))
+        (Some(q.tcr), Some(q.reward), Some(q.fixes))
     } else {
-        (None, None)
+        (None, None, None)
     };
     Ok(CurvePoint {
         step,
@@ -248,6 +252,7 @@ fn curve_point(
         train_return,
         eval_tcr,
         eval_return,
+        eval_fixes,
         alpha_c,
         alpha_d,
         critic_loss: loss,
@@ -314,9 +319,18 @@ pub fn training_episode(cfg: &TrainConfig, lake: &Arc<Map>, k: u64) -> Result<Ep
     )))
 }
 
-/// The actor's mean TCR and return on `trials` episodes per task type of
-/// the lake (episode seed 1000), acting as it will ship (greedy a_c, η by
-/// the algorithm's [`Algo::eta_mode`]).
+/// A quick evaluation's means over the task types.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QuickEval {
+    pub tcr: f64,
+    pub reward: f64,
+    /// GPS fixes per episode.
+    pub fixes: f64,
+}
+
+/// The actor's mean TCR, return and fixes on `trials` episodes per task
+/// type of the lake (episode seed 1000), acting as it will ship (greedy
+/// a_c, η by the algorithm's [`Algo::eta_mode`]).
 pub fn quick_eval(
     algo: Algo,
     net: &FastMlp,
@@ -324,7 +338,7 @@ pub fn quick_eval(
     trials: usize,
     threads: usize,
     goal_aim: f64,
-) -> Result<(f64, f64), TrainError> {
+) -> Result<QuickEval, TrainError> {
     let cfg = EvalConfig {
         methods: vec![algo.as_str().to_string()],
         trials,
@@ -340,10 +354,12 @@ pub fn quick_eval(
     };
     let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| TrainError::Episode(e.to_string()))?;
     let n = table.rows.len().max(1) as f64;
-    Ok((
-        table.rows.iter().map(|r| r.tcr).sum::<f64>() / n,
-        table.rows.iter().map(|r| r.reward).sum::<f64>() / n,
-    ))
+    let mean = |f: fn(&super::eval::Row) -> f64| table.rows.iter().map(f).sum::<f64>() / n;
+    Ok(QuickEval {
+        tcr: mean(|r| r.tcr),
+        reward: mean(|r| r.reward),
+        fixes: mean(|r| r.gps_fixes),
+    })
 }
 
 /// Trains `cfg.algo` into `out` (`actor.safetensors`, `card.json`,
