@@ -67,9 +67,11 @@ impl<'a> Monitor<'a> {
 
     /// Re-judges the trajectory so far now, whatever the stride; returns
     /// the events of verdicts not reported before. The executor calls it
-    /// with `last` on the last decision of a run, so a verdict reached
-    /// there, an "end at" included (judged on the last sample), is an event
-    /// of that step (and in its reward) and not only of the final report.
+    /// with `last` on the decision that completes the plan's last leg, so a
+    /// verdict reached there, an "end at" included (judged on the last
+    /// sample), is an event of that step (and in its reward) and not only
+    /// of the final report. A run cut off by its time budget is not
+    /// re-judged: verdicts of its last few decisions are the report's.
     pub fn rejudge(&mut self, last: bool) -> Vec<Event> {
         self.since = 0;
         let c = evaluate(self.mission, self.map, &self.references, &self.samples);
