@@ -19,13 +19,14 @@
 #      its card extended with a `selection` record (every seed's score).
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 20 for G-PPO with two running,
-# 15 for B-SAC and 18 for CVaR; about 130 min for all 18 on 2 cores, two
-# lanes, every method's seed 0 first). SEEDS="2" trains only the seeds
-# named (to complete a set); the selection is always over all three. An
-# interrupted run continues
-# exactly with --resume (the checkpoint holds the weights, targets, Adam
-# moments, temperatures, replay buffer and the random generator's
-# position). Candidates stay in runs/seeds/NAME-sSEED.
+# 15 for B-SAC and 18 for CVaR). Two lanes take runs from one queue, seed by
+# seed and the longest first, so neither idles while the other works: by the
+# times above, about 130 min for all 18 on 2 cores (two fixed lanes, about
+# 144). SEEDS="2" trains only the seeds named (to complete a set); the
+# selection is always over all three. An interrupted run continues exactly
+# with --resume (the checkpoint holds the weights, targets, Adam moments,
+# temperatures, replay buffer and the random generator's position).
+# Candidates stay in runs/seeds/NAME-sSEED.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release
@@ -46,18 +47,16 @@ train() { # algo seed
   RAYON_NUM_THREADS=1 "$bin" train --algo "$1" --steps "$steps" --seed "$2" --final-trials 50 --out "$out"
 }
 
-# two lanes: odd and even positions of the (algo, seed) list
-jobs=()
-for s in "${seeds[@]}"; do for a in "${algos[@]}"; do jobs+=("$a $s"); done; done
-lane() {
-  local i
-  for ((i = $1; i < ${#jobs[@]}; i += 2)); do
-    # shellcheck disable=SC2086
-    train ${jobs[$i]}
+# two lanes sharing one queue (xargs -P 2 starts the next run as soon as
+# either lane is free), seed by seed, the longest runs of each seed first so
+# the lanes finish together
+export bin
+export -f train
+order=(g-ppo cvar b-sac g-sac sac sac-p)
+for s in "${seeds[@]}"; do
+  for a in "${order[@]}"; do
+    for want in "${algos[@]}"; do if [ "$a" = "$want" ]; then echo "$a $s"; fi; done
   done
-}
-lane 0 &
-lane 1 &
-wait
+done | xargs -P 2 -L 1 bash -c 'train "$@"' _
 
 scripts/select-seeds.sh "${algos[@]}"
