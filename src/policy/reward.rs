@@ -36,7 +36,8 @@ pub struct RewardConfig {
     /// Per objective the monitor judges met (the Table I criterion, on the
     /// truth: a goal within its tolerance, a path followed inside its
     /// corridor, an area covered): the reward pays what TCR counts. 0 in
-    /// every shipped model (see ARCHITECTURE.md, session 12).
+    /// every shipped model: at 20 it trades G-SAC's TCR for fixes (see
+    /// ARCHITECTURE.md, sessions 12 and 14).
     pub objective_bonus: f64,
 }
 
