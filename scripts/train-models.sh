@@ -31,12 +31,20 @@
 # Candidates stay in runs/seeds/NAME-sSEED.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+algos=("$@")
+[ ${#algos[@]} -eq 0 ] && algos=(g-sac sac sac-p g-ppo b-sac cvar)
+# the queue's order: the longest runs first
+order=(g-ppo cvar b-sac g-sac sac sac-p)
+for want in "${algos[@]}"; do
+  case " ${order[*]} " in
+    *" $want "*) ;;
+    *) echo "train-models.sh: unknown method '$want' (one of: ${order[*]})" >&2; exit 2 ;;
+  esac
+done
 cargo build --release
 # GUIDEC_BIN: a copy of the binary to train with, so a rebuild meanwhile
 # cannot change the runs still to come
 bin=${GUIDEC_BIN:-target/release/guidec}
-algos=("$@")
-[ ${#algos[@]} -eq 0 ] && algos=(g-sac sac sac-p g-ppo b-sac cvar)
 # shellcheck disable=SC2206
 seeds=(${SEEDS:-0 1 2})
 mkdir -p runs/seeds
@@ -54,7 +62,6 @@ train() { # algo seed
 # the lanes finish together
 export bin
 export -f train
-order=(g-ppo cvar b-sac g-sac sac sac-p)
 for s in "${seeds[@]}"; do
   for a in "${order[@]}"; do
     for want in "${algos[@]}"; do if [ "$a" = "$want" ]; then echo "$a $s"; fi; done
