@@ -20,8 +20,7 @@
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 20 for G-PPO with two running,
 # 15 for B-SAC and 18 for CVaR on the machine the shipped models were
-# trained on, by their cards' wall times; 12-15, 26, 22 and 35 min on an AMD
-# EPYC without AVX-512). Two lanes take runs from one queue, seed by seed and
+# trained on; 12-15, 26, 22 and 35 min on an AMD EPYC without AVX-512). Two lanes take runs from one queue, seed by seed and
 # the longest first, so neither idles while the other works: about 130 min
 # for all 18 on the first machine (two fixed lanes, about 144), about 3 h on
 # the EPYC. SEEDS="2" trains only the seeds named (to complete a set); the
