@@ -64,6 +64,23 @@ pub struct TrainArgs {
     /// final evaluation always uses the executor's, the default).
     #[arg(long, default_value_t = crate::policy::observation::GOAL_AIM, value_parser = super::eval::parse_goal_aim)]
     pub goal_aim: f64,
+    /// Train under a TSUM floor on η: no fix while u is below this
+    /// fraction of the smallest U^τ at the estimate and one crop step
+    /// ahead, in training, its evaluations and the trained actor's runs.
+    /// Without it training has none (as every shipped model) and the card
+    /// gets the method's run-time floor (G-SAC and G-PPO 0.5).
+    #[arg(long, value_parser = parse_fix_floor)]
+    pub fix_floor: Option<f64>,
+}
+
+/// `--fix-floor`: a fraction from 0 to 1.
+fn parse_fix_floor(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} is not a fraction between 0 and 1"))
+    }
 }
 
 pub fn run(args: &TrainArgs) -> ExitCode {
@@ -100,6 +117,7 @@ pub fn run(args: &TrainArgs) -> ExitCode {
     cfg.sac.warmup_steps = args.warmup;
     cfg.sac.n_step = args.n_step as usize;
     cfg.goal_aim = args.goal_aim;
+    cfg.fix_floor = args.fix_floor;
     if let Some(tasks) = &args.tasks {
         let mut v = Vec::new();
         for t in tasks {

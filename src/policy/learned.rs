@@ -29,12 +29,14 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-/// The budget and no-GPS masks on η.
+/// The masks on η: the mission's GPS budget and no-GPS zones, and, for a
+/// policy trained with one, the TSUM floor.
 #[derive(Clone, Debug, Default)]
 pub struct FixMask {
     budget: Option<u32>,
     used: u32,
     no_gps: Vec<Shape>,
+    floor: Option<f64>,
 }
 
 impl FixMask {
@@ -51,7 +53,18 @@ impl FixMask {
                     _ => None,
                 })
                 .collect(),
+            floor: None,
         }
+    }
+
+    /// The same mask refusing a fix while u < `floor` × the smallest U^τ
+    /// at the estimate and one crop step ahead
+    /// ([`Observation::nearby_tolerance`]): the estimate is then well
+    /// inside what the task tolerates there, and a fix buys nothing the
+    /// task counts. `None` (every model but G-SAC) leaves η alone.
+    pub fn with_floor(mut self, floor: Option<f64>) -> FixMask {
+        self.floor = floor;
+        self
     }
 
     /// Whether a fix may be asked for at the estimate `p`.
@@ -59,9 +72,12 @@ impl FixMask {
         self.budget.is_none_or(|b| self.used < b) && !self.no_gps.iter().any(|s| s.contains(p))
     }
 
-    /// `want` masked; counts the fix when it goes through.
-    pub fn apply(&mut self, want: bool, p: Vec2) -> bool {
-        let ok = want && self.allowed(p);
+    /// `want` masked at the observation `obs`; counts the fix when it
+    /// goes through.
+    pub fn apply(&mut self, want: bool, obs: &Observation) -> bool {
+        let ok = want
+            && self.allowed(obs.estimate.pose.position)
+            && self.floor.is_none_or(|f| obs.u >= f * obs.nearby_tolerance(1));
         if ok {
             self.used += 1;
         }
@@ -132,6 +148,10 @@ pub struct ModelCard {
     /// How η is decided; cards without it are greedy.
     #[serde(default)]
     pub eta: EtaMode,
+    /// The TSUM floor of its η mask ([`FixMask::with_floor`]), as trained;
+    /// cards without it have none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fix_floor: Option<f64>,
     #[serde(flatten)]
     pub rest: HashMap<String, serde_json::Value>,
 }
@@ -154,6 +174,7 @@ pub struct LearnedPolicy {
     variant: ObsVariant,
     net: FastMlp,
     eta: EtaMode,
+    fix_floor: Option<f64>,
     rng: ChaCha8Rng,
     heu: Option<HeuRules>,
     mask: FixMask,
@@ -176,6 +197,7 @@ impl LearnedPolicy {
             variant,
             net,
             eta: EtaMode::Greedy,
+            fix_floor: None,
             rng: ChaCha8Rng::seed_from_u64(0),
             heu: None,
             mask: FixMask::default(),
@@ -222,6 +244,14 @@ impl LearnedPolicy {
         }
         p.name = card.name;
         p.eta = card.eta;
+        if let Some(f) = card.fix_floor
+            && !(0.0..=1.0).contains(&f)
+        {
+            return Err(err(format!(
+                "the card's fix_floor {f} is not a fraction between 0 and 1"
+            )));
+        }
+        p.fix_floor = card.fix_floor;
         Ok(p)
     }
 
@@ -234,6 +264,18 @@ impl LearnedPolicy {
     /// How this policy decides η.
     pub fn eta(&self) -> EtaMode {
         self.eta
+    }
+
+    /// The same policy with the TSUM floor `floor` on its fixes
+    /// ([`FixMask::with_floor`]).
+    pub fn with_fix_floor(mut self, floor: Option<f64>) -> LearnedPolicy {
+        self.fix_floor = floor;
+        self
+    }
+
+    /// The TSUM floor on this policy's fixes.
+    pub fn fix_floor(&self) -> Option<f64> {
+        self.fix_floor
     }
 
     /// HEU: this policy's navigation, η from `rules`.
@@ -250,7 +292,8 @@ impl Policy for LearnedPolicy {
     }
 
     fn reset(&mut self, plan: &Plan, map: &Map, seed: u64) {
-        self.mask = FixMask::new(plan);
+        // HEU's rules decide its fixes; a floor is a learned η's mask
+        self.mask = FixMask::new(plan).with_floor(self.fix_floor.filter(|_| self.heu.is_none()));
         // its own stream: not the world's, which is seeded from the same seed
         self.rng = ChaCha8Rng::seed_from_u64(super::eval::mix(seed, 0x6574_612d_6472_6177));
         self.map = self.heu.map(|_| std::sync::Arc::new(map.clone()));
@@ -264,8 +307,7 @@ impl Policy for LearnedPolicy {
         if let (Some(rules), Some(map)) = (&self.heu, &self.map) {
             exact = rules.wants_fix(obs, map.clearance(obs.estimate.pose.position));
         }
-        let p = obs.estimate.pose.position;
-        let exact = self.mask.apply(exact, p);
+        let exact = self.mask.apply(exact, obs);
         action_of(a, exact, obs.estimate.pose.heading, obs.theta_goal)
     }
 }
@@ -273,6 +315,87 @@ impl Policy for LearnedPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::estimate::Estimate;
+    use crate::world::Pose;
+
+    /// An observation at (50, 50), steering east, with r95 `u`, U^τ 4 m
+    /// at the estimate and 2 m one crop step (4 m) ahead.
+    fn obs_with_u(u: f64) -> Observation {
+        let mut crop = vec![4.0f32; 25];
+        crop[2 * 5 + 3] = 2.0;
+        Observation {
+            estimate: Estimate {
+                pose: Pose {
+                    position: Vec2::new(50.0, 50.0),
+                    heading: 0.0,
+                },
+                speed: 1.0,
+                yaw_rate: 0.0,
+                r95: u,
+            },
+            u,
+            u_tau: 4.0,
+            goal: Vec2::new(60.0, 50.0),
+            d_goal: 10.0,
+            theta_goal: 0.0,
+            leg: 0,
+            leg_fraction: 0.0,
+            goal_leg: true,
+            crop,
+            extent: Vec2::new(112.0, 112.0),
+        }
+    }
+
+    #[test]
+    fn the_fix_floor_refuses_a_fix_well_inside_the_tolerance_ahead_and_does_not_count_it() {
+        // floor 0.5 of the smallest U^τ nearby: 0.5 × 2 m (ahead) = 1 m
+        let mut m = FixMask::default().with_floor(Some(0.5));
+        assert!(!m.apply(true, &obs_with_u(0.9)), "u 0.9 m < 1 m: refused");
+        assert!(m.apply(true, &obs_with_u(1.0)), "u at the floor: allowed");
+        assert!(!m.apply(false, &obs_with_u(3.0)), "the mask never adds a fix");
+        assert_eq!(m.used, 1, "only the fix that went through is counted");
+        // without a floor any wanted fix goes through
+        let mut none = FixMask::default();
+        assert!(none.apply(true, &obs_with_u(0.1)));
+        // the floor and the budget together: a refused fix spends nothing
+        let mut b = FixMask {
+            budget: Some(1),
+            ..FixMask::default()
+        }
+        .with_floor(Some(0.5));
+        assert!(!b.apply(true, &obs_with_u(0.2)));
+        assert!(b.apply(true, &obs_with_u(1.5)));
+        assert!(!b.apply(true, &obs_with_u(1.5)), "the budget is spent");
+    }
+
+    #[test]
+    fn a_card_gives_its_policy_its_fix_floor_and_a_bad_one_is_refused() {
+        let card: ModelCard = serde_json::from_str(
+            r#"{"name": "x", "algorithm": "g-sac", "fix_floor": 0.5, "observation": {"variant": "guided", "length": 39}}"#,
+        )
+        .unwrap();
+        assert_eq!(card.fix_floor, Some(0.5));
+        let none: ModelCard = serde_json::from_str(
+            r#"{"name": "x", "algorithm": "sac", "fix_floor": null, "observation": {"variant": "state_only", "length": 9}}"#,
+        )
+        .unwrap();
+        assert_eq!(none.fix_floor, None);
+        // a model folder whose card's floor is not a fraction
+        let dir = std::env::temp_dir().join(format!("guidec-floor-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/g-sac");
+        std::fs::copy(shipped.join("actor.safetensors"), dir.join("actor.safetensors")).unwrap();
+        let mut card: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(shipped.join("card.json")).unwrap()).unwrap();
+        card["fix_floor"] = serde_json::json!(0.5);
+        std::fs::write(dir.join("card.json"), card.to_string()).unwrap();
+        assert_eq!(LearnedPolicy::load(&dir).unwrap().fix_floor(), Some(0.5));
+        card["fix_floor"] = serde_json::json!(1.5);
+        std::fs::write(dir.join("card.json"), card.to_string()).unwrap();
+        let e = LearnedPolicy::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("fix_floor 1.5"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn eta_greedy_takes_the_likelier_value_and_sampled_draws_its_probability() {

@@ -370,6 +370,39 @@ pub struct Observation {
 }
 
 impl Observation {
+    /// The smallest U^τ (m) at x̂ and ahead of it: the TSUM crop sampled
+    /// (bilinearly) every crop step along the bearing to the steering goal, for
+    /// `steps` steps.
+    pub fn nearby_tolerance(&self, steps: usize) -> f64 {
+        let mut m = self.u_tau;
+        if self.crop.len() != CROP_N * CROP_N {
+            return m;
+        }
+        let here = self.estimate.pose.position;
+        let (dx, dy) = (self.goal.x - here.x, self.goal.y - here.y);
+        let len = (dx * dx + dy * dy).sqrt();
+        if !len.is_finite() || len <= 1e-6 {
+            return m;
+        }
+        let c = (CROP_N / 2) as f64;
+        let at = |r: usize, k: usize| self.crop[r * CROP_N + k] as f64;
+        for s in 1..=steps {
+            let d = s as f64 * CROP_STEP_M;
+            // crop coordinates: column east, row south of the centre
+            let col = (c + d * dx / len / CROP_STEP_M).clamp(0.0, (CROP_N - 1) as f64);
+            let row = (c - d * dy / len / CROP_STEP_M).clamp(0.0, (CROP_N - 1) as f64);
+            let (r0, k0) = (row.floor() as usize, col.floor() as usize);
+            let (r1, k1) = ((r0 + 1).min(CROP_N - 1), (k0 + 1).min(CROP_N - 1));
+            let (fr, fk) = (row - r0 as f64, col - k0 as f64);
+            let v = (1.0 - fr) * ((1.0 - fk) * at(r0, k0) + fk * at(r0, k1))
+                + fr * ((1.0 - fk) * at(r1, k0) + fk * at(r1, k1));
+            if v.is_finite() && v > 0.0 {
+                m = m.min(v);
+            }
+        }
+        m
+    }
+
     /// The feature vector a network of `variant` consumes.
     pub fn features(&self, variant: ObsVariant) -> Vec<f32> {
         let e = &self.estimate;

@@ -77,6 +77,16 @@ impl Algo {
         }
     }
 
+    /// The TSUM floor on the shipped actor's fixes at run time (see
+    /// [`super::learned::FixMask::with_floor`]): the GUIDEd methods', which
+    /// see U^τ; none for the rest, which cannot.
+    pub fn fix_floor(self) -> Option<f64> {
+        match self {
+            Algo::GSac | Algo::GPpo => Some(GUIDED_FIX_FLOOR),
+            _ => None,
+        }
+    }
+
     /// What the method may see.
     pub fn variant(self) -> ObsVariant {
         match self {
@@ -95,6 +105,12 @@ impl Algo {
         }
     }
 }
+
+/// The GUIDEd methods' TSUM floor on fixes: no fix while u is below this
+/// fraction of the acceptable r95 at the estimate and one crop step ahead.
+/// Chosen on the validation episodes (`guidec eval --seed 1000 --trials
+/// 30`) from 0.3–0.8; see ARCHITECTURE.md, session 15.
+pub const GUIDED_FIX_FLOOR: f64 = 0.5;
 
 /// Every hyperparameter of the SAC family, in one place.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

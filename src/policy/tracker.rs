@@ -89,46 +89,11 @@ impl Policy for Tracker {
             let f = (obs.d_goal / c.arrive_m).clamp(0.0, 1.0);
             throttle = throttle.min(c.min_throttle + (c.cruise_throttle - c.min_throttle) * f);
         }
-        let exact_fix = self.mask.apply(
-            obs.u > c.fix_fraction * nearby_tolerance(obs, c.fix_ahead_steps),
-            obs.estimate.pose.position,
-        );
+        let exact_fix = self
+            .mask
+            .apply(obs.u > c.fix_fraction * obs.nearby_tolerance(c.fix_ahead_steps), obs);
         Action::new(throttle, heading, exact_fix)
     }
-}
-
-/// The smallest U^τ (m) at x̂ and ahead of it: the TSUM crop sampled
-/// (bilinearly) every crop step along the bearing to the steering goal, for
-/// `steps` steps.
-fn nearby_tolerance(obs: &Observation, steps: usize) -> f64 {
-    use super::observation::{CROP_N, CROP_STEP_M};
-    let mut m = obs.u_tau;
-    if obs.crop.len() != CROP_N * CROP_N {
-        return m;
-    }
-    let here = obs.estimate.pose.position;
-    let (dx, dy) = (obs.goal.x - here.x, obs.goal.y - here.y);
-    let len = (dx * dx + dy * dy).sqrt();
-    if !len.is_finite() || len <= 1e-6 {
-        return m;
-    }
-    let c = (CROP_N / 2) as f64;
-    let at = |r: usize, k: usize| obs.crop[r * CROP_N + k] as f64;
-    for s in 1..=steps {
-        let d = s as f64 * CROP_STEP_M;
-        // crop coordinates: column east, row south of the centre
-        let col = (c + d * dx / len / CROP_STEP_M).clamp(0.0, (CROP_N - 1) as f64);
-        let row = (c - d * dy / len / CROP_STEP_M).clamp(0.0, (CROP_N - 1) as f64);
-        let (r0, k0) = (row.floor() as usize, col.floor() as usize);
-        let (r1, k1) = ((r0 + 1).min(CROP_N - 1), (k0 + 1).min(CROP_N - 1));
-        let (fr, fk) = (row - r0 as f64, col - k0 as f64);
-        let v =
-            (1.0 - fr) * ((1.0 - fk) * at(r0, k0) + fk * at(r0, k1)) + fr * ((1.0 - fk) * at(r1, k0) + fk * at(r1, k1));
-        if v.is_finite() && v > 0.0 {
-            m = m.min(v);
-        }
-    }
-    m
 }
 
 #[cfg(test)]
@@ -170,17 +135,14 @@ mod tests {
     fn the_fix_rule_sees_a_tight_tolerance_ahead_but_not_behind() {
         // steering east: the 2 m sample is one crop step ahead
         let east = obs_steering_to(Vec2::new(53.0, 50.0));
-        assert!((nearby_tolerance(&east, 1) - 2.0).abs() < 1e-9);
-        assert!(
-            (nearby_tolerance(&east, 0) - 10.0).abs() < 1e-9,
-            "0 steps: U^τ(x̂) alone"
-        );
+        assert!((east.nearby_tolerance(1) - 2.0).abs() < 1e-9);
+        assert!((east.nearby_tolerance(0) - 10.0).abs() < 1e-9, "0 steps: U^τ(x̂) alone");
         // steering west: it is behind
         let west = obs_steering_to(Vec2::new(47.0, 50.0));
-        assert!((nearby_tolerance(&west, 1) - 10.0).abs() < 1e-9);
+        assert!((west.nearby_tolerance(1) - 10.0).abs() < 1e-9);
         // north-east: halfway between samples, bilinear
         let ne = obs_steering_to(Vec2::new(52.0, 52.0));
-        let v = nearby_tolerance(&ne, 1);
+        let v = ne.nearby_tolerance(1);
         assert!(v > 2.0 && v < 10.0, "{v}");
         // and the rule: u 3 m > 0.6 × 2 m ahead, a fix; not for the west
         let mut t = Tracker::new(TrackerConfig::default());

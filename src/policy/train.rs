@@ -71,6 +71,13 @@ pub struct TrainConfig {
     /// was made before it existed, at 0.5).
     #[serde(default = "aim_before_session_10")]
     pub goal_aim: f64,
+    /// The TSUM floor of the η mask in training and its periodic
+    /// evaluations ([`FixMask::with_floor`]), and then the shipped actor's
+    /// too. None by default: every shipped actor was trained without one
+    /// and runs under its method's [`Algo::fix_floor`]. A checkpoint
+    /// without the field had none.
+    #[serde(default)]
+    pub fix_floor: Option<f64>,
 }
 
 /// The goal aim of every run before the field existed.
@@ -92,6 +99,7 @@ impl TrainConfig {
             checkpoint_every: 5_000,
             ppo: super::ppo::PpoConfig::default(),
             goal_aim: super::observation::GOAL_AIM,
+            fix_floor: None,
         }
     }
 }
@@ -236,7 +244,15 @@ fn curve_point(
 ) -> Result<CurvePoint, TrainError> {
     let train_return = recent_return(returns);
     let (eval_tcr, eval_return, eval_fixes) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
-        let q = quick_eval(cfg.algo, &actor.to_fast()?, lake, cfg.eval_trials, 2, cfg.goal_aim)?;
+        let q = quick_eval(
+            cfg.algo,
+            &actor.to_fast()?,
+            lake,
+            cfg.eval_trials,
+            2,
+            cfg.goal_aim,
+            cfg.fix_floor,
+        )?;
         if q.tcr > best.tcr {
             best.tcr = q.tcr;
             best.step = step;
@@ -338,6 +354,7 @@ pub fn quick_eval(
     trials: usize,
     threads: usize,
     goal_aim: f64,
+    fix_floor: Option<f64>,
 ) -> Result<QuickEval, TrainError> {
     let cfg = EvalConfig {
         methods: vec![algo.as_str().to_string()],
@@ -349,7 +366,9 @@ pub fn quick_eval(
     };
     let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> {
         Ok(Box::new(
-            LearnedPolicy::from_fast(algo.as_str(), algo.variant(), net.clone()).with_eta(algo.eta_mode()),
+            LearnedPolicy::from_fast(algo.as_str(), algo.variant(), net.clone())
+                .with_eta(algo.eta_mode())
+                .with_fix_floor(fix_floor),
         ))
     };
     let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| TrainError::Episode(e.to_string()))?;
@@ -420,7 +439,7 @@ pub fn train(
         let (ep, mut target, budget, opts) = start_episode(cfg, lake, episodes)?;
         let mut session =
             Session::start(&ep.plan, &ep.map, &mut target, &opts).map_err(|e| TrainError::Episode(e.to_string()))?;
-        let mut mask = FixMask::new(&ep.plan);
+        let mut mask = FixMask::new(&ep.plan).with_floor(cfg.fix_floor);
         let mut ret = 0.0;
         let mut cur = session.observe().cloned();
         // n-step transitions of this episode (one-step with n = 1)
@@ -435,7 +454,7 @@ pub fn train(
             } else {
                 agent.explore(&f, &mut rng)?
             };
-            let exact = mask.apply(want, obs.estimate.pose.position);
+            let exact = mask.apply(want, &obs);
             let action = action_of(a, exact, obs.estimate.pose.heading, obs.theta_goal);
             let Some(info) = session.step(action) else {
                 // the session ended before this step: what waits bootstraps
@@ -641,13 +660,13 @@ fn train_ppo(
             let (ep, mut target, budget, opts) = start_episode(cfg, lake, episodes)?;
             let mut session = Session::start(&ep.plan, &ep.map, &mut target, &opts)
                 .map_err(|e| TrainError::Episode(e.to_string()))?;
-            let mut mask = FixMask::new(&ep.plan);
+            let mut mask = FixMask::new(&ep.plan).with_floor(cfg.fix_floor);
             let mut ret = 0.0;
             let mut cur = session.observe().cloned();
             while let Some(obs) = cur {
                 let f = obs.features(variant);
                 let (z, a, want, logp_want) = ppo.act(&f, &mut rng)?;
-                let exact = mask.apply(want, obs.estimate.pose.position);
+                let exact = mask.apply(want, &obs);
                 // a masked η is what was done: log-probability of the η taken
                 let logp = if exact == want {
                     logp_want
@@ -854,14 +873,22 @@ fn write_model(
             "goal_aim": cfg.goal_aim,
         },
         "action": format!(
-            "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; {} (masked by the mission's GPS budget and no-GPS zones)",
+            "outputs [mu_throttle, mu_heading, log_std x2, logit_noisy, logit_exact]; throttle = 85 (tanh mu0 + 1)/2 N m; heading = psi_hat + theta_goal + (pi/2) tanh mu1; {} (masked by the mission's GPS budget and no-GPS zones{})",
             match cfg.algo.eta_mode() {
                 super::learned::EtaMode::Greedy => "exact fix when logit_exact > logit_noisy",
                 super::learned::EtaMode::Sampled =>
                     "exact fix drawn with probability softmax(logits)[exact] from a generator seeded by the run's seed",
+            },
+            match cfg.fix_floor.or(cfg.algo.fix_floor()) {
+                Some(f) => format!(
+                    ", and refused while u < {f} x the smallest U_tau at the estimate and one 4 m crop step toward the steering goal"
+                ),
+                None => String::new(),
             }
         ),
         "eta": cfg.algo.eta_mode(),
+        // the floor its runs apply: the training's, or the method's
+        "fix_floor": cfg.fix_floor.or(cfg.algo.fix_floor()),
         "network": {"hidden": cfg.sac.hidden, "activation": "relu", "outputs": super::sac::ACTOR_OUT},
         "training": {
             "commands": report
@@ -1090,6 +1117,23 @@ mod tests {
             .collect()
     }
 
+    /// A tidy check: the TSUM floor on a shipped actor's fixes is the
+    /// code's for its method, so the card's figures are what `guidec run`
+    /// does.
+    #[test]
+    fn shipped_models_were_trained_with_their_methods_fix_floor() {
+        for (path, card) in shipped_cards() {
+            let algo = Algo::parse(card["algorithm"].as_str().unwrap()).unwrap();
+            let got = card.get("fix_floor").and_then(|f| f.as_f64());
+            assert_eq!(
+                got,
+                algo.fix_floor(),
+                "{}: fix_floor is not Algo::fix_floor()'s",
+                path.display()
+            );
+        }
+    }
+
     /// A tidy check: the reward is part of what a model learned, so a
     /// change to its weights must come with retrained models.
     #[test]
@@ -1180,14 +1224,32 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let mlp = super::super::nn::Mlp::new(&[Algo::Sac.variant().len(), 16, 6], &mut rng).unwrap();
         let net = mlp.to_fast().unwrap();
-        let a = quick_eval(Algo::Sac, &net, &lake, 1, 2, crate::policy::observation::GOAL_AIM).unwrap();
-        let b = quick_eval(Algo::Sac, &net, &lake, 1, 1, crate::policy::observation::GOAL_AIM).unwrap();
+        let a = quick_eval(Algo::Sac, &net, &lake, 1, 2, crate::policy::observation::GOAL_AIM, None).unwrap();
+        let b = quick_eval(Algo::Sac, &net, &lake, 1, 1, crate::policy::observation::GOAL_AIM, None).unwrap();
         assert_eq!(a, b);
         // G-PPO draws η: still the same for a seed, whatever the threads
         let mlp = super::super::nn::Mlp::new(&[Algo::GPpo.variant().len(), 16, 6], &mut rng).unwrap();
         let net = mlp.to_fast().unwrap();
-        let a = quick_eval(Algo::GPpo, &net, &lake, 1, 2, crate::policy::observation::GOAL_AIM).unwrap();
-        let b = quick_eval(Algo::GPpo, &net, &lake, 1, 1, crate::policy::observation::GOAL_AIM).unwrap();
+        let a = quick_eval(
+            Algo::GPpo,
+            &net,
+            &lake,
+            1,
+            2,
+            crate::policy::observation::GOAL_AIM,
+            None,
+        )
+        .unwrap();
+        let b = quick_eval(
+            Algo::GPpo,
+            &net,
+            &lake,
+            1,
+            1,
+            crate::policy::observation::GOAL_AIM,
+            None,
+        )
+        .unwrap();
         assert_eq!(a, b);
     }
 }
