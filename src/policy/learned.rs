@@ -10,6 +10,10 @@
 //! execution alike ([`FixMask`]): no fix once the mission's GPS budget is
 //! spent, none inside a no-GPS zone. The network cannot see the budget or
 //! the zones, and a policy must never break a stated constraint by choice.
+//! A model whose card names a `fix_floor` (G-SAC and G-PPO, which see U^τ)
+//! has a third at run time: no fix while u is below that fraction of the
+//! smallest U^τ at the estimate and one crop step ahead
+//! ([`FixMask::with_floor`]), where a fix buys nothing the task counts.
 //!
 //! HEU (DESIGN §6) is SAC's navigation with η from fixed distance rules
 //! ([`HeuRules`]) instead of the network's head.

@@ -372,7 +372,8 @@ pub struct Observation {
 impl Observation {
     /// The smallest U^τ (m) at x̂ and ahead of it: the TSUM crop sampled
     /// (bilinearly) every crop step along the bearing to the steering goal, for
-    /// `steps` steps.
+    /// `steps` steps. What the tracker's fix rule and the GUIDEd methods'
+    /// fix floor compare u with.
     pub fn nearby_tolerance(&self, steps: usize) -> f64 {
         let mut m = self.u_tau;
         if self.crop.len() != CROP_N * CROP_N {
