@@ -33,8 +33,8 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-/// The masks on η: the mission's GPS budget and no-GPS zones, and, for a
-/// policy trained with one, the TSUM floor.
+/// The masks on η: the mission's GPS budget and no-GPS zones, and, for the
+/// GUIDEd methods' shipped actors, the TSUM floor.
 #[derive(Clone, Debug, Default)]
 pub struct FixMask {
     budget: Option<u32>,
@@ -65,7 +65,8 @@ impl FixMask {
     /// at the estimate and one crop step ahead
     /// ([`Observation::nearby_tolerance`]): the estimate is then well
     /// inside what the task tolerates there, and a fix buys nothing the
-    /// task counts. `None` (every model but G-SAC) leaves η alone.
+    /// task counts. `None` (every method but G-SAC and G-PPO) leaves η
+    /// alone.
     pub fn with_floor(mut self, floor: Option<f64>) -> FixMask {
         self.floor = floor;
         self
@@ -152,8 +153,9 @@ pub struct ModelCard {
     /// How η is decided; cards without it are greedy.
     #[serde(default)]
     pub eta: EtaMode,
-    /// The TSUM floor of its η mask ([`FixMask::with_floor`]), as trained;
-    /// cards without it have none.
+    /// The TSUM floor of its η mask in runs ([`FixMask::with_floor`]);
+    /// cards without it have none. The training's own floor, if any, is in
+    /// `training.config.fix_floor`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fix_floor: Option<f64>,
     #[serde(flatten)]

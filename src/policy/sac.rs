@@ -109,7 +109,8 @@ impl Algo {
 /// The GUIDEd methods' TSUM floor on fixes: no fix while u is below this
 /// fraction of the acceptable r95 at the estimate and one crop step ahead.
 /// Chosen on the validation episodes (`guidec eval --seed 1000 --trials
-/// 30`) from 0.3–0.8; see ARCHITECTURE.md, session 15.
+/// 30`) among 0.2–0.8 for G-SAC and 0.3–0.7 for G-PPO: 0.5 scored best
+/// for both; see ARCHITECTURE.md, session 15.
 pub const GUIDED_FIX_FLOOR: f64 = 0.5;
 
 /// Every hyperparameter of the SAC family, in one place.
