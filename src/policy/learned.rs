@@ -321,35 +321,11 @@ impl Policy for LearnedPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimate::Estimate;
-    use crate::world::Pose;
 
     /// An observation at (50, 50), steering east, with r95 `u`, U^τ 4 m
     /// at the estimate and 2 m one crop step (4 m) ahead.
     fn obs_with_u(u: f64) -> Observation {
-        let mut crop = vec![4.0f32; 25];
-        crop[2 * 5 + 3] = 2.0;
-        Observation {
-            estimate: Estimate {
-                pose: Pose {
-                    position: Vec2::new(50.0, 50.0),
-                    heading: 0.0,
-                },
-                speed: 1.0,
-                yaw_rate: 0.0,
-                r95: u,
-            },
-            u,
-            u_tau: 4.0,
-            goal: Vec2::new(60.0, 50.0),
-            d_goal: 10.0,
-            theta_goal: 0.0,
-            leg: 0,
-            leg_fraction: 0.0,
-            goal_leg: true,
-            crop,
-            extent: Vec2::new(112.0, 112.0),
-        }
+        Observation::test_at_50_50(Vec2::new(60.0, 50.0), u, 4.0, 2.0)
     }
 
     #[test]

@@ -443,6 +443,39 @@ impl Observation {
     }
 }
 
+#[cfg(test)]
+impl Observation {
+    /// A test observation: the estimate at (50, 50) heading east with r95
+    /// `u`, steering for `goal`, U^τ `base` m at the estimate and across the
+    /// 5 × 5 crop but for the sample one crop step (4 m) east, `ahead` m.
+    pub(crate) fn test_at_50_50(goal: Vec2, u: f64, base: f32, ahead: f32) -> Observation {
+        let mut crop = vec![base; CROP_N * CROP_N];
+        crop[(CROP_N / 2) * CROP_N + CROP_N / 2 + 1] = ahead; // the centre row, one column east
+        let here = Vec2::new(50.0, 50.0);
+        Observation {
+            estimate: Estimate {
+                pose: crate::world::Pose {
+                    position: here,
+                    heading: 0.0,
+                },
+                speed: 1.0,
+                yaw_rate: 0.0,
+                r95: u,
+            },
+            u,
+            u_tau: base as f64,
+            goal,
+            d_goal: goal.dist(here),
+            theta_goal: 0.0,
+            leg: 0,
+            leg_fraction: 0.0,
+            goal_leg: false,
+            crop,
+            extent: Vec2::new(112.0, 112.0),
+        }
+    }
+}
+
 /// Builds observations for one run of a plan.
 #[derive(Clone, Debug)]
 pub struct ObservationBuilder {

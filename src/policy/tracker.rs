@@ -99,36 +99,12 @@ impl Policy for Tracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimate::Estimate;
     use crate::map::geometry::Vec2;
-    use crate::world::Pose;
 
     /// An observation at (50, 50) with U^τ 10 m everywhere but one crop
     /// sample, 4 m east of the estimate, at 2 m.
     fn obs_steering_to(goal: Vec2) -> Observation {
-        let mut crop = vec![10.0f32; 25];
-        crop[2 * 5 + 3] = 2.0; // row 2 (the centre row), column 3 (east)
-        Observation {
-            estimate: Estimate {
-                pose: Pose {
-                    position: Vec2::new(50.0, 50.0),
-                    heading: 0.0,
-                },
-                speed: 1.0,
-                yaw_rate: 0.0,
-                r95: 3.0,
-            },
-            u: 3.0,
-            u_tau: 10.0,
-            goal,
-            d_goal: goal.dist(Vec2::new(50.0, 50.0)),
-            theta_goal: 0.0,
-            leg: 0,
-            leg_fraction: 0.0,
-            goal_leg: false,
-            crop,
-            extent: Vec2::new(112.0, 112.0),
-        }
+        Observation::test_at_50_50(goal, 3.0, 10.0, 2.0)
     }
 
     #[test]

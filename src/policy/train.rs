@@ -1224,32 +1224,14 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let mlp = super::super::nn::Mlp::new(&[Algo::Sac.variant().len(), 16, 6], &mut rng).unwrap();
         let net = mlp.to_fast().unwrap();
-        let a = quick_eval(Algo::Sac, &net, &lake, 1, 2, crate::policy::observation::GOAL_AIM, None).unwrap();
-        let b = quick_eval(Algo::Sac, &net, &lake, 1, 1, crate::policy::observation::GOAL_AIM, None).unwrap();
-        assert_eq!(a, b);
+        let quick = |algo: Algo, net: &FastMlp, threads: usize| {
+            quick_eval(algo, net, &lake, 1, threads, crate::policy::observation::GOAL_AIM, None).unwrap()
+        };
+        assert_eq!(quick(Algo::Sac, &net, 2), quick(Algo::Sac, &net, 1));
         // G-PPO draws η: still the same for a seed, whatever the threads
         let mlp = super::super::nn::Mlp::new(&[Algo::GPpo.variant().len(), 16, 6], &mut rng).unwrap();
         let net = mlp.to_fast().unwrap();
-        let a = quick_eval(
-            Algo::GPpo,
-            &net,
-            &lake,
-            1,
-            2,
-            crate::policy::observation::GOAL_AIM,
-            None,
-        )
-        .unwrap();
-        let b = quick_eval(
-            Algo::GPpo,
-            &net,
-            &lake,
-            1,
-            1,
-            crate::policy::observation::GOAL_AIM,
-            None,
-        )
-        .unwrap();
+        let (a, b) = (quick(Algo::GPpo, &net, 2), quick(Algo::GPpo, &net, 1));
         assert_eq!(a, b);
     }
 }
