@@ -857,6 +857,8 @@ fn write_model(
     let path = out.join("actor.safetensors");
     candle_core::safetensors::save(&map, &path).map_err(|e| io(&path, e))?;
     let variant = cfg.algo.variant();
+    // the floor the actor's runs apply: the training's, or the method's
+    let run_floor = cfg.fix_floor.or(cfg.algo.fix_floor());
     let card = serde_json::json!({
         "name": cfg.algo.as_str(),
         "algorithm": cfg.algo.as_str(),
@@ -879,7 +881,7 @@ fn write_model(
                 super::learned::EtaMode::Sampled =>
                     "exact fix drawn with probability softmax(logits)[exact] from a generator seeded by the run's seed",
             },
-            match cfg.fix_floor.or(cfg.algo.fix_floor()) {
+            match run_floor {
                 Some(f) => format!(
                     ", and refused while u < {f} x the smallest U_tau at the estimate and one 4 m crop step toward the steering goal"
                 ),
@@ -887,8 +889,7 @@ fn write_model(
             }
         ),
         "eta": cfg.algo.eta_mode(),
-        // the floor its runs apply: the training's, or the method's
-        "fix_floor": cfg.fix_floor.or(cfg.algo.fix_floor()),
+        "fix_floor": run_floor,
         "network": {"hidden": cfg.sac.hidden, "activation": "relu", "outputs": super::sac::ACTOR_OUT},
         "training": {
             "commands": report
@@ -1121,7 +1122,7 @@ mod tests {
     /// code's for its method, so the card's figures are what `guidec run`
     /// does.
     #[test]
-    fn shipped_models_were_trained_with_their_methods_fix_floor() {
+    fn shipped_models_run_under_their_methods_fix_floor() {
         for (path, card) in shipped_cards() {
             let algo = Algo::parse(card["algorithm"].as_str().unwrap()).unwrap();
             let got = card.get("fix_floor").and_then(|f| f.as_f64());
