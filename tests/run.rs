@@ -482,3 +482,41 @@ fn objectives_met_are_counted_once_each_in_the_step_that_met_them() {
     assert_eq!(ends_reported(&mut steps.iter().map(|i| &i.line)), 1, "in a step");
     assert_eq!(ends_reported(&mut lines.iter()), 1, "and not again in the final report");
 }
+
+/// Regression (session 16): the leg tracker's projection could land 20 m
+/// ahead on the route, so on a sweep whose lanes lie 5 m apart it jumped to
+/// a later lane (here across the dock), the sweep leg ended after 36 s and
+/// the area around the dock was 54 % covered, for every policy and in calm
+/// water. Now progress follows the lanes in order.
+#[test]
+fn a_sweep_around_the_dock_covers_its_area_in_calm_water() {
+    let dir = tmp("sweep-dock");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("sweep-dock.mission");
+    std::fs::write(
+        &file,
+        "map: lake\nStart at the dock, then explore the area around the dock.\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let (code, stdout, stderr) = guidec(&[
+        "run",
+        file.to_str().unwrap(),
+        "--policy",
+        "tracker",
+        "--calm",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let explore = summary["criteria"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["kind"] == "explore")
+        .expect("an explore criterion");
+    assert_eq!(explore["met"], true, "{}\n{stdout}\n{stderr}", explore["detail"]);
+    assert_eq!(code, 0, "{stdout}\n{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

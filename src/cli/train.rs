@@ -71,6 +71,12 @@ pub struct TrainArgs {
     /// gets the method's run-time floor (G-SAC and G-PPO 0.5).
     #[arg(long, value_parser = parse_fix_floor)]
     pub fix_floor: Option<f64>,
+    /// Choose the kept actor by evaluations under the floor it will run
+    /// with (the method's run-time floor: G-SAC and G-PPO 0.5) instead of
+    /// the training's (none without --fix-floor). Off in every shipped
+    /// model; tried for G-SAC in session 16 and not kept (ARCHITECTURE.md).
+    #[arg(long)]
+    pub select_under_floor: bool,
 }
 
 /// `--fix-floor`: a fraction from 0 to 1.
@@ -118,6 +124,7 @@ pub fn run(args: &TrainArgs) -> ExitCode {
     cfg.sac.n_step = args.n_step as usize;
     cfg.goal_aim = args.goal_aim;
     cfg.fix_floor = args.fix_floor;
+    cfg.select_under_run_floor = args.select_under_floor;
     if let Some(tasks) = &args.tasks {
         let mut v = Vec::new();
         for t in tasks {

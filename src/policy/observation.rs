@@ -33,8 +33,18 @@ pub const CROP_N: usize = 5;
 /// Spacing of the crop's samples (m).
 pub const CROP_STEP_M: f64 = 4.0;
 /// How far behind / ahead of the last progress the projection may land (m).
+/// Ahead: what one decision can cover (2 m/s for 1 s, and an estimate that
+/// a fix moves by a few metres), so progress follows the route in order.
+/// It was 20 m until session 16: on a sweep, whose lanes lie 5 m apart
+/// (inside [`ADVANCE_RADIUS_M`]), the projection then jumped to a later
+/// lane or across a dock to a later run whenever that lane came closer
+/// than the current one, so a sweep leg ended with part of its area never
+/// visited and the skipped route length paid as progress. "Start at the
+/// dock, then explore the area around the dock" ended after 36 s with
+/// 54 % covered for every policy, calm water included (89 s and 100 %
+/// with 6 m).
 const SEARCH_BACK_M: f64 = 5.0;
-const SEARCH_AHEAD_M: f64 = 20.0;
+const SEARCH_AHEAD_M: f64 = 6.0;
 /// A goal leg is done when the estimate is within this fraction of the
 /// goal's tolerance (0.45 m of a 1.5 m goal). The estimate is off by up to
 /// u, and even just after a fix (σ 0.5 m, r95 ≈ 1.2 m) the truth lies more
@@ -536,5 +546,74 @@ impl ObservationBuilder {
             extent: self.extent,
         };
         (completed, obs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tracker on one path leg through `points`.
+    fn on(points: &[(f64, f64)]) -> LegTracker {
+        LegTracker {
+            routes: vec![Route::new(points.iter().map(|&(x, y)| Vec2::new(x, y)).collect(), None)],
+            current: 0,
+            progress: 0.0,
+            aim: GOAL_AIM,
+        }
+    }
+
+    /// Regression (session 16): a sweep's progress jumped to the next lane,
+    /// 5 m away, as soon as the vehicle came closer to it than to its own,
+    /// so lanes were skipped and the leg ended with its area not covered.
+    #[test]
+    fn a_sweep_is_followed_lane_by_lane_not_across() {
+        // lanes 8 m long, 3 m apart: the next lane's start is 19 m of
+        // route ahead of this lane's start
+        let lanes = [(0.0, 0.0), (8.0, 0.0), (8.0, 3.0), (0.0, 3.0), (0.0, 6.0), (8.0, 6.0)];
+        let mut t = on(&lanes);
+        // 2 m off the first lane toward the second, inside the corridor
+        assert!(!t.advance(Vec2::new(0.5, 2.0)));
+        assert!(t.progress() < 1.0, "still at the first lane's start: {}", t.progress());
+        // along the first lane: progress follows it
+        for x in 1..=7 {
+            t.advance(Vec2::new(x as f64, 1.0));
+        }
+        assert!((t.progress() - 7.0).abs() < 0.5, "{}", t.progress());
+        // the turn and the second lane in order, never the third
+        for p in [(8.5, 1.5), (7.5, 3.0), (5.0, 3.5), (2.0, 3.5), (0.5, 4.5)] {
+            let before = t.progress();
+            t.advance(Vec2::new(p.0, p.1));
+            assert!(
+                t.progress() - before <= SEARCH_AHEAD_M,
+                "jumped from {before} to {}",
+                t.progress()
+            );
+            assert!(t.progress() <= 21.0, "{p:?}: onto the third lane at {}", t.progress());
+        }
+        assert!(!t.advance(Vec2::new(1.0, 5.5)), "the third lane is still to do");
+    }
+
+    /// Progress keeps up with a vehicle at full speed whose estimate a fix
+    /// moves 3 m ahead, and the leg ends at the route's end.
+    #[test]
+    fn progress_keeps_up_with_full_speed_and_a_fix_jump() {
+        let mut t = on(&[(0.0, 0.0), (40.0, 0.0)]);
+        let mut x = 0.0;
+        let mut ended = false;
+        for k in 0..20 {
+            x += 2.5;
+            let jump = if k == 5 { 3.0 } else { 0.0 };
+            ended = t.advance(Vec2::new(x + jump, 1.0));
+            assert!(
+                (t.progress() - (x + jump).min(40.0)).abs() <= 1.0,
+                "at {x}: {}",
+                t.progress()
+            );
+            if ended {
+                break;
+            }
+        }
+        assert!(ended && x >= 38.0 - 2.5, "ended at x = {x}");
     }
 }

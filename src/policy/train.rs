@@ -78,6 +78,18 @@ pub struct TrainConfig {
     /// without the field had none.
     #[serde(default)]
     pub fix_floor: Option<f64>,
+    /// Whether the periodic evaluations that choose the kept actor run it
+    /// under the floor it will ship with ([`TrainConfig::run_floor`])
+    /// instead of the training's own (`fix_floor`, none by default). False
+    /// by default and in every shipped model. Tried in session 16 for
+    /// G-SAC (seeds 0, 1, 2, the protocol otherwise): the same rollouts,
+    /// but it kept the actors of steps 20096, 30169 and 50000 instead of
+    /// 10216, 5587 and 50000, and they scored 93.0, 81.8 and 89.3 % on the
+    /// validation episodes under the floor, against 96.3, 86.0 and 89.3
+    /// for the actors chosen without it. A checkpoint without the field
+    /// chose under the training's floor, as one with it set false does.
+    #[serde(default)]
+    pub select_under_run_floor: bool,
 }
 
 /// The goal aim of every run before the field existed.
@@ -100,6 +112,22 @@ impl TrainConfig {
             ppo: super::ppo::PpoConfig::default(),
             goal_aim: super::observation::GOAL_AIM,
             fix_floor: None,
+            select_under_run_floor: false,
+        }
+    }
+
+    /// The floor the trained actor runs under: the training's, or else the
+    /// method's run-time floor ([`Algo::fix_floor`]).
+    pub fn run_floor(&self) -> Option<f64> {
+        self.fix_floor.or(self.algo.fix_floor())
+    }
+
+    /// The floor of the periodic evaluations that choose the kept actor.
+    pub fn select_floor(&self) -> Option<f64> {
+        if self.select_under_run_floor {
+            self.run_floor()
+        } else {
+            self.fix_floor
         }
     }
 }
@@ -251,7 +279,7 @@ fn curve_point(
             cfg.eval_trials,
             2,
             cfg.goal_aim,
-            cfg.fix_floor,
+            cfg.select_floor(),
         )?;
         if q.tcr > best.tcr {
             best.tcr = q.tcr;
@@ -857,8 +885,7 @@ fn write_model(
     let path = out.join("actor.safetensors");
     candle_core::safetensors::save(&map, &path).map_err(|e| io(&path, e))?;
     let variant = cfg.algo.variant();
-    // the floor the actor's runs apply: the training's, or the method's
-    let run_floor = cfg.fix_floor.or(cfg.algo.fix_floor());
+    let run_floor = cfg.run_floor();
     let card = serde_json::json!({
         "name": cfg.algo.as_str(),
         "algorithm": cfg.algo.as_str(),
@@ -914,6 +941,8 @@ fn write_model(
             "env_steps_per_s": report.env_steps_per_s,
             "kept_actor_step": report.best_step,
             "kept_actor_quick_eval_tcr": report.best_tcr,
+            // the floor of the evaluations that chose it
+            "kept_actor_chosen_under_fix_floor": cfg.select_floor(),
         },
         "curve": report.curve,
         "checkpoint": format!(
@@ -1133,6 +1162,33 @@ mod tests {
                 path.display()
             );
         }
+    }
+
+    /// The kept actor is chosen under the training's floor by default
+    /// (none), under the floor it will run with on request; a checkpoint
+    /// from before the field existed chose the default way.
+    #[test]
+    fn the_kept_actor_is_chosen_under_the_training_floor_or_on_request_the_run_floor() {
+        let g = TrainConfig::new(Algo::GSac, 10, 0);
+        assert_eq!(g.fix_floor, None, "training itself has no floor by default");
+        assert_eq!(g.run_floor(), Some(crate::policy::sac::GUIDED_FIX_FLOOR));
+        assert_eq!(g.select_floor(), None);
+        let mut run = g.clone();
+        run.select_under_run_floor = true;
+        assert_eq!(run.select_floor(), Some(crate::policy::sac::GUIDED_FIX_FLOOR));
+        let mut own = g.clone();
+        own.fix_floor = Some(0.8);
+        assert_eq!((own.run_floor(), own.select_floor()), (Some(0.8), Some(0.8)));
+        own.select_under_run_floor = true;
+        assert_eq!(own.select_floor(), Some(0.8));
+        let mut sac = TrainConfig::new(Algo::Sac, 10, 0);
+        sac.select_under_run_floor = true;
+        assert_eq!((sac.run_floor(), sac.select_floor()), (None, None));
+        // a checkpoint's config from before session 16
+        let mut json = serde_json::to_value(&run).unwrap();
+        json.as_object_mut().unwrap().remove("select_under_run_floor");
+        let back: TrainConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(back.select_floor(), None);
     }
 
     /// A tidy check: the reward is part of what a model learned, so a
