@@ -240,3 +240,47 @@ fn paths_on_generated_lakes_are_long_and_in_open_water() {
     }
     assert!(paths >= 8, "only {paths} paths were made");
 }
+
+/// A first leg whose start the plan cannot know begins where the run does:
+/// a loop at its point nearest the vehicle (same loop, same direction); a
+/// sweep keeps its order, and a leg with an approach is left as planned.
+#[test]
+fn a_first_leg_begins_where_the_run_starts() {
+    use guidec::plan::legs::begin_near;
+    let plan = compile_text("map: lake\norbit the central fountain.");
+    let first = &plan.legs[0];
+    assert!(first.approach.is_empty(), "no start: the plan cannot route to the loop");
+    let LegKind::Follow { path, closed: true } = &first.kind else {
+        panic!("{:?}", first.kind)
+    };
+    for from in [Vec2::new(56.0, 85.0), Vec2::new(20.0, 56.0), Vec2::new(90.0, 30.0)] {
+        let near = begin_near(first, from);
+        let LegKind::Follow { path: p, closed: true } = &near.kind else {
+            panic!("{:?}", near.kind)
+        };
+        let nearest = path.iter().map(|q| q.dist(from)).fold(f64::INFINITY, f64::min);
+        assert!(
+            (p[0].dist(from) - nearest).abs() < 1e-9,
+            "{from:?}: begins at {:?}",
+            p[0]
+        );
+        // the same points in the same cyclic order
+        assert_eq!(p.len(), path.len());
+        let k = path.iter().position(|q| *q == p[0]).unwrap();
+        assert!((0..p.len()).all(|i| p[i] == path[(k + i) % path.len()]));
+    }
+    let sweep = compile_text("map: lake\nexplore the north half.");
+    let LegKind::Cover { path } = &sweep.legs[0].kind else {
+        panic!("{:?}", sweep.legs[0].kind)
+    };
+    let far_end = *path.last().unwrap();
+    assert_eq!(
+        begin_near(&sweep.legs[0], far_end),
+        sweep.legs[0],
+        "a sweep keeps its order"
+    );
+    // a leg the plan routed to is never changed
+    let routed = compile_text("map: lake\nstart at the dock, then orbit the central fountain.");
+    assert!(!routed.legs[1].approach.is_empty());
+    assert_eq!(begin_near(&routed.legs[1], Vec2::new(56.0, 85.0)), routed.legs[1]);
+}

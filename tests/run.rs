@@ -520,3 +520,33 @@ fn a_sweep_around_the_dock_covers_its_area_in_calm_water() {
     assert_eq!(code, 0, "{stdout}\n{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Regression (session 16): a loop that is the first leg began at its
+/// first sample wherever the vehicle started, so on this evaluation
+/// episode (seed 0, perimeter trial 40) the tracker, starting north of the
+/// central fountain, was routed round to the loop's east point and turned
+/// back into the circle there, in the fountain's out-flow, and left the
+/// criterion's corridor (84 decisions). The loop now begins at its point
+/// nearest the start: the lap is met in 49.
+#[test]
+fn a_loop_from_a_random_start_begins_at_its_nearest_point() {
+    let (plan, map) = plan_of_task("loop-near", "head around big fountain.");
+    let start = guidec::world::Pose {
+        position: guidec::map::geometry::Vec2::new(57.71168056372393, 81.0191436906266),
+        heading: 2.561128080780527,
+    };
+    let seed = 5_086_745_428_667_836_682;
+    let mut target = SimTarget::new(&map, start, seed, WorldConfig::default(), false).unwrap();
+    let opts = RunOptions {
+        seed,
+        start: Some(start),
+        ..RunOptions::default()
+    };
+    let mut policy = guidec::policy::by_name("tracker").unwrap();
+    let out = exec::execute(&plan, &map, &mut target, policy.as_mut(), &opts, &mut |_: &LogLine| {
+        Ok(())
+    })
+    .unwrap();
+    assert!(out.summary.success, "{:#?}", out.completion.verdicts);
+    assert!(out.summary.decisions < 60, "{} decisions", out.summary.decisions);
+}

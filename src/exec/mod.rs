@@ -207,15 +207,21 @@ impl<'a> Session<'a> {
         let gps_cost = plan.mission.localization.gps_cost;
         let mut builder = ObservationBuilder::with_aim(plan, map.extent(), opts.goal_aim);
         let mut truth_tracker = crate::policy::LegTracker::with_aim(plan, 1.0);
-        // a run that does not begin where the plan does reaches the first
-        // leg by a water route, not a straight line over whatever is between
+        // a first leg the plan could not know the start of begins where the
+        // run does (a loop at its nearest point, a sweep at its nearer end);
+        // a run that does not begin where the plan does reaches it by a
+        // water route, not a straight line over whatever is between
         if let Some(first) = plan.legs.first()
             && first.approach.is_empty()
-            && start.position.dist(first.entry()) > 2.0
         {
-            let a = crate::plan::legs::approach_from(map, &plan.mission, start.position, first.entry());
-            builder.prepend_approach(&a);
-            truth_tracker.prepend_approach(&a);
+            let first = crate::plan::legs::begin_near(first, start.position);
+            builder.replace_first(&first);
+            truth_tracker.replace_first(&first);
+            if start.position.dist(first.entry()) > 2.0 {
+                let a = crate::plan::legs::approach_from(map, &plan.mission, start.position, first.entry());
+                builder.prepend_approach(&a);
+                truth_tracker.prepend_approach(&a);
+            }
         }
         let mut s = Session {
             plan,

@@ -397,6 +397,31 @@ pub fn references(legs: &[Leg], n: usize) -> Vec<Option<Vec<Vec2>>> {
     out
 }
 
+/// The first leg of a plan begun where a run starts, `from`, when the
+/// plan could not know it (the leg has no approach): a closed path starts
+/// at its point nearest `from`, as the plan does for every later loop from
+/// the previous leg's exit. Other legs, and legs with an approach, are
+/// returned as they are. Why (session 16): a loop began at its first
+/// sample wherever the vehicle was, so a boat starting north of a fountain
+/// was routed round it to that sample and then turned back into the
+/// circle, a hairpin in the fountain's out-flow, and left the criterion's
+/// corridor there. A sweep keeps its order: begun at its nearer end
+/// instead, it scored lower on the validation episodes for every learned
+/// method (their actors always saw sweeps begin at the first lane).
+pub fn begin_near(leg: &Leg, from: Vec2) -> Leg {
+    let mut leg = leg.clone();
+    if !leg.approach.is_empty() {
+        return leg;
+    }
+    match &mut leg.kind {
+        LegKind::Follow { path, closed: true } => {
+            *path = rotate_to_nearest(std::mem::take(path), Some(from));
+        }
+        _ => {}
+    }
+    leg
+}
+
 /// A water route from `from` to `to` around obstacles and the mission's
 /// keep-out areas (A* on the plan's 1 m grid), for the first leg of a run
 /// that does not begin where the plan does; the straight line when there

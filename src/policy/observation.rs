@@ -21,7 +21,7 @@
 use crate::estimate::Estimate;
 use crate::map::geometry::{Vec2, segment_closest};
 use crate::plan::Plan;
-use crate::plan::legs::LegKind;
+use crate::plan::legs::{Leg, LegKind};
 use crate::tsum::{TsumGrid, U_MAX_M};
 use crate::world::wrap_pi;
 use serde::Serialize;
@@ -128,6 +128,30 @@ impl Route {
         Route { points: pts, cum, goal }
     }
 
+    /// The route of one leg: its approach, then the goal or the path (a
+    /// closed path run a little past its start again, so the whole path is
+    /// covered before the leg ends).
+    fn of_leg(leg: &Leg) -> Route {
+        let mut pts = leg.route_points();
+        match &leg.kind {
+            LegKind::Goal { point, tolerance_m } => Route::new(pts, Some((*point, *tolerance_m))),
+            LegKind::Follow { path, closed: true } => {
+                let mut overlap = 0.0;
+                let mut last = path.first().copied();
+                for q in path.iter().skip(1) {
+                    pts.push(*q);
+                    overlap += last.map_or(0.0, |l| l.dist(*q));
+                    last = Some(*q);
+                    if overlap >= CLOSED_OVERLAP_M {
+                        break;
+                    }
+                }
+                Route::new(pts, None)
+            }
+            LegKind::Follow { .. } | LegKind::Cover { .. } => Route::new(pts, None),
+        }
+    }
+
     fn length(&self) -> f64 {
         self.cum.last().copied().unwrap_or(0.0)
     }
@@ -185,32 +209,7 @@ impl LegTracker {
     /// Routes for every leg of `plan`; the first leg's approach (empty in
     /// plans) starts wherever the vehicle is.
     pub fn new(plan: &Plan) -> LegTracker {
-        let routes = plan
-            .legs
-            .iter()
-            .map(|leg| {
-                let mut pts = leg.route_points();
-                match &leg.kind {
-                    LegKind::Goal { point, tolerance_m } => Route::new(pts, Some((*point, *tolerance_m))),
-                    LegKind::Follow { path, closed: true } => {
-                        // overlap the loop's start a little, so the whole
-                        // path is covered before the leg ends
-                        let mut overlap = 0.0;
-                        let mut last = path.first().copied();
-                        for q in path.iter().skip(1) {
-                            pts.push(*q);
-                            overlap += last.map_or(0.0, |l| l.dist(*q));
-                            last = Some(*q);
-                            if overlap >= CLOSED_OVERLAP_M {
-                                break;
-                            }
-                        }
-                        Route::new(pts, None)
-                    }
-                    LegKind::Follow { .. } | LegKind::Cover { .. } => Route::new(pts, None),
-                }
-            })
-            .collect();
+        let routes = plan.legs.iter().map(Route::of_leg).collect();
         LegTracker {
             routes,
             current: 0,
@@ -227,6 +226,15 @@ impl LegTracker {
             aim: aim.clamp(0.05, 1.0),
             ..LegTracker::new(plan)
         }
+    }
+
+    /// Replaces the first leg's route by `leg`'s (the same objective begun
+    /// where the run starts, [`crate::plan::legs::begin_near`]).
+    pub fn replace_first(&mut self, leg: &Leg) {
+        if let Some(r) = self.routes.first_mut() {
+            *r = Route::of_leg(leg);
+        }
+        self.progress = 0.0;
     }
 
     /// Puts `points` (a route from where the run starts) before the first
@@ -508,6 +516,11 @@ impl ObservationBuilder {
             tsum: plan.tsum.clone(),
             extent,
         }
+    }
+
+    /// See [`LegTracker::replace_first`].
+    pub fn replace_first(&mut self, leg: &Leg) {
+        self.tracker.replace_first(leg);
     }
 
     /// See [`LegTracker::prepend_approach`].
