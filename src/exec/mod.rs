@@ -208,9 +208,9 @@ impl<'a> Session<'a> {
         let mut builder = ObservationBuilder::with_aim(plan, map.extent(), opts.goal_aim);
         let mut truth_tracker = crate::policy::LegTracker::with_aim(plan, 1.0);
         // a first leg the plan could not know the start of begins where the
-        // run does (a loop at its nearest point, a sweep at its nearer end);
-        // a run that does not begin where the plan does reaches it by a
-        // water route, not a straight line over whatever is between
+        // run does (a loop at its point nearest the vehicle); a run that
+        // does not begin where the plan does reaches it by a water route,
+        // not a straight line over whatever is between
         if let Some(first) = plan.legs.first()
             && first.approach.is_empty()
         {

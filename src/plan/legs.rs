@@ -413,11 +413,8 @@ pub fn begin_near(leg: &Leg, from: Vec2) -> Leg {
     if !leg.approach.is_empty() {
         return leg;
     }
-    match &mut leg.kind {
-        LegKind::Follow { path, closed: true } => {
-            *path = rotate_to_nearest(std::mem::take(path), Some(from));
-        }
-        _ => {}
+    if let LegKind::Follow { path, closed: true } = &mut leg.kind {
+        *path = rotate_to_nearest(std::mem::take(path), Some(from));
     }
     leg
 }
