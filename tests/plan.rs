@@ -1,7 +1,7 @@
 //! Plans: compilation of every paper mission, the artifact's integrity
 //! checks, legs and the reference TSUM's defining properties.
 
-use guidec::map::geometry::Vec2;
+use guidec::map::geometry::{Vec2, segment_closest};
 use guidec::mission::ir::Mission;
 use guidec::mission::{self, CheckOptions, MapCache};
 use guidec::plan::legs::LegKind;
@@ -258,16 +258,25 @@ fn a_first_leg_begins_where_the_run_starts() {
         let LegKind::Follow { path: p, closed: true } = &near.kind else {
             panic!("{:?}", near.kind)
         };
-        let nearest = path.iter().map(|q| q.dist(from)).fold(f64::INFINITY, f64::min);
+        let n = path.len();
+        let nearest = (0..n)
+            .map(|i| segment_closest(from, path[i], path[(i + 1) % n]).0)
+            .fold(f64::INFINITY, f64::min);
         assert!(
             (p[0].dist(from) - nearest).abs() < 1e-9,
-            "{from:?}: begins at {:?}",
+            "{from:?}: begins at {:?}, {nearest} m away is nearest",
             p[0]
         );
-        // the same points in the same cyclic order
-        assert_eq!(p.len(), path.len());
-        let k = path.iter().position(|q| *q == p[0]).unwrap();
-        assert!((0..p.len()).all(|i| p[i] == path[(k + i) % path.len()]));
+        // the same points in the same cyclic order, the new first point
+        // inserted on its segment when it is not a sample
+        let old: Vec<Vec2> = if path.contains(&p[0]) {
+            p.clone()
+        } else {
+            p[1..].to_vec()
+        };
+        assert_eq!(old.len(), n);
+        let k = path.iter().position(|q| *q == old[0]).unwrap();
+        assert!((0..n).all(|i| old[i] == path[(k + i) % n]));
     }
     let sweep = compile_text("map: lake\nexplore the north half.");
     let LegKind::Cover { path } = &sweep.legs[0].kind else {
@@ -283,4 +292,62 @@ fn a_first_leg_begins_where_the_run_starts() {
     let routed = compile_text("map: lake\nstart at the dock, then orbit the central fountain.");
     assert!(!routed.legs[1].approach.is_empty());
     assert_eq!(begin_near(&routed.legs[1], Vec2::new(56.0, 85.0)), routed.legs[1]);
+}
+
+/// Regression (session 17): a perimeter begun at the dock started at the
+/// last shoreline sample west of the dock, 5.4 m from the berth, because
+/// the loop was turned to its nearest sample before the bridge round the
+/// dock's end was added, and the bridge passes 1 m north of the berth. The
+/// boat went west to that sample and turned back east along the bridge, a
+/// hairpin that left the criterion's corridor. Now the loop begins at its
+/// nearest point, and heads on round the lake from there.
+#[test]
+fn a_perimeter_from_the_dock_begins_beside_the_berth() {
+    let plan = compile_text("map: lake\nstart at the dock, then go around the perimeter.");
+    let berth = Vec2::new(40.0, 20.5);
+    let LegKind::Follow { path, closed: true } = &plan.legs[1].kind else {
+        panic!("{:?}", plan.legs[1].kind)
+    };
+    assert!(path[0].dist(berth) < 1.5, "begins at {:?}", path[0]);
+    // nowhere on the loop is nearer the berth than where it begins
+    let n = path.len();
+    let nearest = (0..n)
+        .map(|i| segment_closest(berth, path[i], path[(i + 1) % n]).0)
+        .fold(f64::INFINITY, f64::min);
+    assert!((path[0].dist(berth) - nearest).abs() < 1e-9);
+    // the approach is the short hop to it (by a free cell: the berth lies
+    // inside the route clearance of the dock), not a run along the shore
+    let approach: f64 = plan.legs[1].approach.windows(2).map(|w| w[0].dist(w[1])).sum();
+    assert!(approach < 2.0, "approach {approach} m: {:?}", plan.legs[1].approach);
+}
+
+/// Regression (session 17): the route to a goal took the straight line
+/// whenever it kept 1 m from obstacles, so from (37.6, 53.8) the route to
+/// the central fountain's visit point passed 0.6 m from the fountain's
+/// edge, inside the shield's fence (1 m plus u). The shield turned the
+/// boat off its own route on every decision and it stalled on the
+/// fountain's north side (`Head to the big fountain.`, seed 0, context
+/// trial 49: closest approach 8.5 m). Routes keep the 3 m a path to follow
+/// keeps, where the water allows, and still end at their goal.
+#[test]
+fn a_route_past_a_fountain_keeps_clear_of_the_shields_fence() {
+    use guidec::plan::legs::{ROUTE_CLEARANCE_M, approach_from};
+    let plan = compile_text("map: lake\nhead to the big fountain.");
+    let map = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
+    let (from, to) = (Vec2::new(37.6, 53.8), plan.legs[0].entry());
+    let clearance = |a: Vec2, b: Vec2| {
+        (0..=40)
+            .map(|k| map.clearance(a + (b - a) * (k as f64 / 40.0)))
+            .fold(f64::INFINITY, f64::min)
+    };
+    assert!(clearance(from, to) < 1.0, "the straight line grazes the fountain");
+    let route = approach_from(&map, &plan.mission, from, to);
+    assert_eq!((route[0], *route.last().unwrap()), (from, to));
+    // cells are 1 m: a route on cells ROUTE_CLEARANCE_M clear passes
+    // within a cell's diagonal of that
+    let least = route
+        .windows(2)
+        .map(|w| clearance(w[0], w[1]))
+        .fold(f64::INFINITY, f64::min);
+    assert!(least >= ROUTE_CLEARANCE_M - 0.75, "{least:.2} m clear: {route:?}");
 }

@@ -7,7 +7,7 @@
 //! distance, shortened by line-of-sight.
 
 use crate::map::Map;
-use crate::map::geometry::Vec2;
+use crate::map::geometry::{Vec2, segment_closest};
 use crate::mission::ir::{ConstraintKind, Direction, GOAL_TOLERANCE_M, Mission, ObjectiveKind};
 use crate::mission::resolve::path_samples;
 use crate::source::Span;
@@ -94,6 +94,19 @@ impl Leg {
 /// hugging it at the grid's 1 m). Where no such route exists (a narrow
 /// channel) the bridge falls back to all free water.
 pub const FOLLOW_CLEARANCE_M: f64 = 3.0;
+
+/// A route between legs keeps the same clearance where the water allows,
+/// and falls back to all free water (1 m) where it does not. Why (session
+/// 17): on the 1 m grid an approach's straight line passed 0.6 m from the
+/// central fountain's edge, inside the shield's fence (1 m plus u), so the
+/// shield turned the boat away from its own route on every decision and it
+/// stalled against the fence short of a goal on the fountain's far side.
+pub const ROUTE_CLEARANCE_M: f64 = FOLLOW_CLEARANCE_M;
+
+/// A route on the first grid of `grids` that has one.
+fn route_on(grids: &[&FreeGrid], a: Vec2, b: Vec2) -> Option<Vec<Vec2>> {
+    grids.iter().find_map(|g| route(g, a, b))
+}
 
 /// Open water minus keep-out areas on a 1 m grid.
 #[derive(Clone)]
@@ -305,7 +318,7 @@ fn bridge_on(grids: &[&FreeGrid], path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
         }
         let b = path[(i + 1) % n];
         if (a.dist(b) > BRIDGE_GAP_M || !first.line_free(a, b))
-            && let Some(r) = grids.iter().find_map(|g| route(g, a, b))
+            && let Some(r) = route_on(grids, a, b)
             && r.len() > 2
         {
             out.extend(r[1..r.len() - 1].iter().copied());
@@ -314,15 +327,35 @@ fn bridge_on(grids: &[&FreeGrid], path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
     out
 }
 
+/// A closed path begun at its point nearest `from`: the closest point on
+/// any of its segments (the closing one included), inserted as a sample
+/// when it falls between two. Samples are where the shoreline or the
+/// circle was sampled, and a bridge round an obstacle (a dock) is only its
+/// corners, so the nearest *sample* can lie well along the loop from the
+/// nearest *point*. Why (session 17): from the dock's berth the perimeter
+/// began at the last sample west of the dock, 5.4 m away, while the path
+/// passes 1 m north of the berth on its bridge round the dock's end; the
+/// boat went west to that sample and turned back east, a hairpin that
+/// left the criterion's corridor.
 fn rotate_to_nearest(mut path: Vec<Vec2>, from: Option<Vec2>) -> Vec<Vec2> {
-    if let Some(f) = from
-        && let Some((k, _)) = path
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1.dist(f).total_cmp(&b.1.dist(f)))
-    {
-        path.rotate_left(k);
-    }
+    let Some(f) = from else { return path };
+    let n = path.len();
+    let best = (0..n)
+        .map(|i| (i, segment_closest(f, path[i], path[(i + 1) % n])))
+        .min_by(|a, b| a.1.0.total_cmp(&b.1.0));
+    let Some((i, (_, c))) = best else { return path };
+    // a point within this of a sample is that sample
+    const SAME_M: f64 = 0.25;
+    let next = (i + 1) % n;
+    let k = if c.dist(path[i]) <= SAME_M {
+        i
+    } else if c.dist(path[next]) <= SAME_M {
+        next
+    } else {
+        path.insert(i + 1, c);
+        i + 1
+    };
+    path.rotate_left(k);
     path
 }
 
@@ -425,7 +458,8 @@ pub fn begin_near(leg: &Leg, from: Vec2) -> Leg {
 /// is none.
 pub fn approach_from(map: &Map, mission: &Mission, from: Vec2, to: Vec2) -> Vec<Vec2> {
     let g = FreeGrid::new(map, mission);
-    route(&g, from, to).unwrap_or_else(|| vec![from, to])
+    let clear = g.narrowed(ROUTE_CLEARANCE_M);
+    route_on(&[&clear, &g], from, to).unwrap_or_else(|| vec![from, to])
 }
 
 /// The legs of a mission. The first leg's approach starts at the Start
@@ -433,6 +467,7 @@ pub fn approach_from(map: &Map, mission: &Mission, from: Vec2, to: Vec2) -> Vec<
 pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
     let g = FreeGrid::new(map, mission);
     let wide = g.narrowed(FOLLOW_CLEARANCE_M);
+    let clear = g.narrowed(ROUTE_CLEARANCE_M);
     let mut at: Option<Vec2> = None;
     let mut legs = Vec::new();
     for (i, o) in mission.objectives.iter().enumerate() {
@@ -458,7 +493,7 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
                     path = samples.into_iter().filter(|p| g.is_free(*p)).collect();
                 }
                 LegKind::Follow {
-                    path: bridge_on(&[&wide, &g], rotate_to_nearest(oriented(path, *direction), at), true),
+                    path: rotate_to_nearest(bridge_on(&[&wide, &g], oriented(path, *direction), true), at),
                     closed: true,
                 }
             }
@@ -481,7 +516,7 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
             approach: Vec::new(),
         };
         if let Some(a) = at {
-            leg.approach = route(&g, a, leg.entry()).unwrap_or_else(|| vec![a, leg.entry()]);
+            leg.approach = route_on(&[&clear, &g], a, leg.entry()).unwrap_or_else(|| vec![a, leg.entry()]);
         }
         at = Some(leg.exit());
         legs.push(leg);
