@@ -249,22 +249,23 @@ impl CollisionModel {
 
     /// Checks the hull at `*position` against everything, pushes it out of
     /// whatever it touches and appends a [`Collision`] at time `t` for each
-    /// contact that begins. Returns whether anything was touched (the caller
-    /// then stops the vessel).
+    /// contact that begins. Returns the unit normals (into the water) of
+    /// what was touched, empty when nothing was (the caller then takes the
+    /// vessel's motion into those surfaces away).
     #[inline]
-    pub fn resolve(&mut self, t: f64, position: &mut Vec2, out: &mut Vec<Collision>) -> bool {
+    pub fn resolve(&mut self, t: f64, position: &mut Vec2, out: &mut Vec<Collision>) -> Vec<Vec2> {
         if !self.any_touching && self.cache_clear.is_finite() {
             let moved = position.dist(self.cache_at);
             if moved < self.cache_clear - self.hull_radius {
-                return false;
+                return Vec::new();
             }
         }
         self.resolve_slow(t, position, out)
     }
 
     #[cold]
-    fn resolve_slow(&mut self, t: f64, position: &mut Vec2, out: &mut Vec<Collision>) -> bool {
-        let mut touched = false;
+    fn resolve_slow(&mut self, t: f64, position: &mut Vec2, out: &mut Vec<Collision>) -> Vec<Vec2> {
+        let mut touched = Vec::new();
         let mut min_clear = f64::INFINITY;
         for i in 0..self.len() {
             let p = *position;
@@ -279,7 +280,7 @@ impl CollisionModel {
                 continue;
             };
             if prox.clearance < self.hull_radius {
-                touched = true;
+                touched.push(prox.normal);
                 if !self.touching[i] {
                     self.touching[i] = true;
                     out.push(Collision {

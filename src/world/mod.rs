@@ -292,10 +292,22 @@ impl World {
         self.substeps += 1;
         self.t = self.substeps as f64 / SUBSTEPS_PER_STEP as f64 * DECISION_DT;
         let s = self.vessel.state_mut();
-        if self.collision.resolve(self.t, &mut s.pose.position, out) {
-            s.surge = 0.0;
-            s.sway = 0.0;
-            s.ground_velocity = Vec2::default();
+        // Contact stops the motion into what was hit and keeps the rest:
+        // the hull slides along a shore and can still thrust away from it.
+        // Why (session 17): stopping it dead on every touching substep
+        // pinned a boat to the shore for the rest of a run wherever the
+        // current set onto the shore, since it never got the speed to beat
+        // the current (an evaluation run sat there 400 s, fixing each
+        // second, at full throttle pointed away).
+        for n in self.collision.resolve(self.t, &mut s.pose.position, out) {
+            let (sn, cs) = s.pose.heading.sin_cos();
+            let through = Vec2::new(cs * s.surge - sn * s.sway, sn * s.surge + cs * s.sway);
+            let into = through.dot(n).min(0.0);
+            let kept = through - n * into;
+            s.surge = cs * kept.x + sn * kept.y;
+            s.sway = -sn * kept.x + cs * kept.y;
+            let g = s.ground_velocity;
+            s.ground_velocity = g - n * g.dot(n).min(0.0);
         }
     }
 

@@ -235,6 +235,46 @@ fn leaving_the_water_records_the_shore_once() {
     assert!(map.water.contains(p), "pushed back into the water");
 }
 
+/// Regression (session 17): contact stopped the hull dead on every
+/// substep it touched, so where the current set onto a shore the boat
+/// never got the speed to beat it and stayed pinned there for the rest of
+/// the run, at full throttle pointed away (an evaluation run of `Survey
+/// the upper-right quadrant.` sat on the north-east shore for 400 s). Now
+/// contact takes away only the motion into the shore.
+#[test]
+fn a_boat_set_onto_the_shore_by_the_current_can_drive_off_it() {
+    let map = square_map(40.0, "  []\n");
+    let config = WorldConfig {
+        disturbance: DisturbanceConfig {
+            current_max: 0.15,
+            ..DisturbanceConfig::CALM
+        },
+        ..WorldConfig::calm()
+    };
+    let start = Pose::new(34.0, 20.0, 0.0);
+    // a seed whose current sets east, onto the east shore, nearly at the
+    // largest speed
+    let mut w = (0..500u64)
+        .map(|seed| World::with_config(&map, start, seed, config.clone()).expect("open water"))
+        .find(|w| w.disturbance.current().x > 0.13)
+        .expect("some seed draws an easterly current");
+    for _ in 0..15 {
+        w.step(Action::new(THROTTLE_MAX, 0.0, false));
+    }
+    assert_eq!(
+        w.collisions().len(),
+        1,
+        "it reached the east shore: {:?}",
+        w.collisions()
+    );
+    assert!(w.true_pose().position.x > 38.0);
+    for _ in 0..40 {
+        w.step(Action::new(THROTTLE_MAX, PI, false));
+    }
+    let p = w.true_pose().position;
+    assert!(p.x < 20.0, "still at the shore: {p:?}");
+}
+
 #[test]
 fn obstacle_polygons_and_point_buoys_collide() {
     let map = square_map(
