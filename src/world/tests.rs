@@ -255,7 +255,7 @@ fn a_boat_set_onto_the_shore_by_the_current_can_drive_off_it() {
     // a seed whose current sets east, onto the east shore, nearly at the
     // largest speed
     let mut w = (0..500u64)
-        .map(|seed| World::with_config(&map, start, seed, config.clone()).expect("open water"))
+        .map(|seed| World::with_config(&map, start, seed, config).expect("open water"))
         .find(|w| w.disturbance.current().x > 0.13)
         .expect("some seed draws an easterly current");
     for _ in 0..15 {
