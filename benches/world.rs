@@ -5,8 +5,14 @@
 //!
 //! `cargo bench --bench world`; criterion reports time per iteration and the
 //! throughput in elements (substeps or decision steps) per second.
+//!
+//! Each timed batch starts from a fresh world (built outside the timing) at
+//! the same open-water start, so what is measured is open water. Until
+//! session 17 one world ran for the whole benchmark: the current carried the
+//! circling boat onto the shore within minutes of simulated time, and most
+//! of the measured substeps were of a boat in contact with the shore.
 
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use guidec::estimate::{Ekf, EkfConfig};
 use guidec::map::Map;
 use guidec::map::geometry::Vec2;
@@ -18,7 +24,8 @@ fn lake() -> Map {
     Map::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("maps/lake")).expect("maps/lake")
 }
 
-/// A circling setpoint keeps the boat in open water however long it runs.
+/// A circling setpoint: the boat turns on the spot while the current and
+/// turbulence carry it (a batch is 50–100 s, a few metres of drift).
 fn circling(k: u64) -> Action {
     Action::new(70.0, (k as f64 * 0.3) % std::f64::consts::TAU, k % 30 == 29)
 }
@@ -48,42 +55,46 @@ fn bench(c: &mut Criterion) {
             black_box(v.state().pose)
         })
     });
+    let fresh = |seed: u64| World::new(&map, start, seed).expect("start in open water");
     g.bench_function("physics_substeps", |b| {
-        let mut w = World::new(&map, start, 1).expect("start in open water");
-        let mut k = 0u64;
-        b.iter(|| {
-            for _ in 0..BATCH / SUBSTEPS_PER_STEP {
-                k += 1;
-                w.advance_physics(circling(k), SUBSTEPS_PER_STEP);
-            }
-            black_box(w.true_pose())
-        })
+        b.iter_batched(
+            || fresh(1),
+            |mut w| {
+                for k in 0..(BATCH / SUBSTEPS_PER_STEP) as u64 {
+                    w.advance_physics(circling(k), SUBSTEPS_PER_STEP);
+                }
+                black_box(w.true_pose())
+            },
+            BatchSize::SmallInput,
+        )
     });
 
     const STEPS: usize = 100;
     g.throughput(Throughput::Elements(STEPS as u64));
     g.bench_function("world_steps", |b| {
-        let mut w = World::new(&map, start, 2).expect("start in open water");
-        let mut k = 0u64;
-        b.iter(|| {
-            for _ in 0..STEPS {
-                k += 1;
-                black_box(w.step(circling(k)));
-            }
-        })
+        b.iter_batched(
+            || fresh(2),
+            |mut w| {
+                for k in 0..STEPS as u64 {
+                    black_box(w.step(circling(k)));
+                }
+                black_box(w.true_pose())
+            },
+            BatchSize::SmallInput,
+        )
     });
     g.bench_function("decision_steps_with_ekf", |b| {
-        let mut w = World::new(&map, start, 3).expect("start in open water");
-        let mut ekf = Ekf::new(start, EkfConfig::DEFAULT);
-        let mut k = 0u64;
-        b.iter(|| {
-            for _ in 0..STEPS {
-                k += 1;
-                let out = w.step(circling(k));
-                ekf.process(&out.readings);
-            }
-            black_box(ekf.r95())
-        })
+        b.iter_batched(
+            || (fresh(3), Ekf::new(start, EkfConfig::DEFAULT)),
+            |(mut w, mut ekf)| {
+                for k in 0..STEPS as u64 {
+                    let out = w.step(circling(k));
+                    ekf.process(&out.readings);
+                }
+                black_box(ekf.r95())
+            },
+            BatchSize::SmallInput,
+        )
     });
     g.bench_function("ekf_only_steps", |b| {
         let mut w = World::new(&map, start, 4).expect("start in open water");
