@@ -92,3 +92,66 @@ fn map_flag_is_used_when_the_file_names_none() {
     assert_eq!(guidec(&["check", "--map", "nowhere", f.to_str().unwrap()]).0, 1);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `guidec eval --replay TASK/TRIAL` runs one trial of an evaluation again
+/// with a run's outputs: the same episode, so the same verdict, fixes and
+/// reward as the evaluation's `trials.jsonl` records for it. Bad forms of
+/// the flag are usage errors that say what was expected.
+#[test]
+fn an_evaluation_trial_replays_with_a_runs_outputs() {
+    let dir = std::env::temp_dir().join(format!("guidec-replay-{}", std::process::id()));
+    let (eval_dir, replay_dir) = (dir.join("eval"), dir.join("replay"));
+    let (e, d) = (eval_dir.to_string_lossy(), replay_dir.to_string_lossy());
+    let (code, _, err) = guidec(&[
+        "eval",
+        "--methods",
+        "tracker",
+        "--trials",
+        "2",
+        "--seed",
+        "7",
+        "--out",
+        &e,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let trials = std::fs::read_to_string(eval_dir.join("trials.jsonl")).unwrap();
+    let recorded: serde_json::Value = trials
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .find(|t| t["task_type"] == "multi-goal" && t["trial"] == 1)
+        .expect("the evaluation ran multi-goal trial 1");
+    let (code, out, err) = guidec(&[
+        "eval",
+        "--methods",
+        "tracker",
+        "--seed",
+        "7",
+        "--replay",
+        "multi-goal/1",
+        "--out",
+        &d,
+    ]);
+    let met = recorded["tcr"] == 1.0;
+    assert_eq!(code, if met { 0 } else { 1 }, "{out}{err}");
+    assert!(out.contains("with tracker"), "{out}");
+    for f in ["log.jsonl", "summary.json", "trajectory.png", "report.html"] {
+        assert!(replay_dir.join(f).is_file(), "{f} written");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(replay_dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["tcr"], recorded["tcr"]);
+    assert_eq!(summary["fixes"].as_f64(), recorded["fixes"].as_f64());
+    assert_eq!(summary["reward"], recorded["reward"]);
+    for bad in ["multi-goal", "multigoal/1", "explore/x"] {
+        let (code, _, err) = guidec(&["eval", "--methods", "tracker", "--replay", bad, "--out", &d]);
+        assert_eq!(code, 2, "{bad}: {err}");
+        assert!(
+            err.contains("TASK/TRIAL") || err.contains("task type") || err.contains("trial number"),
+            "{err}"
+        );
+    }
+    let (code, _, err) = guidec(&["eval", "--methods", "tracker,sac", "--replay", "explore/1", "--out", &d]);
+    assert_eq!(code, 2);
+    assert!(err.contains("one method"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

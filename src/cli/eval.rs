@@ -3,8 +3,11 @@
 //! the paper's layout and written to `DIR/table.md`, `DIR/table.json` and
 //! `DIR/chart.png`.
 
+use crate::diagnostic::render::FileReport;
 use crate::map::Map;
-use crate::policy::eval::{EvalConfig, EvalMaps, Trial, evaluate_trials};
+use crate::mission::generate::TaskType;
+use crate::policy::eval::{EvalConfig, EvalMaps, Trial, evaluate_trials, run_episode, trial_episode};
+use crate::report::log::JsonlWriter;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -50,6 +53,37 @@ pub struct EvalArgs {
     /// executor's).
     #[arg(long, default_value_t = crate::policy::observation::GOAL_AIM, value_parser = parse_goal_aim)]
     pub goal_aim: f64,
+    /// Run one trial of the evaluation again, TASK/TRIAL (e.g.
+    /// `explore/21`, as `trials.jsonl` numbers them), with one method, and
+    /// write the run's outputs into --out: `log.jsonl`, `summary.json`, the
+    /// trajectory plots and `report.html`. The same episode for the same
+    /// --seed, --map, --lakes and --lake-seed.
+    #[arg(long, value_parser = parse_replay)]
+    pub replay: Option<Replay>,
+}
+
+/// `--replay TASK/TRIAL`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Replay {
+    /// Index into [`TaskType::ALL`].
+    pub task: usize,
+    pub trial: usize,
+}
+
+/// Parses `--replay`: a task type of Table I, a slash, a trial number.
+pub fn parse_replay(s: &str) -> Result<Replay, String> {
+    let names: Vec<&str> = TaskType::ALL.iter().map(|t| t.as_str()).collect();
+    let Some((task, trial)) = s.trim().split_once('/') else {
+        return Err(format!("`{s}` is not TASK/TRIAL, e.g. explore/21"));
+    };
+    let Some(task) = names.iter().position(|n| *n == task.trim()) else {
+        return Err(format!("`{task}` is not a task type (one of: {})", names.join(", ")));
+    };
+    let trial = trial
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{trial}` is not a trial number (0, 1, 2, …)"))?;
+    Ok(Replay { task, trial })
 }
 
 /// `--goal-aim`: a fraction of the goal's tolerance, 0.05 to 1.
@@ -89,6 +123,13 @@ pub fn run(args: &EvalArgs) -> ExitCode {
             first_seed: args.lake_seed,
         },
     };
+    if let Some(r) = &args.replay {
+        let [method] = methods.as_slice() else {
+            eprintln!("error: --replay runs one method: name it with --methods");
+            return ExitCode::from(2);
+        };
+        return replay(args, method, maps, r);
+    }
     let cfg = EvalConfig {
         methods,
         trials: args.trials.max(1),
@@ -151,6 +192,68 @@ pub fn run(args: &EvalArgs) -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// `--replay`: one trial of the evaluation through the executor, with the
+/// outputs and the verdicts of `guidec run`.
+fn replay(args: &EvalArgs, method: &str, maps: EvalMaps, r: &Replay) -> ExitCode {
+    let cfg = EvalConfig {
+        methods: vec![method.to_string()],
+        trials: r.trial + 1,
+        seed: args.seed,
+        maps,
+        threads: 1,
+        goal_aim: args.goal_aim,
+    };
+    let ep = match trial_episode(&cfg, r.task, r.trial) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let mut policy = match crate::policy::by_name(method) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let dir = &args.out;
+    if let Err(e) = std::fs::create_dir_all(dir) {
+        eprintln!("error: cannot create {}: {e}", dir.display());
+        return ExitCode::from(2);
+    }
+    let mut log = match JsonlWriter::create(&dir.join("log.jsonl")) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("error: cannot write {}: {e}", dir.join("log.jsonl").display());
+            return ExitCode::from(2);
+        }
+    };
+    eprintln!(
+        "{} trial {} (episode seed {}): {:?} from ({:.1}, {:.1}), world seed {}",
+        TaskType::ALL[r.task].as_str(),
+        r.trial,
+        args.seed,
+        ep.plan.mission.task.value,
+        ep.start.position.x,
+        ep.start.position.y,
+        ep.world_seed
+    );
+    let out = match run_episode(&ep, policy.as_mut(), args.goal_aim, &mut |l| log.write(l)) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(crate::exec::EXIT_ABORTED);
+        }
+    };
+    let report = FileReport {
+        path: ep.plan.mission.source.path.clone(),
+        text: ep.plan.mission.source.text.clone(),
+        diagnostics: Vec::new(),
+    };
+    super::run::finish(dir, &ep.plan, &ep.map, &report, &out, false)
 }
 
 fn write(dir: &Path, table: &crate::policy::eval::Table, md: &str, trials: &[Trial]) -> Result<(), String> {

@@ -331,16 +331,29 @@ pub fn run(args: &RunArgs) -> ExitCode {
             return ExitCode::from(EXIT_ABORTED);
         }
     };
-    if let Err(e) = write_outputs(&dir, &prepared, &out) {
+    finish(&dir, &prepared.plan, &prepared.map, &prepared.report, &out, args.quiet)
+}
+
+/// Writes a finished run's outputs into `dir` (`summary.json`, the
+/// trajectory plots, `report.html`; the log was written as it ran), prints
+/// a diagnostic on the mission text for each criterion missed and the
+/// one-line summary (unless `quiet`), and returns the run's exit code.
+/// Shared by `guidec run` and `guidec eval --replay`.
+pub(crate) fn finish(
+    dir: &Path,
+    plan: &Plan,
+    map: &Map,
+    report: &FileReport,
+    out: &RunOutput,
+    quiet: bool,
+) -> ExitCode {
+    if let Err(e) = write_outputs(dir, plan, map, out) {
         eprintln!("error: {e}");
     }
-    if !args.quiet {
-        let diags = run_diagnostics(&out);
+    if !quiet {
+        let diags = run_diagnostics(out);
         for d in &diags {
-            eprintln!(
-                "{}",
-                render::human(&prepared.report, d, std::io::stderr().is_terminal())
-            );
+            eprintln!("{}", render::human(report, d, std::io::stderr().is_terminal()));
         }
         let s = &out.summary;
         println!(
@@ -367,10 +380,10 @@ pub fn run(args: &RunArgs) -> ExitCode {
     ExitCode::from(out.summary.exit_code)
 }
 
-fn write_outputs(dir: &Path, prepared: &Prepared, out: &RunOutput) -> Result<(), String> {
+fn write_outputs(dir: &Path, plan: &Plan, map: &Map, out: &RunOutput) -> Result<(), String> {
     let summary = serde_json::to_vec_pretty(&out.summary).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("summary.json"), summary)
         .map_err(|e| format!("cannot write {}: {e}", dir.join("summary.json").display()))?;
-    crate::report::write_outputs(dir, &prepared.plan, &prepared.map, &out.summary, &out.lines)
+    crate::report::write_outputs(dir, plan, map, &out.summary, &out.lines)
         .map_err(|e| format!("cannot write the report into {}: {e}", dir.display()))
 }

@@ -123,17 +123,29 @@ pub fn trial_episode(cfg: &EvalConfig, task_index: usize, trial: usize) -> Resul
     })
 }
 
-fn run_trial(ep: &Episode, policy: &mut dyn Policy, goal_aim: f64) -> Result<Trial, String> {
+/// Runs episode `ep` with `policy` exactly as the evaluation does (the
+/// default world, the episode's start and world seed), handing each
+/// decision's log line to `sink`. `guidec eval --replay` runs one trial
+/// through it with the run's outputs written.
+pub fn run_episode(
+    ep: &Episode,
+    policy: &mut dyn Policy,
+    goal_aim: f64,
+    sink: &mut dyn FnMut(&LogLine) -> std::io::Result<()>,
+) -> Result<exec::RunOutput, String> {
     let mut target =
         SimTarget::new(&ep.map, ep.start, ep.world_seed, WorldConfig::default(), false).map_err(|e| e.to_string())?;
-    let mut sink = |_: &LogLine| Ok(());
     let opts = RunOptions {
         seed: ep.world_seed,
         start: Some(ep.start),
         goal_aim,
         ..RunOptions::default()
     };
-    let out = exec::execute(&ep.plan, &ep.map, &mut target, policy, &opts, &mut sink).map_err(|e| e.to_string())?;
+    exec::execute(&ep.plan, &ep.map, &mut target, policy, &opts, sink).map_err(|e| e.to_string())
+}
+
+fn run_trial(ep: &Episode, policy: &mut dyn Policy, goal_aim: f64) -> Result<Trial, String> {
+    let out = run_episode(ep, policy, goal_aim, &mut |_: &LogLine| Ok(()))?;
     Ok(Trial {
         method: String::new(),
         task_type: ep.task.as_str().to_string(),
