@@ -3,11 +3,9 @@
 //! the paper's layout and written to `DIR/table.md`, `DIR/table.json` and
 //! `DIR/chart.png`.
 
-use crate::diagnostic::render::FileReport;
 use crate::map::Map;
 use crate::mission::generate::TaskType;
 use crate::policy::eval::{EvalConfig, EvalMaps, Trial, evaluate_trials, run_episode, trial_episode};
-use crate::report::log::JsonlWriter;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -220,14 +218,10 @@ fn replay(args: &EvalArgs, method: &str, maps: EvalMaps, r: &Replay) -> ExitCode
         }
     };
     let dir = &args.out;
-    if let Err(e) = std::fs::create_dir_all(dir) {
-        eprintln!("error: cannot create {}: {e}", dir.display());
-        return ExitCode::from(2);
-    }
-    let mut log = match JsonlWriter::create(&dir.join("log.jsonl")) {
+    let mut log = match super::run::open_log(dir) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("error: cannot write {}: {e}", dir.join("log.jsonl").display());
+            eprintln!("error: {e}");
             return ExitCode::from(2);
         }
     };
@@ -248,11 +242,7 @@ fn replay(args: &EvalArgs, method: &str, maps: EvalMaps, r: &Replay) -> ExitCode
             return ExitCode::from(crate::exec::EXIT_ABORTED);
         }
     };
-    let report = FileReport {
-        path: ep.plan.mission.source.path.clone(),
-        text: ep.plan.mission.source.text.clone(),
-        diagnostics: Vec::new(),
-    };
+    let report = super::run::mission_report(&ep.plan);
     super::run::finish(dir, &ep.plan, &ep.map, &report, &out, false)
 }
 

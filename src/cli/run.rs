@@ -98,11 +98,7 @@ fn prepare(args: &RunArgs) -> Result<Prepared, String> {
         let map = Map::load(Path::new(&plan.mission.map.path)).map_err(|e| e.to_string())?;
         plan.check_map(&args.input.display().to_string(), &map)
             .map_err(|e| e.to_string())?;
-        let report = FileReport {
-            path: plan.mission.source.path.clone(),
-            text: plan.mission.source.text.clone(),
-            diagnostics: Vec::new(),
-        };
+        let report = mission_report(&plan);
         return Ok(Prepared {
             plan,
             map: Arc::new(map),
@@ -247,14 +243,10 @@ pub fn run(args: &RunArgs) -> ExitCode {
         .out
         .clone()
         .unwrap_or_else(|| default_out(&prepared.plan.mission.name));
-    if let Err(e) = std::fs::create_dir_all(&dir) {
-        eprintln!("error: cannot create {}: {e}", dir.display());
-        return ExitCode::from(EXIT_BAD_INPUT);
-    }
-    let mut log = match JsonlWriter::create(&dir.join("log.jsonl")) {
+    let mut log = match open_log(&dir) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("error: cannot write {}: {e}", dir.join("log.jsonl").display());
+            eprintln!("error: {e}");
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
@@ -332,6 +324,24 @@ pub fn run(args: &RunArgs) -> ExitCode {
         }
     };
     finish(&dir, &prepared.plan, &prepared.map, &prepared.report, &out, args.quiet)
+}
+
+/// The mission text a plan was compiled from, as the run's diagnostics
+/// show it.
+pub(crate) fn mission_report(plan: &Plan) -> FileReport {
+    FileReport {
+        path: plan.mission.source.path.clone(),
+        text: plan.mission.source.text.clone(),
+        diagnostics: Vec::new(),
+    }
+}
+
+/// Creates the run folder `dir` and its `log.jsonl`, written line by line
+/// as the run goes.
+pub(crate) fn open_log(dir: &Path) -> Result<JsonlWriter, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let path = dir.join("log.jsonl");
+    JsonlWriter::create(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// Writes a finished run's outputs into `dir` (`summary.json`, the
