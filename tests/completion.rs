@@ -28,6 +28,7 @@ fn through(points: &[Vec2]) -> Vec<Sample> {
         pos: points[0],
         speed: 1.0,
         fix: false,
+        objective: None,
     }];
     let mut t = 0.0;
     for w in points.windows(2) {
@@ -40,6 +41,7 @@ fn through(points: &[Vec2]) -> Vec<Sample> {
                 pos: w[0] + (w[1] - w[0]) * (k as f64 / n as f64),
                 speed: 1.0,
                 fix: false,
+                objective: None,
             });
         }
     }
@@ -221,4 +223,83 @@ fn following_the_plan_with_1_m_of_tracking_error_meets_every_path_and_area() {
             assert!(r.success, "{text} (offset {off:?}): {:#?}", r.verdicts);
         }
     }
+}
+
+/// `samples` tagged with the objective the executor was carrying out.
+fn tagged(samples: Vec<Sample>, objective: usize) -> Vec<Sample> {
+    samples
+        .into_iter()
+        .map(|s| Sample {
+            objective: Some(objective),
+            ..s
+        })
+        .collect()
+}
+
+/// `b` after `a` in time.
+fn then(mut a: Vec<Sample>, b: Vec<Sample>) -> Vec<Sample> {
+    let t0 = a.last().map(|s| s.t).unwrap_or(0.0);
+    a.extend(b.into_iter().map(|s| Sample { t: s.t + t0 + 1.0, ..s }));
+    a
+}
+
+/// Regression (session 18): a path objective was judged from the end of
+/// the objective before it, so a boat whose earlier leg merely passed
+/// through the path's corridor — still sweeping an area already counted
+/// as covered, or on its way to a goal — "entered" the path there and was
+/// failed for leaving it "after covering 1 %", before it had begun to
+/// follow it. Every method failed `Begin at home ... explore within 8 m of
+/// pier. patrol the shoreline ...` (seed 0, multi-goal trial 17) so. Now
+/// the path is judged from the first sample of its own leg.
+#[test]
+fn a_path_is_judged_from_its_own_leg_not_from_an_earlier_pass_through_its_corridor() {
+    let (m, map) = mission("visit (60, 50), then go around the perimeter");
+    let legs = plan(&m, &map);
+    let LegKind::Follow { path, .. } = &legs[1].kind else {
+        panic!("{legs:?}")
+    };
+    let mut loop_ = path.clone();
+    loop_.push(path[0]);
+    // on the way to the visit the boat passes the loop's start, turns back
+    // without reaching (60, 50), then follows the whole loop
+    let start = path[0];
+    let mid = Vec2::new(50.0, 50.0);
+    let before = through(&[mid, start, mid]);
+    let following = through(&loop_);
+    let untagged = then(before.clone(), following.clone());
+    let r = judge(&m, &map, &untagged);
+    assert!(
+        !r.verdicts[1].met && r.verdicts[1].detail.contains("left the 3.5 m corridor"),
+        "a trajectory without the executor's record is judged as before: {:#?}",
+        r.verdicts
+    );
+    let r = judge(&m, &map, &then(tagged(before, 0), tagged(following, 1)));
+    assert!(!r.verdicts[0].met, "{:#?}", r.verdicts);
+    assert!(r.verdicts[1].met, "{:#?}", r.verdicts);
+}
+
+/// Regression (session 18): of two perimeters in a row, a miss on the
+/// first was the second's too (both were judged from the same sample), so
+/// one excursion cost two criteria and the second loop was never looked
+/// at. Each is now judged on its own leg.
+#[test]
+fn the_second_of_two_perimeters_is_judged_on_its_own_loop() {
+    let (m, map) = mission("go around the perimeter, then go around the perimeter");
+    let legs = plan(&m, &map);
+    let LegKind::Follow { path, .. } = &legs[1].kind else {
+        panic!("{legs:?}")
+    };
+    let mut loop_ = path.clone();
+    loop_.push(path[0]);
+    // a fifth of the first loop, out into the lake and back, then a whole loop
+    let k = loop_.len() / 5;
+    let mut first: Vec<Vec2> = loop_[..k].to_vec();
+    first.push(Vec2::new(56.0, 56.0));
+    first.push(loop_[0]);
+    let r = judge(&m, &map, &then(tagged(through(&first), 0), tagged(through(&loop_), 1)));
+    let met: Vec<bool> = r.verdicts.iter().map(|v| v.met).collect();
+    assert_eq!(met, [false, true], "{:#?}", r.verdicts);
+    let r = judge(&m, &map, &then(through(&first), through(&loop_)));
+    let met: Vec<bool> = r.verdicts.iter().map(|v| v.met).collect();
+    assert_eq!(met, [false, false], "without the record: {:#?}", r.verdicts);
 }

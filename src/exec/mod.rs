@@ -118,19 +118,29 @@ pub fn default_time_budget(plan: &Plan, start: Vec2) -> f64 {
     len / 0.8 + 120.0
 }
 
-fn sample_of(t: f64, truth: Option<&VesselState>, est: &crate::estimate::Estimate, fix: bool) -> Sample {
+/// The monitor's sample of a step: the truth where there is one, else the
+/// estimate; `objective` is the one the executor was carrying out.
+fn sample_of(
+    t: f64,
+    truth: Option<&VesselState>,
+    est: &crate::estimate::Estimate,
+    fix: bool,
+    objective: Option<usize>,
+) -> Sample {
     match truth {
         Some(s) => Sample {
             t,
             pos: s.pose.position,
             speed: s.ground_velocity.norm(),
             fix,
+            objective,
         },
         None => Sample {
             t,
             pos: est.pose.position,
             speed: est.speed.abs(),
             fix,
+            objective,
         },
     }
 }
@@ -267,7 +277,8 @@ impl<'a> Session<'a> {
                 at: Some([p.position.x, p.position.y]),
             });
         }
-        s.monitor.observe(sample_of(0.0, None, &s.ekf.estimate(), false));
+        let first = s.plan.legs.first().map(|l| l.objective);
+        s.monitor.observe(sample_of(0.0, None, &s.ekf.estimate(), false, first));
         Ok(s)
     }
 
@@ -415,7 +426,14 @@ impl<'a> Session<'a> {
             });
         }
         let est_after = self.ekf.estimate();
-        let judged = sample_of(self.t, sensed.truth.as_ref(), &est_after, fix);
+        // the leg this step's action was chosen for (before the estimate
+        // below may complete it)
+        let objective = self
+            .plan
+            .legs
+            .get(self.builder.tracker().current())
+            .map(|l| l.objective);
+        let judged = sample_of(self.t, sensed.truth.as_ref(), &est_after, fix, objective);
         let mut verdict_events = self.monitor.observe(judged);
         // the reward's progress: the truth along the leg the policy steers for
         let progress_before = self.truth_tracker.progress();

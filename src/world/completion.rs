@@ -35,6 +35,12 @@ pub struct Sample {
     pub speed: f64,
     /// Whether an exact fix was taken at this step.
     pub fix: bool,
+    /// The objective the executor was carrying out during this step (the
+    /// objective of its current leg), when known: a path objective is
+    /// judged from the first sample of its own leg, see [`evaluate`].
+    /// `None` for a trajectory without that record (and after the last
+    /// leg).
+    pub objective: Option<usize>,
 }
 
 /// The verdict on one objective or constraint.
@@ -176,6 +182,29 @@ fn follow(samples: &[Sample], from: usize, path: &[Vec2], label: &str) -> (bool,
     )
 }
 
+/// Where the judging of path objective `index` begins: the first sample
+/// (at or after `cursor`, else any) on which the executor was carrying it
+/// out. A path's corridor binds while the path is being followed, not while
+/// an earlier objective's sweep or the approach of another passes through
+/// it: judged from `cursor` alone, a boat still sweeping the area around
+/// the dock after that area counted as covered crossed the shoreline's
+/// corridor there and was failed for leaving it "after covering 1 %", and
+/// a second perimeter was failed at the first one's exit. Where the
+/// executor never had this objective's leg (a trajectory without that
+/// record; a policy that plans its own way through the goals, like RAA,
+/// while the leg tracker stayed behind) it is judged from `cursor`, as
+/// the truth alone allows.
+fn leg_start(samples: &[Sample], cursor: usize, index: usize) -> usize {
+    let on = |s: &Sample| s.objective == Some(index);
+    samples
+        .iter()
+        .skip(cursor)
+        .position(on)
+        .map(|i| i + cursor)
+        .or_else(|| samples.iter().position(on))
+        .unwrap_or(cursor)
+}
+
 /// Judges `samples` (the true trajectory, in time order) against `mission`.
 /// `references[i]` is the reference path of objective `i` when it is a path
 /// to follow (circumnavigate, perimeter): the plan's leg path, see
@@ -237,22 +266,15 @@ pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], 
                         Some((s.t, s.pos)),
                     )
                 }
-                ObjectiveKind::Circumnavigate { around, .. } => {
+                ObjectiveKind::Circumnavigate { .. } | ObjectiveKind::Perimeter { .. } => {
+                    let label = match &o.kind {
+                        ObjectiveKind::Circumnavigate { around, .. } => {
+                            format!("around {}", around.name.as_deref().unwrap_or("the point"))
+                        }
+                        _ => "perimeter".to_string(),
+                    };
                     let path = references.get(index).and_then(|r| r.as_deref()).unwrap_or(&[]);
-                    let (met, end, detail, at) = follow(
-                        samples,
-                        cursor,
-                        path,
-                        &format!("around {}", around.name.as_deref().unwrap_or("the point")),
-                    );
-                    if met {
-                        cursor = end;
-                    }
-                    (met, detail, at)
-                }
-                ObjectiveKind::Perimeter { .. } => {
-                    let path = references.get(index).and_then(|r| r.as_deref()).unwrap_or(&[]);
-                    let (met, end, detail, at) = follow(samples, cursor, path, "perimeter");
+                    let (met, end, detail, at) = follow(samples, leg_start(samples, cursor, index), path, &label);
                     if met {
                         cursor = end;
                     }
