@@ -351,3 +351,45 @@ fn a_route_past_a_fountain_keeps_clear_of_the_shields_fence() {
         .fold(f64::INFINITY, f64::min);
     assert!(least >= ROUTE_CLEARANCE_M - 0.75, "{least:.2} m clear: {route:?}");
 }
+
+/// Regression (session 18): the perimeter, the shoreline offset edge by
+/// edge, ran past every corner on the inside of the shore's turn and came
+/// back (13 reversals of 0.3–0.6 m on the lake, e.g. (20.8, 87.3) →
+/// (20.7, 87.9) → (19.7, 86.3)), so the reference path a boat follows and
+/// is judged against doubled back on itself. Now every sample lies the
+/// offset from the shore and the path never turns back, on the lake and
+/// on generated lakes.
+#[test]
+fn the_shoreline_offset_never_doubles_back() {
+    use guidec::mission::ir::{ObjectiveKind, PERIMETER_OFFSET_M};
+    use guidec::mission::resolve::path_samples;
+    let lake = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
+    let mut maps = vec![lake];
+    maps.extend((0..6).map(|s| guidec::map::generate::lake(1_000_000 + s)));
+    let perimeter = ObjectiveKind::Perimeter {
+        direction: guidec::mission::ast::Direction::CounterClockwise,
+        offset_m: PERIMETER_OFFSET_M,
+    };
+    for map in &maps {
+        let path = path_samples(map, &perimeter);
+        assert!(path.len() > 20, "{}: {} samples", map.name, path.len());
+        for (i, p) in path.iter().enumerate() {
+            let d = map.water.boundary_closest(*p).0;
+            assert!(
+                d >= PERIMETER_OFFSET_M - 0.05,
+                "{}: sample {i} {p:?} is {d:.2} m from the shore",
+                map.name
+            );
+        }
+        let n = path.len();
+        for i in 0..n {
+            let (a, b, c) = (path[i], path[(i + 1) % n], path[(i + 2) % n]);
+            let (u, v) = (b - a, c - b);
+            if u.norm() < 1e-6 || v.norm() < 1e-6 {
+                continue;
+            }
+            let cos = u.dot(v) / (u.norm() * v.norm());
+            assert!(cos > 0.0, "{}: turns back at {b:?} (cos {cos:.2})", map.name);
+        }
+    }
+}

@@ -896,7 +896,20 @@ pub fn path_samples(map: &Map, o: &ObjectiveKind) -> Vec<Vec2> {
                     out.push(a + e * (k as f64 / steps as f64) + n * *offset_m);
                 }
             }
-            out
+            // Each edge's offset runs past the corner where it meets the
+            // next edge's on the inside of every turn of the shore (a
+            // convex lake turns that way at every vertex), and the samples
+            // there lie closer than the offset to the next edge: the path
+            // went past the corner and back (0.3–0.6 m on the lake, 13
+            // reversals). The inner offset curve is where the shore is the
+            // offset away, so those samples go; a lake too narrow for the
+            // offset keeps them all.
+            let kept: Vec<Vec2> = out
+                .iter()
+                .copied()
+                .filter(|p| map.water.boundary_closest(*p).0 >= offset_m - 0.05)
+                .collect();
+            if kept.len() * 2 >= out.len() { kept } else { out }
         }
         _ => Vec::new(),
     }
