@@ -275,15 +275,34 @@ impl Raa {
 
 /// Points of `path` about `spacing` apart (the last one always kept).
 fn subsample(path: &[Vec2], spacing: f64) -> Vec<Vec2> {
-    let mut out: Vec<Vec2> = Vec::new();
-    let mut acc = 0.0;
-    for (i, p) in path.iter().enumerate() {
-        if i > 0 {
-            acc += path[i - 1].dist(*p);
+    // points every `spacing` metres of arc length (interpolated) and every
+    // vertex where the path turns by more than 45° (a sweep's lane ends), so
+    // where the waypoints fall does not depend on how densely a straight
+    // stretch happens to be sampled; the last vertex ends it
+    let Some(&first) = path.first() else {
+        return Vec::new();
+    };
+    let spacing = spacing.max(0.5);
+    let mut out = vec![first];
+    let mut since = 0.0;
+    for (i, w) in path.windows(2).enumerate() {
+        let (a, b) = (w[0], w[1]);
+        let len = a.dist(b);
+        let mut at = 0.0;
+        while len - at >= spacing - since {
+            at += spacing - since;
+            since = 0.0;
+            out.push(a + (b - a) * (at / len));
         }
-        if i == 0 || acc >= spacing || i + 1 == path.len() {
-            out.push(*p);
-            acc = 0.0;
+        since += len - at;
+        let turns = path.get(i + 2).is_some_and(|&c| {
+            let (u, v) = (b - a, c - b);
+            u.norm() > 1e-9 && v.norm() > 1e-9 && u.dot(v) < 0.7 * u.norm() * v.norm()
+        });
+        let is_last = i + 2 == path.len();
+        if (turns || is_last) && out.last().is_some_and(|p| p.dist(b) > 1e-6) {
+            out.push(b);
+            since = 0.0;
         }
     }
     out
@@ -376,6 +395,34 @@ mod tests {
             cell: 1.0,
             margin: vec![100.0; w * h],
         }
+    }
+
+    /// Regression (session 18): waypoints were the path's vertices once 8 m
+    /// had accumulated, so a straight stretch sampled sparsely (the
+    /// shoreline along the dock, after the offset stopped doubling back)
+    /// left RAA a 9.5 m gap that its A* bowed out of the corridor on.
+    #[test]
+    fn waypoints_fall_every_spacing_along_the_path_and_at_its_turns() {
+        let v = |x: f64, y: f64| Vec2::new(x, y);
+        let dense: Vec<Vec2> = (0..=20).map(|i| v(i as f64, 0.0)).collect();
+        let sparse = vec![v(0.0, 0.0), v(20.0, 0.0)];
+        let want = vec![v(0.0, 0.0), v(8.0, 0.0), v(16.0, 0.0), v(20.0, 0.0)];
+        for path in [&dense, &sparse] {
+            let got = subsample(path, 8.0);
+            assert_eq!(got.len(), want.len(), "{got:?}");
+            for (g, w) in got.iter().zip(&want) {
+                assert!(g.dist(*w) < 1e-9, "{got:?}");
+            }
+        }
+        // a lane end is a waypoint, and the spacing counts again from it
+        let l = subsample(&[v(0.0, 0.0), v(10.0, 0.0), v(10.0, 10.0)], 8.0);
+        let want = [v(0.0, 0.0), v(8.0, 0.0), v(10.0, 0.0), v(10.0, 8.0), v(10.0, 10.0)];
+        assert_eq!(l.len(), want.len(), "{l:?}");
+        for (g, w) in l.iter().zip(&want) {
+            assert!(g.dist(*w) < 1e-9, "{l:?}");
+        }
+        assert!(subsample(&[], 8.0).is_empty());
+        assert_eq!(subsample(&[v(1.0, 2.0)], 8.0), vec![v(1.0, 2.0)]);
     }
 
     #[test]
