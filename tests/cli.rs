@@ -115,6 +115,24 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
     ]);
     assert_eq!(code, 0, "{err}");
     let trials = std::fs::read_to_string(eval_dir.join("trials.jsonl")).unwrap();
+    // table.md reports strict success next to TCR, counted from these trials
+    let md = std::fs::read_to_string(eval_dir.join("table.md")).unwrap();
+    let strict = |task: &str| {
+        let of: Vec<serde_json::Value> = trials
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|t| t["task_type"] == task)
+            .collect();
+        let met = of.iter().filter(|t| t["tcr"].as_f64() == Some(1.0)).count();
+        format!("| {task} | {:.1} |", 100.0 * met as f64 / of.len() as f64)
+    };
+    let success = md
+        .split("Strict success %")
+        .nth(1)
+        .expect("table.md has the strict success table");
+    for task in ["waypoint", "perimeter", "multi-goal"] {
+        assert!(success.contains(&strict(task)), "{}\n{md}", strict(task));
+    }
     let recorded: serde_json::Value = trials
         .lines()
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())

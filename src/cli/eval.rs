@@ -163,6 +163,8 @@ pub fn run(args: &EvalArgs) -> ExitCode {
     };
     bar.finish_and_clear();
     let mut md = table.markdown();
+    md.push('\n');
+    md.push_str(&crate::policy::eval::success_markdown(&trials));
     // G-SAC (else the first method) against each other method, paired by episode
     let reference = cfg
         .methods

@@ -370,6 +370,50 @@ pub fn paired_markdown(pairs: &[Paired], reference: &str) -> String {
     s
 }
 
+/// Strict success (DESIGN §6: "report strict success too"): the percentage
+/// of trials in which every criterion of the episode was met, per method
+/// and task type, as a markdown table — TCR gives partial credit, this
+/// does not. Methods in their order of first appearance; empty without
+/// trials. `table.json` keeps the exact row shape, so this is in
+/// `table.md` (and derivable from `trials.jsonl`).
+pub fn success_markdown(trials: &[Trial]) -> String {
+    let mut methods: Vec<&str> = Vec::new();
+    for t in trials {
+        if !methods.contains(&t.method.as_str()) {
+            methods.push(&t.method);
+        }
+    }
+    if methods.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("Strict success % (trials with every criterion met)\n\n| task type |");
+    for m in &methods {
+        s.push_str(&format!(" {m} |"));
+    }
+    s.push_str("\n|---|");
+    for _ in &methods {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    for task in TaskType::ALL {
+        s.push_str(&format!("| {} |", task.as_str()));
+        for m in &methods {
+            let of: Vec<&Trial> = trials
+                .iter()
+                .filter(|t| t.method == *m && t.task_type == task.as_str())
+                .collect();
+            if of.is_empty() {
+                s.push_str(" – |");
+            } else {
+                let met = of.iter().filter(|t| t.tcr >= 1.0 - 1e-9).count();
+                s.push_str(&format!(" {:.1} |", 100.0 * met as f64 / of.len() as f64));
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
 /// The paper's Table I for reference (TCR %, DESIGN §6), by method and
 /// task type.
 pub const PAPER_TCR: &[(&str, [f64; 7])] = &[
@@ -483,6 +527,23 @@ mod tests {
         assert!(md.contains("| avoid | +0.0 ± 0.0 |"), "{md}");
         assert!(md.contains("| explore | – |"), "{md}");
         assert_eq!(paired_markdown(&[], "g-sac"), "");
+        assert_eq!(success_markdown(&[]), "");
+    }
+
+    #[test]
+    fn strict_success_counts_only_trials_with_every_criterion_met() {
+        // waypoint: 1, 0.5, 1, 0 → 2 of 4 succeed (TCR would say 62.5)
+        let t: Vec<Trial> = [1.0, 0.5, 1.0, 0.0]
+            .into_iter()
+            .enumerate()
+            .map(|(k, x)| trial("g-sac", "waypoint", k, x))
+            .chain([trial("sac", "avoid", 0, 0.999)])
+            .collect();
+        let md = success_markdown(&t);
+        assert!(md.contains("| task type | g-sac | sac |"), "{md}");
+        assert!(md.contains("| waypoint | 50.0 | – |"), "{md}");
+        assert!(md.contains("| avoid | – | 0.0 |"), "{md}");
+        assert!(md.contains("| explore | – | – |"), "{md}");
     }
 
     #[test]
