@@ -273,12 +273,12 @@ impl Raa {
     }
 }
 
-/// Points of `path` about `spacing` apart (the last one always kept).
+/// RAA's waypoints along `path`: its first vertex, a point every `spacing`
+/// metres of arc length (interpolated), every vertex where the path turns
+/// by more than 45° (a sweep's lane ends; the spacing counts again from
+/// there) and its last vertex — so where they fall does not depend on how
+/// densely a straight stretch happens to be sampled.
 fn subsample(path: &[Vec2], spacing: f64) -> Vec<Vec2> {
-    // points every `spacing` metres of arc length (interpolated) and every
-    // vertex where the path turns by more than 45° (a sweep's lane ends), so
-    // where the waypoints fall does not depend on how densely a straight
-    // stretch happens to be sampled; the last vertex ends it
     let Some(&first) = path.first() else {
         return Vec::new();
     };
