@@ -328,30 +328,43 @@ pub fn paired(trials: &[Trial], reference: &str) -> Vec<Paired> {
     out
 }
 
+/// Names in the order they first appear (the tables' column order).
+fn first_seen<'a>(names: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut out: Vec<&str> = Vec::new();
+    for n in names {
+        if !out.contains(&n) {
+            out.push(n);
+        }
+    }
+    out
+}
+
+/// A markdown table's header: task types down, `methods` across.
+fn md_header(methods: &[&str]) -> String {
+    let mut s = String::from("| task type |");
+    for m in methods {
+        s.push_str(&format!(" {m} |"));
+    }
+    s.push_str("\n|---|");
+    for _ in methods {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    s
+}
+
 /// [`paired`] as a markdown table: TCR points, reference minus method,
 /// ± the 95 % half-width; `*` where the interval excludes zero.
 pub fn paired_markdown(pairs: &[Paired], reference: &str) -> String {
-    let mut methods: Vec<&str> = Vec::new();
-    for p in pairs {
-        if !methods.contains(&p.method.as_str()) {
-            methods.push(&p.method);
-        }
-    }
+    let methods = first_seen(pairs.iter().map(|p| p.method.as_str()));
     if methods.is_empty() {
         return String::new();
     }
     let mut s = format!(
         "TCR points, {reference} minus each method on the same episodes, ± 95 % confidence half-width \
-         (paired; * where the interval excludes 0)\n\n| task type |"
+         (paired; * where the interval excludes 0)\n\n"
     );
-    for m in &methods {
-        s.push_str(&format!(" {m} |"));
-    }
-    s.push_str("\n|---|");
-    for _ in &methods {
-        s.push_str("---|");
-    }
-    s.push('\n');
+    s.push_str(&md_header(&methods));
     for t in TaskType::ALL {
         s.push_str(&format!("| {} |", t.as_str()));
         for m in &methods {
@@ -377,24 +390,12 @@ pub fn paired_markdown(pairs: &[Paired], reference: &str) -> String {
 /// trials. `table.json` keeps the issue's exact row shape, so this is in
 /// `table.md` (and derivable from `trials.jsonl`).
 pub fn success_markdown(trials: &[Trial]) -> String {
-    let mut methods: Vec<&str> = Vec::new();
-    for t in trials {
-        if !methods.contains(&t.method.as_str()) {
-            methods.push(&t.method);
-        }
-    }
+    let methods = first_seen(trials.iter().map(|t| t.method.as_str()));
     if methods.is_empty() {
         return String::new();
     }
-    let mut s = String::from("Strict success % (trials with every criterion met)\n\n| task type |");
-    for m in &methods {
-        s.push_str(&format!(" {m} |"));
-    }
-    s.push_str("\n|---|");
-    for _ in &methods {
-        s.push_str("---|");
-    }
-    s.push('\n');
+    let mut s = String::from("Strict success % (trials with every criterion met)\n\n");
+    s.push_str(&md_header(&methods));
     for task in TaskType::ALL {
         s.push_str(&format!("| {} |", task.as_str()));
         for m in &methods {
@@ -431,32 +432,12 @@ impl Table {
     /// The table in the paper's layout: task types down, methods across,
     /// each cell "TCR % / mean reward"; then fixes and collisions.
     pub fn markdown(&self) -> String {
-        let methods: Vec<&str> = {
-            let mut v: Vec<&str> = Vec::new();
-            for r in &self.rows {
-                if !v.contains(&r.method.as_str()) {
-                    v.push(&r.method);
-                }
-            }
-            v
-        };
+        let methods = first_seen(self.rows.iter().map(|r| r.method.as_str()));
         let cell = |m: &str, t: &str| self.rows.iter().find(|r| r.method == m && r.task_type == t);
         let mut s = String::new();
-        let header = |s: &mut String, title: &str| {
-            s.push_str(&format!("| {title} |"));
-            for m in &methods {
-                s.push_str(&format!(" {m} |"));
-            }
-            s.push('\n');
-            s.push_str("|---|");
-            for _ in &methods {
-                s.push_str("---|");
-            }
-            s.push('\n');
-        };
         let trials = self.rows.first().map(|r| r.trials).unwrap_or(0);
         s.push_str(&format!("TCR % / mean reward ({trials} trials per task type)\n\n"));
-        header(&mut s, "task type");
+        s.push_str(&md_header(&methods));
         for t in TaskType::ALL {
             s.push_str(&format!("| {} |", t.as_str()));
             for m in &methods {
@@ -468,7 +449,7 @@ impl Table {
             s.push('\n');
         }
         s.push_str("\nMean GPS fixes / collisions per episode\n\n");
-        header(&mut s, "task type");
+        s.push_str(&md_header(&methods));
         for t in TaskType::ALL {
             s.push_str(&format!("| {} |", t.as_str()));
             for m in &methods {
