@@ -48,6 +48,17 @@ fn through(points: &[Vec2]) -> Vec<Sample> {
     out
 }
 
+/// The closed path of leg `k` of `m`'s plan, back to its start.
+fn closed_loop(m: &Mission, map: &Map, k: usize) -> Vec<Vec2> {
+    let legs = plan(m, map);
+    let LegKind::Follow { path, .. } = &legs[k].kind else {
+        panic!("{legs:?}")
+    };
+    let mut out = path.clone();
+    out.push(path[0]);
+    out
+}
+
 fn circle(c: Vec2, r: f64, turns: f64) -> Vec<Vec2> {
     let n = (360.0 * turns) as usize;
     (0..=n)
@@ -107,12 +118,7 @@ fn circling_stays_in_the_corridor_and_covers_the_circle() {
 #[test]
 fn the_perimeter_is_followed_and_covered() {
     let (m, map) = mission("go around the perimeter");
-    let legs = plan(&m, &map);
-    let LegKind::Follow { path, .. } = &legs[0].kind else {
-        panic!("{legs:?}")
-    };
-    let mut path = path.clone();
-    path.push(path[0]);
+    let path = closed_loop(&m, &map, 0);
     assert!(judge(&m, &map, &through(&path)).success);
     let half = &path[..path.len() / 2];
     let r = judge(&m, &map, &through(half));
@@ -254,15 +260,10 @@ fn then(mut a: Vec<Sample>, b: Vec<Sample>) -> Vec<Sample> {
 #[test]
 fn a_path_is_judged_from_its_own_leg_not_from_an_earlier_pass_through_its_corridor() {
     let (m, map) = mission("visit (60, 50), then go around the perimeter");
-    let legs = plan(&m, &map);
-    let LegKind::Follow { path, .. } = &legs[1].kind else {
-        panic!("{legs:?}")
-    };
-    let mut loop_ = path.clone();
-    loop_.push(path[0]);
+    let loop_ = closed_loop(&m, &map, 1);
     // on the way to the visit the boat passes the loop's start, turns back
     // without reaching (60, 50), then follows the whole loop
-    let start = path[0];
+    let start = loop_[0];
     let mid = Vec2::new(50.0, 50.0);
     let before = through(&[mid, start, mid]);
     let following = through(&loop_);
@@ -285,12 +286,7 @@ fn a_path_is_judged_from_its_own_leg_not_from_an_earlier_pass_through_its_corrid
 #[test]
 fn the_second_of_two_perimeters_is_judged_on_its_own_loop() {
     let (m, map) = mission("go around the perimeter, then go around the perimeter");
-    let legs = plan(&m, &map);
-    let LegKind::Follow { path, .. } = &legs[1].kind else {
-        panic!("{legs:?}")
-    };
-    let mut loop_ = path.clone();
-    loop_.push(path[0]);
+    let loop_ = closed_loop(&m, &map, 1);
     // a fifth of the first loop, out into the lake and back, then a whole loop
     let k = loop_.len() / 5;
     let mut first: Vec<Vec2> = loop_[..k].to_vec();
