@@ -146,7 +146,16 @@ fn paraphrases_resolve_to_the_same_ir() {
                 "Circle the left fountain.",
                 "circumnavigate the west fountain",
                 "Navigate around left fountain.",
+                "orbit the left fountain",
+            ],
+        ),
+        (
+            // a direction written is kept (an open one is the plan's choice)
+            "Go around the left fountain counterclockwise.",
+            &[
                 "orbit the left fountain counterclockwise",
+                "circle the west fountain anticlockwise",
+                "navigate around the left fountain ccw",
             ],
         ),
         (

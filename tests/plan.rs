@@ -241,57 +241,118 @@ fn paths_on_generated_lakes_are_long_and_in_open_water() {
     assert!(paths >= 8, "only {paths} paths were made");
 }
 
+/// The turn (degrees) from the straight line `from` → `path[0]` onto a
+/// closed path at its first point.
+fn entry_turn_deg(from: Vec2, path: &[Vec2]) -> f64 {
+    let n = path.len();
+    let (v, t) = (path[0] - from, path[1] - path[n - 1]);
+    (v.dot(t) / (v.norm() * t.norm())).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
 /// A first leg whose start the plan cannot know begins where the run does:
-/// a loop at its point nearest the vehicle (same loop, same direction); a
-/// sweep keeps its order, and a leg with an approach is left as planned.
+/// a loop where it is cheapest to join from the vehicle (same loop, the
+/// direction the mission asks for), on a turn of less than 45° from the straight approach
+/// instead of the square turn at its nearest point; from inside the
+/// corridor, at its nearest point. A sweep keeps its order, and a leg with
+/// an approach is left as planned.
 #[test]
 fn a_first_leg_begins_where_the_run_starts() {
     use guidec::plan::legs::begin_near;
-    let plan = compile_text("map: lake\norbit the central fountain.");
+    let plan = compile_text("map: lake\norbit the central fountain counterclockwise.");
+    let map = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
     let first = &plan.legs[0];
     assert!(first.approach.is_empty(), "no start: the plan cannot route to the loop");
     let LegKind::Follow { path, closed: true } = &first.kind else {
         panic!("{:?}", first.kind)
     };
-    for from in [Vec2::new(56.0, 85.0), Vec2::new(20.0, 56.0), Vec2::new(90.0, 30.0)] {
-        let near = begin_near(first, from);
-        let LegKind::Follow { path: p, closed: true } = &near.kind else {
-            panic!("{:?}", near.kind)
-        };
-        let n = path.len();
-        let nearest = (0..n)
-            .map(|i| segment_closest(from, path[i], path[(i + 1) % n]).0)
-            .fold(f64::INFINITY, f64::min);
-        assert!(
-            (p[0].dist(from) - nearest).abs() < 1e-9,
-            "{from:?}: begins at {:?}, {nearest} m away is nearest",
-            p[0]
-        );
+    let n = path.len();
+    let nearest = |from: Vec2| {
+        (0..n)
+            .map(|i| segment_closest(from, path[i], path[(i + 1) % n]))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .unwrap()
+    };
+    let same_cycle = |p: &[Vec2]| {
         // the same points in the same cyclic order, the new first point
         // inserted on its segment when it is not a sample
         let old: Vec<Vec2> = if path.contains(&p[0]) {
-            p.clone()
+            p.to_vec()
         } else {
             p[1..].to_vec()
         };
         assert_eq!(old.len(), n);
         let k = path.iter().position(|q| *q == old[0]).unwrap();
         assert!((0..n).all(|i| old[i] == path[(k + i) % n]));
+    };
+    let centre = path.iter().fold(Vec2::new(0.0, 0.0), |a, p| a + *p) * (1.0 / n as f64);
+    for from in [Vec2::new(56.0, 85.0), Vec2::new(20.0, 56.0), Vec2::new(84.0, 32.0)] {
+        // heading for the fountain
+        let towards = (centre - from).y.atan2((centre - from).x);
+        let near = begin_near(&map, &plan.mission, first, from, towards);
+        let LegKind::Follow { path: p, closed: true } = &near.kind else {
+            panic!("{:?}", near.kind)
+        };
+        same_cycle(p);
+        let turn = entry_turn_deg(from, p);
+        assert!(turn < 45.0, "{from:?}: joins at {:?} on a {turn:.0}° turn", p[0]);
+        // the old rule's square turn, for contrast
+        let mut at_nearest = path.clone();
+        let k = (0..n)
+            .min_by(|&a, &b| path[a].dist(from).total_cmp(&path[b].dist(from)))
+            .unwrap();
+        at_nearest.rotate_left(k);
+        assert!(
+            entry_turn_deg(from, &at_nearest) > 60.0,
+            "{from:?}: the nearest sample is not square on"
+        );
     }
+    // already within the corridor: the loop begins at its nearest point
+    let (_, on) = nearest(Vec2::new(56.0, 85.0));
+    let inside = on + (Vec2::new(56.0, 85.0) - on) * (2.0 / on.dist(Vec2::new(56.0, 85.0)));
+    let near = begin_near(&map, &plan.mission, first, inside, 0.0);
+    let LegKind::Follow { path: p, closed: true } = &near.kind else {
+        panic!("{:?}", near.kind)
+    };
+    same_cycle(p);
+    assert!((p[0].dist(inside) - nearest(inside).0).abs() < 1e-9, "{:?}", p[0]);
+    // the heading counts: a boat 9 m off the shoreline heading north-east,
+    // away from where a square-on entry's cost would send it (west, as in
+    // a validation trial where it swung into the corridor turning round
+    // and left it crossing back), joins where it need not turn round
+    let shore = compile_text("map: lake\nnavigate around the perimeter of the lake.");
+    let (from, heading) = (Vec2::new(34.9, 84.4), 0.75);
+    let joined = begin_near(&map, &shore.mission, &shore.legs[0], from, heading);
+    let LegKind::Follow { path: p, closed: true } = &joined.kind else {
+        panic!("{:?}", joined.kind)
+    };
+    let v = p[0] - from;
+    let start_turn = (v.y.atan2(v.x) - heading)
+        .sin()
+        .atan2((v.y.atan2(v.x) - heading).cos())
+        .abs();
+    assert!(
+        start_turn.to_degrees() < 90.0,
+        "joins at {:?}, a {:.0}° turn from the heading",
+        p[0],
+        start_turn.to_degrees()
+    );
     let sweep = compile_text("map: lake\nexplore the north half.");
     let LegKind::Cover { path } = &sweep.legs[0].kind else {
         panic!("{:?}", sweep.legs[0].kind)
     };
     let far_end = *path.last().unwrap();
     assert_eq!(
-        begin_near(&sweep.legs[0], far_end),
+        begin_near(&map, &sweep.mission, &sweep.legs[0], far_end, 0.0),
         sweep.legs[0],
         "a sweep keeps its order"
     );
     // a leg the plan routed to is never changed
     let routed = compile_text("map: lake\nstart at the dock, then orbit the central fountain.");
     assert!(!routed.legs[1].approach.is_empty());
-    assert_eq!(begin_near(&routed.legs[1], Vec2::new(56.0, 85.0)), routed.legs[1]);
+    assert_eq!(
+        begin_near(&map, &routed.mission, &routed.legs[1], Vec2::new(56.0, 85.0), 0.0),
+        routed.legs[1]
+    );
 }
 
 /// Regression (session 17): a perimeter begun at the dock started at the
@@ -367,7 +428,7 @@ fn the_shoreline_offset_never_doubles_back() {
     let mut maps = vec![lake];
     maps.extend((0..6).map(|s| guidec::map::generate::lake(1_000_000 + s)));
     let perimeter = ObjectiveKind::Perimeter {
-        direction: guidec::mission::ast::Direction::CounterClockwise,
+        direction: None,
         offset_m: PERIMETER_OFFSET_M,
     };
     for map in &maps {
@@ -392,4 +453,98 @@ fn the_shoreline_offset_never_doubles_back() {
             assert!(cos > 0.0, "{}: turns back at {b:?} (cos {cos:.2})", map.name);
         }
     }
+}
+
+/// Regression (session 19): a loop after another leg began at its point
+/// nearest the previous leg's exit, so the approach met it square on
+/// (90° for "visit (85, 40), then go around the right fountain") and the
+/// boat swung out of the corridor while it turned onto it. Every loop of
+/// the paper's missions joined by a straight approach is now joined on a
+/// turn of less than 45° (one whose right side lies behind a fountain is
+/// begun at its nearest point and reached by its route, as before).
+#[test]
+fn a_loop_is_joined_along_it_not_square_on() {
+    let mut plans: Vec<(String, Plan)> = mission::collect_files(Path::new("missions/paper"))
+        .unwrap()
+        .into_iter()
+        .map(|f| (f.display().to_string(), compile_file(&f)))
+        .collect();
+    for text in [
+        "start at the dock, visit (85, 40), then go around the right fountain.",
+        "start at the dock, visit (20, 40), then go around the left fountain.",
+        "start at the dock, visit (56, 85), then orbit the central fountain clockwise.",
+        "start at the dock, visit (80, 85), then go around the central fountain, \
+         then go around the left fountain counterclockwise.",
+    ] {
+        plans.push((text.to_string(), compile_text(&format!("map: lake\n{text}"))));
+    }
+    let mut loops = 0;
+    for (f, plan) in &plans {
+        for leg in &plan.legs {
+            let LegKind::Follow { path, closed: true } = &leg.kind else {
+                continue;
+            };
+            let [from, entry] = leg.approach[..] else {
+                continue;
+            };
+            assert_eq!(entry, path[0]);
+            if from.dist(entry) <= guidec::mission::ir::CORRIDOR_HALF_WIDTH_M {
+                continue;
+            }
+            loops += 1;
+            let turn = entry_turn_deg(from, path);
+            assert!(turn < 45.0, "{f}: joins {:?} on a {turn:.0}° turn", path[0]);
+        }
+    }
+    assert!(loops >= 6, "only {loops} loops with a straight approach");
+}
+
+/// The way from the last leg's exit onto the loop: the joined loop's first
+/// step against the arrival direction (degrees).
+fn join_angle_deg(plan: &Plan, leg: usize) -> f64 {
+    let arriving = plan.legs[leg - 1].exit_direction().unwrap();
+    let LegKind::Follow { path, closed: true } = &plan.legs[leg].kind else {
+        panic!("{:?}", plan.legs[leg].kind)
+    };
+    let at = plan.legs[leg].approach.last().copied().unwrap();
+    // the loop's direction where it is joined
+    let k = (0..path.len())
+        .min_by(|&a, &b| path[a].dist(at).total_cmp(&path[b].dist(at)))
+        .unwrap();
+    let along = path[(k + 1) % path.len()] - path[k];
+    (arriving.dot(along) / (arriving.norm() * along.norm()))
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+/// Regression (session 19): a loop whose direction the mission leaves open
+/// ran counter-clockwise whatever came before it. "Visit (19.5, 54), then
+/// go around the shore" reached the goal 1.6 m from the shoreline heading
+/// east and the shoreline loop ran south from there, a turn on the spot
+/// inside the corridor that swung most methods out of it; a second
+/// shoreline loop after a clockwise one was a U-turn. Now the plan runs an
+/// open loop the way it joins best, and a loop whose direction is written
+/// the way it is written.
+#[test]
+fn a_loop_whose_direction_is_open_runs_the_way_it_is_joined() {
+    let open = compile_text("map: lake\nstart at the dock, visit (19.5, 54), then go around the shore.");
+    let angle = join_angle_deg(&open, 2);
+    assert!(angle < 90.0, "joined {angle:.0}° against the arrival");
+    let written = compile_text("map: lake\nstart at the dock, visit (19.5, 54), then go around the shore clockwise.");
+    let ccw =
+        compile_text("map: lake\nstart at the dock, visit (19.5, 54), then go around the shore counterclockwise.");
+    let area = |plan: &Plan| {
+        let LegKind::Follow { path, .. } = &plan.legs[2].kind else {
+            panic!()
+        };
+        (0..path.len())
+            .map(|i| path[i].cross(path[(i + 1) % path.len()]))
+            .sum::<f64>()
+    };
+    assert!(area(&written) < 0.0, "clockwise as written");
+    assert!(area(&ccw) > 0.0, "counter-clockwise as written");
+    // after a clockwise loop, an open one keeps going the same way
+    let twice = compile_text("map: lake\nstart at the dock, go around the shore clockwise, then patrol the shoreline.");
+    assert!(area(&twice) < 0.0, "the second loop reverses the first");
 }

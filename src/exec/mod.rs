@@ -218,13 +218,13 @@ impl<'a> Session<'a> {
         let mut builder = ObservationBuilder::with_aim(plan, map.extent(), opts.goal_aim);
         let mut truth_tracker = crate::policy::LegTracker::with_aim(plan, 1.0);
         // a first leg the plan could not know the start of begins where the
-        // run does (a loop at its point nearest the vehicle); a run that
+        // run does (a loop where it is cheapest to join); a run that
         // does not begin where the plan does reaches it by a water route,
         // not a straight line over whatever is between
         if let Some(first) = plan.legs.first()
             && first.approach.is_empty()
         {
-            let first = crate::plan::legs::begin_near(first, start.position);
+            let first = crate::plan::legs::begin_near(map, &plan.mission, first, start.position, start.heading);
             builder.replace_first(&first);
             truth_tracker.replace_first(&first);
             if start.position.dist(first.entry()) > 2.0 {

@@ -110,11 +110,14 @@ pub enum ObjectiveKind {
     },
     Circumnavigate {
         around: Target,
-        direction: Direction,
+        /// The way round; `None` when the mission leaves it open, and the
+        /// plan runs the loop whichever way it joins best.
+        direction: Option<Direction>,
         clearance_m: f64,
     },
     Perimeter {
-        direction: Direction,
+        /// As for `Circumnavigate`.
+        direction: Option<Direction>,
         offset_m: f64,
     },
     Explore {

@@ -532,18 +532,8 @@ impl<'a> Resolver<'a> {
             None => Some(PERIMETER_OFFSET_M),
         };
         if let Some(offset_m) = off {
-            self.objective(
-                ObjectiveKind::Perimeter {
-                    direction: Self::direction(direction),
-                    offset_m,
-                },
-                span,
-            );
+            self.objective(ObjectiveKind::Perimeter { direction, offset_m }, span);
         }
-    }
-
-    fn direction(d: Option<ast::Direction>) -> Direction {
-        d.unwrap_or(Direction::CounterClockwise)
     }
 
     /// Resolves clauses in order. Objectives written as constraints keep
@@ -604,7 +594,7 @@ impl<'a> Resolver<'a> {
                     self.objective(
                         ObjectiveKind::Circumnavigate {
                             around: t,
-                            direction: Self::direction(*direction),
+                            direction: *direction,
                             clearance_m,
                         },
                         span,

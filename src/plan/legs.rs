@@ -77,6 +77,19 @@ impl Leg {
         }
     }
 
+    /// The direction the leg ends heading in: its route's last step (at a
+    /// goal, the way its approach arrives); `None` for a goal with no
+    /// approach.
+    pub fn exit_direction(&self) -> Option<Vec2> {
+        let pts = self.route_points();
+        let last = *pts.last()?;
+        pts.iter()
+            .rev()
+            .skip(1)
+            .find(|p| p.dist(last) > 1e-6)
+            .map(|p| last - *p)
+    }
+
     /// Where the leg ends.
     pub fn exit(&self) -> Vec2 {
         match &self.kind {
@@ -359,10 +372,163 @@ fn rotate_to_nearest(mut path: Vec<Vec2>, from: Option<Vec2>) -> Vec<Vec2> {
     path
 }
 
-fn oriented(path: Vec<Vec2>, direction: Direction) -> Vec<Vec2> {
+/// What entering a closed path with a turn of θ from the approach costs,
+/// in metres of extra approach per unit of (1 − cos θ). A boat at full
+/// speed (2 m/s) turns on a radius of about 4 m (the autopilot's 0.5 rad/s
+/// rate limit), so a turn of θ onto the path swings about 4 (1 − cos θ) m
+/// past it, and the 3.5 m corridor is judged from where the boat first
+/// comes within it: a square turn leaves almost no room, a 45° turn about
+/// 1.2 m. At 20 m, one metre of swing is worth 5 m of approach.
+pub const ENTRY_TURN_COST_M: f64 = 20.0;
+
+/// The turn from the arrival heading onto the approach counts only when
+/// the loop's corridor lies within this of `from` (m): the corridor's
+/// half-width plus the 8 m diameter of the turning circle at full speed,
+/// as far as that turn can swing the boat. Farther away the boat turns in
+/// open water (leaving one loop for the next) and only the turn onto the
+/// loop matters.
+const START_TURN_REACH_M: f64 = crate::mission::ir::CORRIDOR_HALF_WIDTH_M + 8.0;
+
+/// A closed path begun where it is cheapest to join from `from`, arriving
+/// there heading along `heading` (a direction, when known), and what
+/// joining it there costs (m).
+///
+/// A join costs the straight approach's length plus
+/// [`ENTRY_TURN_COST_M`] × (1 − cos θ) for each of two turns: the one from
+/// the approach onto the path, and the one from `heading` onto the
+/// approach where that turn can swing the boat into the corridor
+/// ([`START_TURN_REACH_M`]). The candidates are the samples in straight
+/// sight on the first of `grids` that has any (the routes' grids: 3 m
+/// clear, then all free water, for a start beside the dock) and the
+/// nearest point, which the approach reaches by its route whatever is in
+/// between (costed as if straight). The path begins at its nearest point
+/// ([`rotate_to_nearest`]) when that costs least (the side of a loop that
+/// runs the right way can lie behind a fountain) and whenever `from` is
+/// already within the corridor; the cost there is the turn from `heading`
+/// onto the path.
+///
+/// Why (session 19): begun at its nearest point, a loop is joined square
+/// on (perpendicular to a circle round a fountain, to the shoreline from
+/// the lake), and the boat swings out of the 3.5 m corridor while it
+/// turns, or doubles back when the loop runs the other way. The arrival
+/// heading counts near the loop: a boat that started 9 m from the
+/// shoreline heading away from the cheapest entry swung into the corridor
+/// while it turned round, and left it crossing to the entry.
+fn rotate_to_entry(
+    path: Vec<Vec2>,
+    from: Option<Vec2>,
+    heading: Option<Vec2>,
+    grids: &[&FreeGrid],
+) -> (Vec<Vec2>, f64) {
+    let Some(f) = from else { return (path, 0.0) };
+    let n = path.len();
+    if n < 2 {
+        return (rotate_to_nearest(path, from), 0.0);
+    }
+    // 1 − cos of the angle between two directions (0 when either is nil)
+    let turn = |a: Vec2, b: Vec2| {
+        let l = a.norm() * b.norm();
+        if l > 0.0 { 1.0 - a.dot(b) / l } else { 0.0 }
+    };
+    let (k, (d, c)) = (0..n)
+        .map(|i| (i, segment_closest(f, path[i], path[(i + 1) % n])))
+        .min_by(|a, b| a.1.0.total_cmp(&b.1.0))
+        .unwrap_or((0, (0.0, f)));
+    let start_turn = |v: Vec2| match heading {
+        Some(h) if d <= START_TURN_REACH_M => turn(h, v),
+        _ => 0.0,
+    };
+    let along = path[(k + 1) % n] - path[k];
+    let at_nearest = if d <= crate::mission::ir::CORRIDOR_HALF_WIDTH_M {
+        start_turn(along) * ENTRY_TURN_COST_M
+    } else {
+        d + ENTRY_TURN_COST_M * (turn(c - f, along) + start_turn(c - f))
+    };
+    if d <= crate::mission::ir::CORRIDOR_HALF_WIDTH_M || n < 3 {
+        return (rotate_to_nearest(path, from), at_nearest);
+    }
+    let cost = |g: &FreeGrid, i: usize| -> Option<f64> {
+        let p = path[i];
+        let tangent = path[(i + 1) % n] - path[(i + n - 1) % n];
+        let d = p.dist(f);
+        // a start the grid takes out (beside the shore or the dock) is
+        // left by the first 1.5 m of the line
+        let s = if g.is_free(f) {
+            f
+        } else {
+            f + (p - f) * (1.5 / d).min(1.0)
+        };
+        if d <= 0.0 || !g.line_free(s, p) {
+            return None;
+        }
+        Some(d + ENTRY_TURN_COST_M * (turn(p - f, tangent) + start_turn(p - f)))
+    };
+    let best = grids.iter().find_map(|g| {
+        (0..n)
+            .filter_map(|i| cost(g, i).map(|c| (i, c)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    });
+    match best {
+        Some((i, c)) if c < at_nearest => {
+            let mut path = path;
+            path.rotate_left(i);
+            (path, c)
+        }
+        _ => (rotate_to_nearest(path, from), at_nearest),
+    }
+}
+
+/// A loop (already oriented) joined from `from` heading `heading`
+/// ([`rotate_to_entry`]). When the mission leaves its direction open
+/// (`either_way`) and `from` is already within the corridor, the loop
+/// runs whichever way is cheaper to join, the way the boat is heading;
+/// from farther away it keeps its default direction, which the approach
+/// can always join along. Why (session 19): "visit (19.5, 54), then go
+/// around the shore" reached the goal 1.6 m from the shoreline heading
+/// east, and the loop, always counter-clockwise, ran south from there, so
+/// every method turned on the spot inside the corridor and most swung out
+/// of it; a shoreline loop after a clockwise one was a U-turn inside the
+/// corridor. Choosing the direction from anywhere (by the same cost) was
+/// tried and not kept: on the validation episodes it cost the learned
+/// policies 1–2 points of TCR, most of it on loops begun from open water,
+/// which then ran clockwise more often than in training.
+fn join_loop(
+    path: Vec<Vec2>,
+    either_way: bool,
+    from: Option<Vec2>,
+    heading: Option<Vec2>,
+    grids: &[&FreeGrid],
+) -> Vec<Vec2> {
+    let n = path.len();
+    let inside = from.is_some_and(|f| {
+        (0..n)
+            .map(|i| segment_closest(f, path[i], path[(i + 1) % n]).0)
+            .fold(f64::INFINITY, f64::min)
+            <= crate::mission::ir::CORRIDOR_HALF_WIDTH_M
+    });
+    if !either_way || !inside || heading.is_none() {
+        return rotate_to_entry(path, from, heading, grids).0;
+    }
+    let reversed: Vec<Vec2> = path.iter().rev().copied().collect();
+    let (ahead, c_ahead) = rotate_to_entry(path, from, heading, grids);
+    let (back, c_back) = rotate_to_entry(reversed, from, heading, grids);
+    if c_back < c_ahead { back } else { ahead }
+}
+
+/// Whether the mission leaves the direction of objective `index` open.
+fn either_way(mission: &Mission, index: usize) -> bool {
+    matches!(
+        mission.objectives.get(index).map(|o| &o.kind),
+        Some(ObjectiveKind::Circumnavigate { direction: None, .. } | ObjectiveKind::Perimeter { direction: None, .. })
+    )
+}
+
+/// `path` run in `direction`; counter-clockwise when the mission leaves
+/// it open (the plan may still reverse it, [`join_loop`]).
+fn oriented(path: Vec<Vec2>, direction: Option<Direction>) -> Vec<Vec2> {
     let area: f64 = (0..path.len()).map(|i| path[i].cross(path[(i + 1) % path.len()])).sum();
     let ccw = area > 0.0;
-    if ccw == (direction == Direction::CounterClockwise) {
+    if ccw == (direction.unwrap_or(Direction::CounterClockwise) == Direction::CounterClockwise) {
         path
     } else {
         path.into_iter().rev().collect()
@@ -430,24 +596,34 @@ pub fn references(legs: &[Leg], n: usize) -> Vec<Option<Vec<Vec2>>> {
     out
 }
 
-/// The first leg of a plan begun where a run starts, `from`, when the
-/// plan could not know it (the leg has no approach): a closed path starts
-/// at its point nearest `from`, as the plan does for every later loop from
-/// the previous leg's exit. Other legs, and legs with an approach, are
-/// returned as they are. Why (session 16): a loop began at its first
-/// sample wherever the vehicle was, so a boat starting north of a fountain
-/// was routed round it to that sample and then turned back into the
-/// circle, a hairpin in the fountain's out-flow, and left the criterion's
-/// corridor there. A sweep keeps its order: begun at its nearer end
-/// instead, it scored lower on the validation episodes for every learned
-/// method (their actors always saw sweeps begin at the first lane).
-pub fn begin_near(leg: &Leg, from: Vec2) -> Leg {
+/// The first leg of a plan begun where a run starts, at `from` heading
+/// `heading` (radians, ENU), when the plan could not know it (the leg has
+/// no approach): a closed path is joined as the plan joins every later
+/// loop from the previous leg's exit ([`join_loop`]). Other legs, and legs
+/// with an approach, are returned as they are. Why (session 16): a loop
+/// began at its first sample wherever the vehicle was, so a boat starting
+/// north of a fountain was routed round it to that sample and then turned
+/// back into the circle, a hairpin in the fountain's out-flow, and left
+/// the criterion's corridor there. A sweep keeps its order: begun at its
+/// nearer end instead, it scored lower on the validation episodes for
+/// every learned method (their actors always saw sweeps begin at the first
+/// lane).
+pub fn begin_near(map: &Map, mission: &Mission, leg: &Leg, from: Vec2, heading: f64) -> Leg {
     let mut leg = leg.clone();
     if !leg.approach.is_empty() {
         return leg;
     }
     if let LegKind::Follow { path, closed: true } = &mut leg.kind {
-        *path = rotate_to_nearest(std::mem::take(path), Some(from));
+        let g = FreeGrid::new(map, mission);
+        let clear = g.narrowed(ROUTE_CLEARANCE_M);
+        let h = Vec2::new(heading.cos(), heading.sin());
+        *path = join_loop(
+            std::mem::take(path),
+            either_way(mission, leg.objective),
+            Some(from),
+            Some(h),
+            &[&clear, &g],
+        );
     }
     leg
 }
@@ -469,6 +645,8 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
     let wide = g.narrowed(FOLLOW_CLEARANCE_M);
     let clear = g.narrowed(ROUTE_CLEARANCE_M);
     let mut at: Option<Vec2> = None;
+    // the direction the previous leg ends heading in
+    let mut arriving: Option<Vec2> = None;
     let mut legs = Vec::new();
     for (i, o) in mission.objectives.iter().enumerate() {
         let kind = match &o.kind {
@@ -493,7 +671,13 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
                     path = samples.into_iter().filter(|p| g.is_free(*p)).collect();
                 }
                 LegKind::Follow {
-                    path: rotate_to_nearest(bridge_on(&[&wide, &g], oriented(path, *direction), true), at),
+                    path: join_loop(
+                        bridge_on(&[&wide, &g], oriented(path, *direction), true),
+                        either_way(mission, i),
+                        at,
+                        arriving,
+                        &[&clear, &g],
+                    ),
                     closed: true,
                 }
             }
@@ -519,6 +703,7 @@ pub fn plan(mission: &Mission, map: &Map) -> Vec<Leg> {
             leg.approach = route_on(&[&clear, &g], a, leg.entry()).unwrap_or_else(|| vec![a, leg.entry()]);
         }
         at = Some(leg.exit());
+        arriving = leg.exit_direction();
         legs.push(leg);
     }
     legs
