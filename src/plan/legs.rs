@@ -353,10 +353,9 @@ fn bridge_on(grids: &[&FreeGrid], path: Vec<Vec2>, closed: bool) -> Vec<Vec2> {
 fn rotate_to_nearest(mut path: Vec<Vec2>, from: Option<Vec2>) -> Vec<Vec2> {
     let Some(f) = from else { return path };
     let n = path.len();
-    let best = (0..n)
-        .map(|i| (i, segment_closest(f, path[i], path[(i + 1) % n])))
-        .min_by(|a, b| a.1.0.total_cmp(&b.1.0));
-    let Some((i, (_, c))) = best else { return path };
+    let Some((i, _, c)) = closest_on_loop(&path, f) else {
+        return path;
+    };
     // a point within this of a sample is that sample
     const SAME_M: f64 = 0.25;
     let next = (i + 1) % n;
@@ -370,6 +369,19 @@ fn rotate_to_nearest(mut path: Vec<Vec2>, from: Option<Vec2>) -> Vec<Vec2> {
     };
     path.rotate_left(k);
     path
+}
+
+/// The point of closed path `path` (its closing segment included) nearest
+/// `p`: the index of the segment it lies on, its distance and the point.
+/// `None` for an empty path.
+fn closest_on_loop(path: &[Vec2], p: Vec2) -> Option<(usize, f64, Vec2)> {
+    let n = path.len();
+    (0..n)
+        .map(|i| {
+            let (d, c) = segment_closest(p, path[i], path[(i + 1) % n]);
+            (i, d, c)
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
 /// What entering a closed path with a turn of θ from the approach costs,
@@ -430,10 +442,7 @@ fn rotate_to_entry(
         let l = a.norm() * b.norm();
         if l > 0.0 { 1.0 - a.dot(b) / l } else { 0.0 }
     };
-    let (k, (d, c)) = (0..n)
-        .map(|i| (i, segment_closest(f, path[i], path[(i + 1) % n])))
-        .min_by(|a, b| a.1.0.total_cmp(&b.1.0))
-        .unwrap_or((0, (0.0, f)));
+    let (k, d, c) = closest_on_loop(&path, f).unwrap_or((0, 0.0, f));
     let start_turn = |v: Vec2| match heading {
         Some(h) if d <= START_TURN_REACH_M => turn(h, v),
         _ => 0.0,
@@ -499,13 +508,9 @@ fn join_loop(
     heading: Option<Vec2>,
     grids: &[&FreeGrid],
 ) -> Vec<Vec2> {
-    let n = path.len();
-    let inside = from.is_some_and(|f| {
-        (0..n)
-            .map(|i| segment_closest(f, path[i], path[(i + 1) % n]).0)
-            .fold(f64::INFINITY, f64::min)
-            <= crate::mission::ir::CORRIDOR_HALF_WIDTH_M
-    });
+    let inside = from
+        .and_then(|f| closest_on_loop(&path, f))
+        .is_some_and(|(_, d, _)| d <= crate::mission::ir::CORRIDOR_HALF_WIDTH_M);
     if !either_way || !inside || heading.is_none() {
         return rotate_to_entry(path, from, heading, grids).0;
     }
