@@ -224,13 +224,13 @@ impl<'a> Session<'a> {
         if let Some(first) = plan.legs.first()
             && first.approach.is_empty()
         {
-            let first = crate::plan::legs::begin_near(map, &plan.mission, first, start.position, start.heading);
+            let (first, approach) =
+                crate::plan::legs::begin_run(map, &plan.mission, first, start.position, start.heading);
             builder.replace_first(&first);
             truth_tracker.replace_first(&first);
-            if start.position.dist(first.entry()) > 2.0 {
-                let a = crate::plan::legs::approach_from(map, &plan.mission, start.position, first.entry());
-                builder.prepend_approach(&a);
-                truth_tracker.prepend_approach(&a);
+            if !approach.is_empty() {
+                builder.prepend_approach(&approach);
+                truth_tracker.prepend_approach(&approach);
             }
         }
         let mut s = Session {

@@ -614,23 +614,7 @@ pub fn references(legs: &[Leg], n: usize) -> Vec<Option<Vec<Vec2>>> {
 /// every learned method (their actors always saw sweeps begin at the first
 /// lane).
 pub fn begin_near(map: &Map, mission: &Mission, leg: &Leg, from: Vec2, heading: f64) -> Leg {
-    let mut leg = leg.clone();
-    if !leg.approach.is_empty() {
-        return leg;
-    }
-    if let LegKind::Follow { path, closed: true } = &mut leg.kind {
-        let g = FreeGrid::new(map, mission);
-        let clear = g.narrowed(ROUTE_CLEARANCE_M);
-        let h = Vec2::new(heading.cos(), heading.sin());
-        *path = join_loop(
-            std::mem::take(path),
-            either_way(mission, leg.objective),
-            Some(from),
-            Some(h),
-            &[&clear, &g],
-        );
-    }
-    leg
+    begin_on(&mut RouteGrids::new(map, mission), leg, from, heading)
 }
 
 /// A water route from `from` to `to` around obstacles and the mission's
@@ -638,9 +622,72 @@ pub fn begin_near(map: &Map, mission: &Mission, leg: &Leg, from: Vec2, heading: 
 /// that does not begin where the plan does; the straight line when there
 /// is none.
 pub fn approach_from(map: &Map, mission: &Mission, from: Vec2, to: Vec2) -> Vec<Vec2> {
-    let g = FreeGrid::new(map, mission);
-    let clear = g.narrowed(ROUTE_CLEARANCE_M);
-    route_on(&[&clear, &g], from, to).unwrap_or_else(|| vec![from, to])
+    approach_on(&mut RouteGrids::new(map, mission), from, to)
+}
+
+/// A run that starts farther than this from its first leg's entry (m) is
+/// routed to it ([`begin_run`]).
+pub const START_APPROACH_M: f64 = 2.0;
+
+/// The first leg of a run begun at `from` heading `heading`: the leg as
+/// [`begin_near`] joins it, and the route to its entry from `from`
+/// ([`approach_from`]; empty within [`START_APPROACH_M`]), the route grids
+/// built once for both and only when one of them needs them.
+pub fn begin_run(map: &Map, mission: &Mission, leg: &Leg, from: Vec2, heading: f64) -> (Leg, Vec<Vec2>) {
+    let mut grids = RouteGrids::new(map, mission);
+    let leg = begin_on(&mut grids, leg, from, heading);
+    let approach = if from.dist(leg.entry()) > START_APPROACH_M {
+        approach_on(&mut grids, from, leg.entry())
+    } else {
+        Vec::new()
+    };
+    (leg, approach)
+}
+
+/// The routes' two grids (all free water, and the cells
+/// [`ROUTE_CLEARANCE_M`] clear), built on first use: a few milliseconds
+/// of clearance queries that a run's start needs at most once.
+struct RouteGrids<'a> {
+    map: &'a Map,
+    mission: &'a Mission,
+    built: Option<(FreeGrid, FreeGrid)>,
+}
+
+impl<'a> RouteGrids<'a> {
+    fn new(map: &'a Map, mission: &'a Mission) -> RouteGrids<'a> {
+        RouteGrids {
+            map,
+            mission,
+            built: None,
+        }
+    }
+
+    /// The 3 m-clear grid, then all free water.
+    fn get(&mut self) -> [&FreeGrid; 2] {
+        let (all, clear) = self.built.get_or_insert_with(|| {
+            let g = FreeGrid::new(self.map, self.mission);
+            let clear = g.narrowed(ROUTE_CLEARANCE_M);
+            (g, clear)
+        });
+        [&*clear, &*all]
+    }
+}
+
+fn begin_on(grids: &mut RouteGrids, leg: &Leg, from: Vec2, heading: f64) -> Leg {
+    let mut leg = leg.clone();
+    if !leg.approach.is_empty() {
+        return leg;
+    }
+    if let LegKind::Follow { path, closed: true } = &mut leg.kind {
+        let either = either_way(grids.mission, leg.objective);
+        let h = Vec2::new(heading.cos(), heading.sin());
+        *path = join_loop(std::mem::take(path), either, Some(from), Some(h), &grids.get());
+    }
+    leg
+}
+
+fn approach_on(grids: &mut RouteGrids, from: Vec2, to: Vec2) -> Vec<Vec2> {
+    route_on(&grids.get(), from, to).unwrap_or_else(|| vec![from, to])
 }
 
 /// The legs of a mission. The first leg's approach starts at the Start
