@@ -23,8 +23,12 @@ for a in "$@"; do
   rm -rf "models/$a"
   mkdir -p "models/$a"
   cp "runs/seeds/$a-s$best"/{actor.safetensors,curve.png} "models/$a/"
-  jq --argjson scores "$scores" --argjson best "$best" \
-    '.selection = {"rule": "of seeds 0, 1 and 2 (\(.training.steps) steps each), the kept actor with the best mean TCR on 30 validation episodes per task type: guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
+  # the commit the kept run was trained with (runs/seeds/*/source, written by
+  # scripts/train-models.sh), null for a run made without the script
+  src=null
+  [ -f "runs/seeds/$a-s$best/source" ] && src=$(jq -R . < "runs/seeds/$a-s$best/source")
+  jq --argjson scores "$scores" --argjson best "$best" --argjson src "$src" \
+    '.training.source = $src | .selection = {"rule": "of seeds 0, 1 and 2 (\(.training.steps) steps each), the kept actor with the best mean TCR on 30 validation episodes per task type: guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
     "runs/seeds/$a-s$best/card.json" > "models/$a/card.json"
   echo "$a: kept seed $best (validation TCR $best_tcr)"
 done

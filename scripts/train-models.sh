@@ -24,7 +24,8 @@
 # the longest first, so neither idles while the other works: about 130 min
 # for all 18 on the first machine (two fixed lanes, about 144), about 3 h on
 # the EPYC. SEEDS="2" trains only the seeds named (to complete a set); the
-# selection is always over all three. An interrupted run continues exactly
+# selection is always over all three; SELECT=0 skips it, to train a set
+# over several sittings (the candidates wait in runs/seeds). An interrupted run continues exactly
 # with --resume (the checkpoint holds the weights, targets, Adam moments,
 # temperatures, replay buffer and the random generator's position).
 # Candidates stay in runs/seeds/NAME-sSEED.
@@ -44,6 +45,16 @@ cargo build --release
 # GUIDEC_BIN: a copy of the binary to train with, so a rebuild meanwhile
 # cannot change the runs still to come
 bin=${GUIDEC_BIN:-target/release/guidec}
+# the code the runs are trained with, written beside each run and into the
+# shipped card (training.source): HEAD, with "-dirty" when the sources differ
+# from it; GUIDEC_SOURCE names it for a GUIDEC_BIN built elsewhere
+src_commit=${GUIDEC_SOURCE:-}
+if [ -z "$src_commit" ]; then
+  src_commit=$(git rev-parse HEAD)
+  if [ -n "$(git status --porcelain -- src grammar maps Cargo.toml Cargo.lock)" ]; then
+    src_commit="$src_commit-dirty"
+  fi
+fi
 # shellcheck disable=SC2206
 seeds=(${SEEDS:-0 1 2})
 mkdir -p runs/seeds
@@ -54,12 +65,13 @@ train() { # algo seed
   local steps=50000
   [ "$1" = g-ppo ] && steps=200000
   RAYON_NUM_THREADS=1 "$bin" train --algo "$1" --steps "$steps" --seed "$2" --final-trials 50 --out "$out"
+  echo "$src_commit" > "$out/source"
 }
 
 # two lanes sharing one queue (xargs -P 2 starts the next run as soon as
 # either lane is free), seed by seed, the longest runs of each seed first so
 # the lanes finish together
-export bin
+export bin src_commit
 export -f train
 for s in "${seeds[@]}"; do
   for a in "${order[@]}"; do
@@ -67,4 +79,4 @@ for s in "${seeds[@]}"; do
   done
 done | xargs -P 2 -L 1 bash -c 'train "$@"' _
 
-scripts/select-seeds.sh "${algos[@]}"
+if [ "${SELECT:-1}" != 0 ]; then scripts/select-seeds.sh "${algos[@]}"; fi
