@@ -17,7 +17,8 @@
 //! per task type with the evaluation harness (episode seed 1000, a
 //! validation set apart from the seed `guidec eval` uses by default); the
 //! best-scoring actor is the one shipped, the last one is kept in the
-//! checkpoint. SAC's greedy TCR swings by ±7 points between checkpoints 5000
+//! checkpoint, and every scored one in the run's `evals/` folder
+//! ([`SNAPSHOT_DIR`]). SAC's greedy TCR swings by ±7 points between checkpoints 5000
 //! steps apart (measured on G-SAC), so the default scores every 2500 steps
 //! on 10 episodes per task type.
 
@@ -269,6 +270,7 @@ fn curve_point(
     returns: &[f64],
     (alpha_c, alpha_d, loss): (f64, f64, f64),
     best: &mut Best,
+    snapshots: &Path,
 ) -> Result<CurvePoint, TrainError> {
     let train_return = recent_return(returns);
     let (eval_tcr, eval_return, eval_fixes) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
@@ -286,6 +288,12 @@ fn curve_point(
             best.step = step;
             best.actor = Some(actor.deep_clone()?);
         }
+        // every scored actor is kept beside the run, so the choice of the
+        // kept actor can be revisited (e.g. re-scored on more episodes)
+        // without training again; the card's curve has their quick-eval
+        // figures by step
+        std::fs::create_dir_all(snapshots).map_err(|e| io(snapshots, e))?;
+        save_actor(actor, &snapshots.join(format!("step-{step:06}.safetensors")))?;
         (Some(q.tcr), Some(q.reward), Some(q.fixes))
     } else {
         (None, None, None)
@@ -564,6 +572,7 @@ pub fn train(
                 &returns,
                 stats,
                 &mut best,
+                &out.join(SNAPSHOT_DIR),
             )?);
         }
         if step >= next_ck || step >= cfg.steps {
@@ -757,6 +766,7 @@ fn train_ppo(
                 &returns,
                 stats,
                 &mut best,
+                &out.join(SNAPSHOT_DIR),
             )?);
         }
         if step >= next_ck || step >= cfg.steps {
@@ -874,6 +884,17 @@ pub fn feature_names(variant: super::ObsVariant) -> Vec<String> {
     v
 }
 
+/// The folder of a run (beside `actor.safetensors`) that holds every actor
+/// a periodic evaluation scored, as `step-NNNNNN.safetensors` (the step of
+/// the card's curve point; about 80 KB each, 20 a run at the defaults).
+pub const SNAPSHOT_DIR: &str = "evals";
+
+/// Writes an actor's weights (the names a model folder's loader reads).
+fn save_actor(actor: &super::nn::Mlp, path: &Path) -> Result<(), TrainError> {
+    let map: HashMap<String, Tensor> = actor.named("actor").into_iter().collect();
+    candle_core::safetensors::save(&map, path).map_err(|e| io(path, e))
+}
+
 fn write_model(
     cfg: &TrainConfig,
     out: &Path,
@@ -881,9 +902,7 @@ fn write_model(
     ck_dir: &Path,
     report: &TrainReport,
 ) -> Result<(), TrainError> {
-    let map: HashMap<String, Tensor> = actor.named("actor").into_iter().collect();
-    let path = out.join("actor.safetensors");
-    candle_core::safetensors::save(&map, &path).map_err(|e| io(&path, e))?;
+    save_actor(actor, &out.join("actor.safetensors"))?;
     let variant = cfg.algo.variant();
     let run_floor = cfg.run_floor();
     let card = serde_json::json!({
@@ -1130,6 +1149,52 @@ mod tests {
             assert_ne!(x, y, "{algo:?}");
             let _ = std::fs::remove_dir_all(&dir);
         }
+    }
+
+    /// Every actor a periodic evaluation scored is kept beside the run
+    /// (`evals/step-NNNNNN.safetensors`, one per scored curve point), and
+    /// the model folder's actor is the snapshot of the kept step.
+    #[test]
+    fn every_scored_actor_is_kept_and_the_shipped_one_is_the_best_scored() {
+        let lake = lake();
+        let dir = std::env::temp_dir().join(format!("guidec-snapshots-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut cfg = tiny(400, 3);
+        cfg.algo = Algo::Sac;
+        cfg.sac.hidden = vec![16, 16];
+        cfg.sac.warmup_steps = 100;
+        cfg.eval_every = 150;
+        cfg.eval_trials = 1;
+        let r = train(&cfg, &lake, &dir, false, &mut |_, _, _| {}).unwrap();
+        let scored: Vec<String> = r
+            .curve
+            .iter()
+            .filter(|p| p.eval_tcr.is_some())
+            .map(|p| format!("step-{:06}.safetensors", p.step))
+            .collect();
+        assert!(scored.len() >= 2, "{scored:?}");
+        let mut files: Vec<String> = std::fs::read_dir(dir.join(SNAPSHOT_DIR))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        files.sort();
+        assert_eq!(files, scored);
+        let load = |p: std::path::PathBuf| {
+            let mut t: Vec<(String, Vec<f32>)> = candle_core::safetensors::load(p, &candle_core::Device::Cpu)
+                .unwrap()
+                .into_iter()
+                .map(|(k, v)| (k, v.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+                .collect();
+            t.sort_by(|a, b| a.0.cmp(&b.0));
+            t
+        };
+        let kept = load(
+            dir.join(SNAPSHOT_DIR)
+                .join(format!("step-{:06}.safetensors", r.best_step)),
+        );
+        assert_eq!(load(dir.join("actor.safetensors")), kept);
+        assert!(!kept.is_empty());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// Every shipped learned model's card, with its path.
