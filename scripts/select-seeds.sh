@@ -13,7 +13,10 @@ for a in "$@"; do
   best="" best_tcr=-1 scores="[]"
   for s in "${seeds[@]}"; do
     dir="runs/seeds/$a-s$s"
-    "$bin" eval --methods "$dir" --seed 1000 --trials 30 --out "$dir/validation" > /dev/null
+    # a score already made for this actor (newer than its weights) is kept
+    if [ ! "$dir/validation/table.json" -nt "$dir/actor.safetensors" ]; then
+      "$bin" eval --methods "$dir" --seed 1000 --trials 30 --out "$dir/validation" > /dev/null
+    fi
     tcr=$(jq '[.rows[].tcr] | add / length' "$dir/validation/table.json")
     scores=$(jq --argjson s "$s" --argjson t "$tcr" '. + [{"seed": $s, "validation_tcr": $t}]' <<< "$scores")
     if jq -e --argjson t "$tcr" --argjson b "$best_tcr" -n '$t > $b' > /dev/null; then

@@ -251,11 +251,13 @@ fn recent_return(returns: &[f64]) -> f64 {
     recent.iter().sum::<f64>() / recent.len().max(1) as f64
 }
 
-/// The best actor so far, by the periodic quick evaluation.
+/// The best actor so far, by the periodic quick evaluation, and the folder
+/// every scored actor is written to ([`SNAPSHOT_DIR`] of the run).
 struct Best {
     step: u64,
     tcr: f64,
     actor: Option<super::nn::Mlp>,
+    snapshots: PathBuf,
 }
 
 /// One point of the training curve: the mean return of the last 20
@@ -270,7 +272,6 @@ fn curve_point(
     returns: &[f64],
     (alpha_c, alpha_d, loss): (f64, f64, f64),
     best: &mut Best,
-    snapshots: &Path,
 ) -> Result<CurvePoint, TrainError> {
     let train_return = recent_return(returns);
     let (eval_tcr, eval_return, eval_fixes) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
@@ -292,8 +293,8 @@ fn curve_point(
         // kept actor can be revisited (e.g. re-scored on more episodes)
         // without training again; the card's curve has their quick-eval
         // figures by step
-        std::fs::create_dir_all(snapshots).map_err(|e| io(snapshots, e))?;
-        save_actor(actor, &snapshots.join(format!("step-{step:06}.safetensors")))?;
+        std::fs::create_dir_all(&best.snapshots).map_err(|e| io(&best.snapshots, e))?;
+        save_actor(actor, &best.snapshots.join(format!("step-{step:06}.safetensors")))?;
         (Some(q.tcr), Some(q.reward), Some(q.fixes))
     } else {
         (None, None, None)
@@ -444,6 +445,7 @@ pub fn train(
         step: 0,
         tcr: f64::NEG_INFINITY,
         actor: None,
+        snapshots: out.join(SNAPSHOT_DIR),
     };
     let mut previous_wall = 0.0;
     let mut segments: Vec<u64> = Vec::new();
@@ -572,7 +574,6 @@ pub fn train(
                 &returns,
                 stats,
                 &mut best,
-                &out.join(SNAPSHOT_DIR),
             )?);
         }
         if step >= next_ck || step >= cfg.steps {
@@ -665,6 +666,7 @@ fn train_ppo(
         step: 0,
         tcr: f64::NEG_INFINITY,
         actor: None,
+        snapshots: out.join(SNAPSHOT_DIR),
     };
     let mut previous_wall = 0.0;
     let mut segments: Vec<u64> = Vec::new();
@@ -766,7 +768,6 @@ fn train_ppo(
                 &returns,
                 stats,
                 &mut best,
-                &out.join(SNAPSHOT_DIR),
             )?);
         }
         if step >= next_ck || step >= cfg.steps {
