@@ -74,7 +74,7 @@ pub struct TrainArgs {
     /// Choose the kept actor by evaluations under the floor it will run
     /// with (the method's run-time floor: G-SAC and G-PPO 0.5) instead of
     /// the training's (none without --fix-floor). Off in every shipped
-    /// model; tried for G-SAC in session 16 and not kept (ARCHITECTURE.md).
+    /// model; tried for G-SAC in session 16 and not kept (docs/experiments.md).
     #[arg(long)]
     pub select_under_floor: bool,
 }

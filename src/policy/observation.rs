@@ -55,7 +55,7 @@ const SEARCH_AHEAD_M: f64 = 6.0;
 /// episodes (`guidec eval --seed 1000 --trials 30`, aims 0.5 / 0.4 / 0.3 /
 /// 0.2): 0.3 raised every method's TCR, most G-SAC's (91.5 → 94.7 %), for a
 /// few reward units of extra time; 0.2 cost more reward (circling for the
-/// smaller disc) for less gain. ARCHITECTURE.md has the figures.
+/// smaller disc) for less gain. docs/experiments.md has the figures.
 pub const GOAL_AIM: f64 = 0.3;
 /// A closed path's route runs this far past its start again (m).
 pub const CLOSED_OVERLAP_M: f64 = 4.0;

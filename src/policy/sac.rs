@@ -110,7 +110,7 @@ impl Algo {
 /// fraction of the acceptable r95 at the estimate and one crop step ahead.
 /// Chosen on the validation episodes (`guidec eval --seed 1000 --trials
 /// 30`) among 0.2–0.8 for G-SAC and 0.3–0.7 for G-PPO: 0.5 scored best
-/// for both; see ARCHITECTURE.md, session 15.
+/// for both (figures: docs/experiments.md, "TSUM floor").
 pub const GUIDED_FIX_FLOOR: f64 = 0.5;
 
 /// Every hyperparameter of the SAC family, in one place.
