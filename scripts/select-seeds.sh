@@ -31,7 +31,7 @@ for a in "$@"; do
   src=null
   [ -f "runs/seeds/$a-s$best/source" ] && src=$(jq -R . < "runs/seeds/$a-s$best/source")
   jq --argjson scores "$scores" --argjson best "$best" --argjson src "$src" \
-    '.training.source = $src | .selection = {"rule": "of seeds 0, 1 and 2 (\(.training.steps) steps each), the kept actor with the best mean TCR on 30 validation episodes per task type: guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
+    '.training.source = $src | .selection = {"rule": "of seeds 0, 1 and 2 (\(.training.steps) steps each), the kept actor with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix_floor in its card): guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
     "runs/seeds/$a-s$best/card.json" > "models/$a/card.json"
   echo "$a: kept seed $best (validation TCR $best_tcr)"
 done

@@ -19,11 +19,12 @@
 #      its card extended with a `selection` record (every seed's score).
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 20 for G-PPO with two running,
-# 15 for B-SAC and 18 for CVaR on the machine the shipped models were
-# trained on; 12-15, 26, 22 and 35 min on an AMD EPYC without AVX-512). Two lanes take runs from one queue, seed by seed and
+# 15 for B-SAC and 18 for CVaR on the Xeon the models before session 21
+# were trained on; 10-15, 19-21, 17-20 and 26-29 min on the AMD EPYC
+# without AVX-512 the shipped ones were trained on, session 20). Two lanes take runs from one queue, seed by seed and
 # the longest first, so neither idles while the other works: about 130 min
-# for all 18 on the first machine (two fixed lanes, about 144), about 3 h on
-# the EPYC. SEEDS="2" trains only the seeds named (to complete a set); the
+# for all 18 on the first machine (two fixed lanes, about 144), about 160 min on
+# the EPYC (162 measured in session 20). SEEDS="2" trains only the seeds named (to complete a set); the
 # selection is always over all three; SELECT=0 skips it, to train a set
 # over several sittings (the candidates wait in runs/seeds). An interrupted run continues exactly
 # with --resume (the checkpoint holds the weights, targets, Adam moments,

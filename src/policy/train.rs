@@ -1278,6 +1278,23 @@ mod tests {
         }
     }
 
+    /// A tidy check: a shipped model names the commit it was trained with
+    /// (`training.source`, written by `scripts/select-seeds.sh` from the
+    /// run's `source`), so "retrain it" has an answer to "with what code",
+    /// and that commit had no uncommitted changes.
+    #[test]
+    fn shipped_cards_name_the_clean_commit_they_were_trained_with() {
+        for (path, card) in shipped_cards() {
+            let src = card.pointer("/training/source").and_then(|s| s.as_str());
+            let src = src.unwrap_or_else(|| panic!("{}: no training.source", path.display()));
+            assert!(
+                src.len() == 40 && src.bytes().all(|b| b.is_ascii_hexdigit()),
+                "{}: training.source `{src}` is not a full commit hash (a -dirty tree is not shippable)",
+                path.display()
+            );
+        }
+    }
+
     /// A tidy check: when a goal leg ends is part of what a policy saw in
     /// training (d_goal and the goal-leg flag move on to the next leg
     /// there) and it moves every method's TCR, so a card says which aim its
