@@ -1,37 +1,98 @@
 #!/usr/bin/env bash
 # The selection step of scripts/train-models.sh: for each method, scores the
-# kept actor of runs/seeds/NAME-s{0,1,2} on 30 validation episodes per task
+# candidates of runs/seeds/NAME-s{0,1,2} on 30 validation episodes per task
 # type (episode seed 1000, disjoint from the evaluation's seed 0) and copies
 # the best to models/NAME, its card extended with a `selection` record.
 #
-#   scripts/select-seeds.sh g-sac sac ...
+#   scripts/select-seeds.sh g-sac sac ...          # each run's kept actor
+#   TOPK=3 scripts/select-seeds.sh g-sac sac ...   # its 3 best-scored actors
+#
+# A run's candidates are its kept actor and, with TOPK=K > 1, the next K-1
+# actors its periodic evaluations scored best (from evals/, written by
+# `guidec train`); G-PPO's is its final actor alone, as training keeps it
+# (its early actors, which still fix about half the time, score its highest
+# quick evaluations). The quick evaluation's 70 episodes keep lucky actors;
+# the 210 validation episodes tell them apart (docs/experiments.md, "Kept
+# actor re-scored on the validation episodes"). When the chosen actor is not
+# its run's kept one, its card's `evaluation` is made again for it (`guidec
+# eval --trials 50 --seed 0`, the figures the card reports; they take no
+# part in the choice).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=target/release/guidec
+topk=${TOPK:-1}
 seeds=(0 1 2)
+
+# validate DIR: DIR/validation/table.json for the model folder DIR (a score
+# already made, newer than the weights, is kept); prints the mean TCR
+validate() {
+  if [ ! "$1/validation/table.json" -nt "$1/actor.safetensors" ]; then
+    "$bin" eval --methods "$1" --seed 1000 --trials 30 --out "$1/validation" > /dev/null
+  fi
+  jq '[.rows[].tcr] | add / length' "$1/validation/table.json"
+}
+
 for a in "$@"; do
-  best="" best_tcr=-1 scores="[]"
+  best_dir="" best_tcr=-1 best_seed="" best_step="" scores="[]"
   for s in "${seeds[@]}"; do
-    dir="runs/seeds/$a-s$s"
-    # a score already made for this actor (newer than its weights) is kept
-    if [ ! "$dir/validation/table.json" -nt "$dir/actor.safetensors" ]; then
-      "$bin" eval --methods "$dir" --seed 1000 --trials 30 --out "$dir/validation" > /dev/null
+    run="runs/seeds/$a-s$s"
+    kept=$(jq '.training.kept_actor_step' "$run/card.json")
+    steps=("$kept")
+    if [ "$a" != g-ppo ] && [ "$topk" -gt 1 ]; then
+      if [ ! -d "$run/evals" ]; then
+        echo "select-seeds.sh: $run has no evals/ (trained before snapshots were written); retrain it or use TOPK=1" >&2
+        exit 2
+      fi
+      # the next best-scored steps after the kept one (ties: the earlier)
+      mapfile -t more < <(jq -r --argjson k "$kept" --argjson n "$((topk - 1))" \
+        '[.curve[] | select(.step != $k)] | sort_by(-.eval_tcr, .step) | .[:$n][] | .step' "$run/card.json")
+      steps+=("${more[@]}")
     fi
-    tcr=$(jq '[.rows[].tcr] | add / length' "$dir/validation/table.json")
-    scores=$(jq --argjson s "$s" --argjson t "$tcr" '. + [{"seed": $s, "validation_tcr": $t}]' <<< "$scores")
-    if jq -e --argjson t "$tcr" --argjson b "$best_tcr" -n '$t > $b' > /dev/null; then
-      best=$s best_tcr=$tcr
-    fi
+    for step in "${steps[@]}"; do
+      if [ "$step" = "$kept" ]; then
+        dir="$run"
+      else
+        dir="$run/rescored/step-$(printf %06d "$step")"
+        mkdir -p "$dir"
+        snap="$run/evals/step-$(printf %06d "$step").safetensors"
+        [ "$dir/actor.safetensors" -nt "$snap" ] || cp "$snap" "$dir/actor.safetensors"
+        [ "$dir/card.json" -nt "$run/card.json" ] || cp "$run/card.json" "$dir/card.json"
+      fi
+      tcr=$(validate "$dir")
+      q=$(jq --argjson st "$step" '[.curve[] | select(.step == $st) | .eval_tcr][0]' "$run/card.json")
+      scores=$(jq --argjson s "$s" --argjson st "$step" --argjson q "$q" --argjson t "$tcr" \
+        '. + [{"seed": $s, "step": $st, "quick_eval_tcr": $q, "validation_tcr": $t}]' <<< "$scores")
+      if jq -e --argjson t "$tcr" --argjson b "$best_tcr" -n '$t > $b' > /dev/null; then
+        best_dir=$dir best_tcr=$tcr best_seed=$s best_step=$step
+      fi
+    done
   done
+  run="runs/seeds/$a-s$best_seed"
+  card=$(cat "$run/card.json")
+  if [ "$best_dir" != "$run" ]; then
+    # the card's Table I figures are the kept actor's; make them for this one
+    "$bin" eval --methods "$best_dir" --trials 50 --seed 0 --out "$best_dir/evaluation" > /dev/null
+    card=$(jq --slurpfile t "$best_dir/evaluation/table.json" --arg m "$a" \
+      '.evaluation.rows = [$t[0].rows[] | .method = $m]' <<< "$card")
+  fi
   rm -rf "models/$a"
   mkdir -p "models/$a"
-  cp "runs/seeds/$a-s$best"/{actor.safetensors,curve.png} "models/$a/"
-  # the commit the kept run was trained with (runs/seeds/*/source, written by
-  # scripts/train-models.sh), null for a run made without the script
+  cp "$best_dir/actor.safetensors" "models/$a/"
+  cp "$run/curve.png" "models/$a/"
+  # the commit the chosen run was trained with (runs/seeds/*/source, written
+  # by scripts/train-models.sh), null for a run made without the script
   src=null
-  [ -f "runs/seeds/$a-s$best/source" ] && src=$(jq -R . < "runs/seeds/$a-s$best/source")
-  jq --argjson scores "$scores" --argjson best "$best" --argjson src "$src" \
-    '.training.source = $src | .selection = {"rule": "of seeds 0, 1 and 2 (\(.training.steps) steps each), the kept actor with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix_floor in its card): guidec eval --seed 1000 --trials 30", "seeds": $scores, "kept_seed": $best}' \
-    "runs/seeds/$a-s$best/card.json" > "models/$a/card.json"
-  echo "$a: kept seed $best (validation TCR $best_tcr)"
+  [ -f "$run/source" ] && src=$(jq -R . < "$run/source")
+  if [ "$topk" -gt 1 ]; then
+    rule="of seeds 0, 1 and 2, each run's $topk best-scored actors of its periodic evaluations (G-PPO its final actor), the one with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix_floor in its card): guidec eval --seed 1000 --trials 30"
+    selection='{"rule": $rule, "candidates": $scores, "kept_seed": $seed, "kept_step": $step}'
+  else
+    rule="of seeds 0, 1 and 2 ($(jq '.training.steps' <<< "$card") steps each), the kept actor with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix_floor in its card): guidec eval --seed 1000 --trials 30"
+    selection='{"rule": $rule, "seeds": [$scores[] | {seed, validation_tcr}], "kept_seed": $seed}'
+  fi
+  jq --argjson scores "$scores" --argjson seed "$best_seed" --argjson step "$best_step" \
+    --argjson src "$src" --arg rule "$rule" \
+    ".training.source = \$src | .selection = $selection" \
+    <<< "$card" > "models/$a/card.json"
+  echo "$a: kept seed $best_seed, step $best_step (validation TCR $best_tcr)"
 done

@@ -17,6 +17,8 @@
 #      (`guidec eval --seed 1000`, disjoint from the evaluation's seed 0);
 #   3. the run with the best mean validation TCR is copied to models/NAME,
 #      its card extended with a `selection` record (every seed's score).
+#      (TOPK=3 makes step 2 score each run's three best-scored actors
+#      instead; tried in session 21, not the shipped models' rule.)
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 20 for G-PPO with two running,
 # 15 for B-SAC and 18 for CVaR on the Xeon the models before session 21
