@@ -4,10 +4,10 @@
 # type (episode seed 1000, disjoint from the evaluation's seed 0) and copies
 # the best to models/NAME, its card extended with a `selection` record.
 #
-#   scripts/select-seeds.sh g-sac sac ...          # each run's kept actor
-#   TOPK=3 scripts/select-seeds.sh g-sac sac ...   # its 3 best-scored actors
+#   scripts/select-seeds.sh g-sac sac ...          # each run's 3 best-scored actors
+#   TOPK=1 scripts/select-seeds.sh g-sac sac ...   # its kept actor alone (the rule before session 22)
 #
-# A run's candidates are its kept actor and, with TOPK=K > 1, the next K-1
+# A run's candidates are its kept actor and, with TOPK=K > 1 (default 3), the next K-1
 # actors its periodic evaluations scored best (from evals/, written by
 # `guidec train`); G-PPO's is its final actor alone, as training keeps it
 # (its early actors, which still fix about half the time, score its highest
@@ -20,7 +20,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=target/release/guidec
-topk=${TOPK:-1}
+topk=${TOPK:-3}
 seeds=(0 1 2)
 
 # validate DIR: DIR/validation/table.json for the model folder DIR (a score

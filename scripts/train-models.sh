@@ -13,12 +13,15 @@
 #      keeps its final actor, see ARCHITECTURE.md), then a 50-trial Table I
 #      evaluation written into its card (the command is in each card under
 #      training.commands);
-#   2. each run's kept actor scored on 30 validation episodes per task type
-#      (`guidec eval --seed 1000`, disjoint from the evaluation's seed 0);
-#   3. the run with the best mean validation TCR is copied to models/NAME,
-#      its card extended with a `selection` record (every seed's score).
-#      (TOPK=3 makes step 2 score each run's three best-scored actors
-#      instead; tried in session 21, not the shipped models' rule.)
+#   2. each run's three best-scored actors (its kept actor and the next two
+#      of its periodic evaluations, from evals/; G-PPO its final actor)
+#      scored on 30 validation episodes per task type (`guidec eval --seed
+#      1000`, disjoint from the evaluation's seed 0);
+#   3. the candidate with the best mean validation TCR is copied to
+#      models/NAME, its card extended with a `selection` record (every
+#      candidate's score) and, when it is a snapshot, its `evaluation` made
+#      again for it (scripts/select-seeds.sh; TOPK=1 keeps the rule before
+#      session 22, the kept actors alone).
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 20 for G-PPO with two running,
 # 15 for B-SAC and 18 for CVaR on the Xeon the models before session 21
