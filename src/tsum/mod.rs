@@ -171,7 +171,8 @@ fn polyline_distance(p: Vec2, path: &[Vec2], closed: bool) -> f64 {
 /// The reference TSUM of a mission over its map: at each cell the smallest
 /// of what every part of the task tolerates there —
 /// goals: their tolerance, relaxing by [`RELAX_PER_M`] per metre away;
-/// paths to follow or cover: the 3.5 m corridor, relaxing the same way;
+/// paths to follow or cover: what is left of the 3.5 m corridor
+/// ([`corridor_margin`]);
 /// areas to keep away from: their distance (3 m) at and inside the
 /// boundary band, relaxing outside it; obstacles and shore: the clearance
 /// itself (an r95 larger than the clearance could be a collision);
@@ -192,12 +193,8 @@ pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
         for leg in legs {
             match &leg.kind {
                 LegKind::Goal { point, tolerance_m } => u = u.min(tolerance_m + RELAX_PER_M * p.dist(*point)),
-                LegKind::Follow { path, closed } => {
-                    u = u.min(CORRIDOR_HALF_WIDTH_M + RELAX_PER_M * polyline_distance(p, path, *closed))
-                }
-                LegKind::Cover { path } => {
-                    u = u.min(CORRIDOR_HALF_WIDTH_M + RELAX_PER_M * polyline_distance(p, path, false))
-                }
+                LegKind::Follow { path, closed } => u = u.min(corridor_margin(polyline_distance(p, path, *closed))),
+                LegKind::Cover { path } => u = u.min(corridor_margin(polyline_distance(p, path, false))),
             }
         }
         for (area, d) in &keep_away {
@@ -212,6 +209,21 @@ pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
         }
         u
     })
+}
+
+/// What a path's corridor tolerates at `d` metres from the path: inside
+/// it, the margin left to its edge (3.5 m on the path, down to U_MIN at
+/// the edge), since a boat whose estimate is `d` off the path leaves the
+/// corridor once its error passes 3.5 − d; outside it, relaxing from U_MIN
+/// by [`RELAX_PER_M`] per metre. Before session 22 it was 3.5 + d
+/// everywhere, which told a policy drifting off the path that it could
+/// afford more error there (docs/experiments.md, "Corridor margin").
+pub fn corridor_margin(d: f64) -> f64 {
+    if d <= CORRIDOR_HALF_WIDTH_M {
+        (CORRIDOR_HALF_WIDTH_M - d).max(U_MIN_M)
+    } else {
+        U_MIN_M + RELAX_PER_M * (d - CORRIDOR_HALF_WIDTH_M)
+    }
 }
 
 /// The heatmap over the overhead image: a dark blue veil whose opacity
@@ -264,6 +276,24 @@ mod tests {
         // equal similarities: Φ = ρ
         assert!((attend(&[0.5, 0.5, 0.5]) - 0.5).abs() < 1e-12);
         assert_eq!(attend(&[]), 0.0);
+    }
+
+    #[test]
+    fn the_corridor_tolerates_the_margin_left_to_its_edge() {
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(
+            close(corridor_margin(0.0), 3.5),
+            "on the path: the corridor's half width"
+        );
+        assert!(close(corridor_margin(1.0), 2.5));
+        assert!(close(corridor_margin(2.5), U_MIN_M));
+        assert!(close(corridor_margin(3.4), U_MIN_M), "never below U_MIN");
+        assert!(close(corridor_margin(3.5), U_MIN_M), "at the edge");
+        assert!(close(corridor_margin(5.5), U_MIN_M + 2.0), "relaxing outside");
+        // falls across the corridor, rises beyond it
+        let inside: Vec<f64> = (0..=35).map(|i| corridor_margin(i as f64 * 0.1)).collect();
+        assert!(inside.windows(2).all(|w| w[1] <= w[0]), "{inside:?}");
+        assert!(corridor_margin(20.0) > corridor_margin(10.0));
     }
 
     #[test]
