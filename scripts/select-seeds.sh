@@ -52,9 +52,10 @@ for a in "$@"; do
       if [ "$step" = "$kept" ]; then
         dir="$run"
       else
-        dir="$run/rescored/step-$(printf %06d "$step")"
+        name="step-$(printf %06d "$step")"
+        dir="$run/rescored/$name"
         mkdir -p "$dir"
-        snap="$run/evals/step-$(printf %06d "$step").safetensors"
+        snap="$run/evals/$name.safetensors"
         [ "$dir/actor.safetensors" -nt "$snap" ] || cp "$snap" "$dir/actor.safetensors"
         [ "$dir/card.json" -nt "$run/card.json" ] || cp "$run/card.json" "$dir/card.json"
       fi
@@ -83,11 +84,12 @@ for a in "$@"; do
   # by scripts/train-models.sh), null for a run made without the script
   src=null
   [ -f "$run/source" ] && src=$(jq -R . < "$run/source")
+  scored="with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix_floor in its card): guidec eval --seed 1000 --trials 30"
   if [ "$topk" -gt 1 ]; then
-    rule="of seeds 0, 1 and 2, each run's $topk best-scored actors of its periodic evaluations (G-PPO its final actor), the one with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix_floor in its card): guidec eval --seed 1000 --trials 30"
+    rule="of seeds 0, 1 and 2, each run's $topk best-scored actors of its periodic evaluations (G-PPO its final actor), the one $scored"
     selection='{"rule": $rule, "candidates": $scores, "kept_seed": $seed, "kept_step": $step}'
   else
-    rule="of seeds 0, 1 and 2 ($(jq '.training.steps' <<< "$card") steps each), the kept actor with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix_floor in its card): guidec eval --seed 1000 --trials 30"
+    rule="of seeds 0, 1 and 2 ($(jq '.training.steps' <<< "$card") steps each), the kept actor $scored"
     selection='{"rule": $rule, "seeds": [$scores[] | {seed, validation_tcr}], "kept_seed": $seed}'
   fi
   jq --argjson scores "$scores" --argjson seed "$best_seed" --argjson step "$best_step" \
