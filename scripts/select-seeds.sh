@@ -13,10 +13,11 @@
 # (its early actors, which still fix about half the time, score its highest
 # quick evaluations). The quick evaluation's 70 episodes keep lucky actors;
 # the 210 validation episodes tell them apart (docs/experiments.md, "Kept
-# actor re-scored on the validation episodes"). When the chosen actor is not
-# its run's kept one, its card's `evaluation` is made again for it (`guidec
-# eval --trials 50 --seed 0`, the figures the card reports; they take no
-# part in the choice).
+# actor re-scored on the validation episodes"). The chosen actor's card's
+# `evaluation` is made again for it as it ships (`guidec eval --trials 50
+# --seed 0`, the figures the card reports; they take no part in the
+# choice): the run's own was made for its kept actor when training ended,
+# and a run-time mask added to a card since (`fix_min_u`) changes it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=target/release/guidec
@@ -70,12 +71,10 @@ for a in "$@"; do
   done
   run="runs/seeds/$a-s$best_seed"
   card=$(cat "$run/card.json")
-  if [ "$best_dir" != "$run" ]; then
-    # the card's Table I figures are the kept actor's; make them for this one
-    "$bin" eval --methods "$best_dir" --trials 50 --seed 0 --out "$best_dir/evaluation" > /dev/null
-    card=$(jq --slurpfile t "$best_dir/evaluation/table.json" --arg m "$a" \
-      '.evaluation.rows = [$t[0].rows[] | .method = $m]' <<< "$card")
-  fi
+  # the card's Table I figures, for this actor under this card's masks
+  "$bin" eval --methods "$best_dir" --trials 50 --seed 0 --out "$best_dir/evaluation" > /dev/null
+  card=$(jq --slurpfile t "$best_dir/evaluation/table.json" --arg m "$a" \
+    '.evaluation.rows = [$t[0].rows[] | .method = $m]' <<< "$card")
   rm -rf "models/$a"
   mkdir -p "models/$a"
   cp "$best_dir/actor.safetensors" "models/$a/"
@@ -84,7 +83,7 @@ for a in "$@"; do
   # by scripts/train-models.sh), null for a run made without the script
   src=null
   [ -f "$run/source" ] && src=$(jq -R . < "$run/source")
-  scored="with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix_floor in its card): guidec eval --seed 1000 --trials 30"
+  scored="with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix masks in its card: fix_floor, fix_min_u): guidec eval --seed 1000 --trials 30"
   if [ "$topk" -gt 1 ]; then
     rule="of seeds 0, 1 and 2, each run's $topk best-scored actors of its periodic evaluations (G-PPO its final actor), the one $scored"
     selection='{"rule": $rule, "candidates": $scores, "kept_seed": $seed, "kept_step": $step}'

@@ -13,7 +13,10 @@
 //! A model whose card names a `fix_floor` (G-SAC and G-PPO, which see U^τ)
 //! has a third at run time: no fix while u is below that fraction of the
 //! smallest U^τ at the estimate and one crop step ahead
-//! ([`FixMask::with_floor`]), where a fix buys nothing the task counts.
+//! ([`FixMask::with_floor`]), where a fix buys nothing the task counts;
+//! one whose card names a `fix_min_u` has a fourth: no fix while u is
+//! below that many metres ([`FixMask::with_min_u`]), where a fix barely
+//! shrinks the disc.
 //!
 //! HEU (DESIGN §6) is SAC's navigation with η from fixed distance rules
 //! ([`HeuRules`]) instead of the network's head.
@@ -41,6 +44,7 @@ pub struct FixMask {
     used: u32,
     no_gps: Vec<Shape>,
     floor: Option<f64>,
+    min_u: Option<f64>,
 }
 
 impl FixMask {
@@ -58,6 +62,7 @@ impl FixMask {
                 })
                 .collect(),
             floor: None,
+            min_u: None,
         }
     }
 
@@ -72,6 +77,15 @@ impl FixMask {
         self
     }
 
+    /// The same mask refusing a fix while u < `min_u` metres: a fix alone
+    /// leaves r95 ≈ 1.2 m, so an estimate already about that precise gains
+    /// little from another. `None` (every method but G-SAC and G-PPO)
+    /// leaves η alone.
+    pub fn with_min_u(mut self, min_u: Option<f64>) -> FixMask {
+        self.min_u = min_u;
+        self
+    }
+
     /// Whether a fix may be asked for at the estimate `p`.
     pub fn allowed(&self, p: Vec2) -> bool {
         self.budget.is_none_or(|b| self.used < b) && !self.no_gps.iter().any(|s| s.contains(p))
@@ -82,7 +96,8 @@ impl FixMask {
     pub fn apply(&mut self, want: bool, obs: &Observation) -> bool {
         let ok = want
             && self.allowed(obs.estimate.pose.position)
-            && self.floor.is_none_or(|f| obs.u >= f * obs.nearby_tolerance(1));
+            && self.floor.is_none_or(|f| obs.u >= f * obs.nearby_tolerance(1))
+            && self.min_u.is_none_or(|m| obs.u >= m);
         if ok {
             self.used += 1;
         }
@@ -158,6 +173,10 @@ pub struct ModelCard {
     /// `training.config.fix_floor`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fix_floor: Option<f64>,
+    /// The least r95 of its η mask in runs, metres
+    /// ([`FixMask::with_min_u`]); cards without it have none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fix_min_u: Option<f64>,
     #[serde(flatten)]
     pub rest: HashMap<String, serde_json::Value>,
 }
@@ -181,6 +200,7 @@ pub struct LearnedPolicy {
     net: FastMlp,
     eta: EtaMode,
     fix_floor: Option<f64>,
+    fix_min_u: Option<f64>,
     rng: ChaCha8Rng,
     heu: Option<HeuRules>,
     mask: FixMask,
@@ -204,6 +224,7 @@ impl LearnedPolicy {
             net,
             eta: EtaMode::Greedy,
             fix_floor: None,
+            fix_min_u: None,
             rng: ChaCha8Rng::seed_from_u64(0),
             heu: None,
             mask: FixMask::default(),
@@ -258,6 +279,15 @@ impl LearnedPolicy {
             )));
         }
         p.fix_floor = card.fix_floor;
+        if let Some(m) = card.fix_min_u
+            && !(m.is_finite() && (0.0..=crate::tsum::U_MAX_M).contains(&m))
+        {
+            return Err(err(format!(
+                "the card's fix_min_u {m} is not an r95 between 0 and {} m",
+                crate::tsum::U_MAX_M
+            )));
+        }
+        p.fix_min_u = card.fix_min_u;
         Ok(p)
     }
 
@@ -284,6 +314,18 @@ impl LearnedPolicy {
         self.fix_floor
     }
 
+    /// The same policy refusing fixes while u < `min_u` metres
+    /// ([`FixMask::with_min_u`]).
+    pub fn with_fix_min_u(mut self, min_u: Option<f64>) -> LearnedPolicy {
+        self.fix_min_u = min_u;
+        self
+    }
+
+    /// The least r95 at which this policy may take a fix.
+    pub fn fix_min_u(&self) -> Option<f64> {
+        self.fix_min_u
+    }
+
     /// HEU: this policy's navigation, η from `rules`.
     pub fn with_heu(mut self, name: &str, rules: HeuRules) -> LearnedPolicy {
         self.name = name.to_string();
@@ -298,8 +340,11 @@ impl Policy for LearnedPolicy {
     }
 
     fn reset(&mut self, plan: &Plan, map: &Map, seed: u64) {
-        // HEU's rules decide its fixes; a floor is a learned η's mask
-        self.mask = FixMask::new(plan).with_floor(self.fix_floor.filter(|_| self.heu.is_none()));
+        // HEU's rules decide its fixes; the floors are a learned η's masks
+        let learned = self.heu.is_none();
+        self.mask = FixMask::new(plan)
+            .with_floor(self.fix_floor.filter(|_| learned))
+            .with_min_u(self.fix_min_u.filter(|_| learned));
         // its own stream: not the world's, which is seeded from the same seed
         self.rng = ChaCha8Rng::seed_from_u64(super::eval::mix(seed, 0x6574_612d_6472_6177));
         self.map = self.heu.map(|_| std::sync::Arc::new(map.clone()));
@@ -351,6 +396,22 @@ mod tests {
     }
 
     #[test]
+    fn the_least_r95_refuses_a_fix_on_an_estimate_about_as_precise_as_a_fix_leaves_it() {
+        // U^τ is 2 m ahead, so the floor of 0.5 alone would allow u ≥ 1 m
+        let mut m = FixMask::default().with_floor(Some(0.5)).with_min_u(Some(1.6));
+        assert!(!m.apply(true, &obs_with_u(1.2)), "u 1.2 m < 1.6 m: refused");
+        assert!(!m.apply(true, &obs_with_u(1.59)));
+        assert!(m.apply(true, &obs_with_u(1.6)), "u at the least r95: allowed");
+        assert!(!m.apply(false, &obs_with_u(4.0)), "the mask never adds a fix");
+        assert_eq!(m.used, 1);
+        // each mask refuses on its own: the floor where U^τ is large
+        let mut floor_only = FixMask::default().with_floor(Some(0.5)).with_min_u(Some(0.5));
+        assert!(!floor_only.apply(true, &obs_with_u(0.9)), "the floor's 1 m still holds");
+        let mut none = FixMask::default().with_min_u(None);
+        assert!(none.apply(true, &obs_with_u(0.1)));
+    }
+
+    #[test]
     fn a_card_gives_its_policy_its_fix_floor_and_a_bad_one_is_refused() {
         let card: ModelCard = serde_json::from_str(
             r#"{"name": "x", "algorithm": "g-sac", "fix_floor": 0.5, "observation": {"variant": "guided", "length": 39}}"#,
@@ -376,6 +437,20 @@ mod tests {
         std::fs::write(dir.join("card.json"), card.to_string()).unwrap();
         let e = LearnedPolicy::load(&dir).unwrap_err().to_string();
         assert!(e.contains("fix_floor 1.5"), "{e}");
+        // the least r95: metres within the TSUM's range, or absent
+        card["fix_floor"] = serde_json::json!(0.5);
+        card["fix_min_u"] = serde_json::json!(1.6);
+        std::fs::write(dir.join("card.json"), card.to_string()).unwrap();
+        assert_eq!(LearnedPolicy::load(&dir).unwrap().fix_min_u(), Some(1.6));
+        for bad in [serde_json::json!(-1.0), serde_json::json!(40.0)] {
+            card["fix_min_u"] = bad;
+            std::fs::write(dir.join("card.json"), card.to_string()).unwrap();
+            let e = LearnedPolicy::load(&dir).unwrap_err().to_string();
+            assert!(e.contains("fix_min_u"), "{e}");
+        }
+        card.as_object_mut().unwrap().remove("fix_min_u");
+        std::fs::write(dir.join("card.json"), card.to_string()).unwrap();
+        assert_eq!(LearnedPolicy::load(&dir).unwrap().fix_min_u(), None);
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -87,6 +87,16 @@ impl Algo {
         }
     }
 
+    /// The least r95 at which the shipped actor may take a fix at run time
+    /// (see [`super::learned::FixMask::with_min_u`]): the GUIDEd methods';
+    /// none for the rest.
+    pub fn fix_min_u(self) -> Option<f64> {
+        match self {
+            Algo::GSac | Algo::GPpo => Some(GUIDED_FIX_MIN_U_M),
+            _ => None,
+        }
+    }
+
     /// What the method may see.
     pub fn variant(self) -> ObsVariant {
         match self {
@@ -112,6 +122,16 @@ impl Algo {
 /// 30`) among 0.2–0.8 for G-SAC and 0.3–0.7 for G-PPO: 0.5 scored best
 /// for both (figures: docs/experiments.md, "TSUM floor").
 pub const GUIDED_FIX_FLOOR: f64 = 0.5;
+
+/// The GUIDEd methods' least r95 for a fix (m): no fix while u is below
+/// it, whatever U^τ asks. A fix alone leaves r95 ≈ 1.22 m (σ 0.5 m), so
+/// below 1.6 m a fix shrinks the disc by less than 0.6 m; where U^τ is
+/// 1 m (the outer metre of a corridor) the actors otherwise fixed every
+/// second, 297 fixes in one 1083 s multi-goal episode. Chosen on the
+/// validation episodes (`guidec eval --seed 1000 --trials 30`) among
+/// 1.0–3.0 m as the largest that costs no validation TCR (figures:
+/// docs/experiments.md, "Least r95 for a fix").
+pub const GUIDED_FIX_MIN_U_M: f64 = 1.6;
 
 /// Every hyperparameter of the SAC family, in one place.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

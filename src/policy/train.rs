@@ -933,10 +933,16 @@ fn write_model(
                     ", and refused while u < {f} x the smallest U_tau at the estimate and one 4 m crop step toward the steering goal"
                 ),
                 None => String::new(),
+            } + &match cfg.algo.fix_min_u() {
+                Some(m) => format!(" or while u < {m} m"),
+                None => String::new(),
             }
         ),
         "eta": cfg.algo.eta_mode(),
         "fix_floor": run_floor,
+        // a run-time mask only: the periodic evaluations that chose the
+        // kept actor ran without it
+        "fix_min_u": cfg.algo.fix_min_u(),
         "network": {"hidden": cfg.sac.hidden, "activation": "relu", "outputs": super::sac::ACTOR_OUT},
         "training": {
             "commands": report
@@ -1213,9 +1219,9 @@ mod tests {
             .collect()
     }
 
-    /// A tidy check: the TSUM floor on a shipped actor's fixes is the
-    /// code's for its method, so the card's figures are what `guidec run`
-    /// does.
+    /// A tidy check: the TSUM floor and the least r95 on a shipped actor's
+    /// fixes are the code's for its method, so the card's figures are what
+    /// `guidec run` does.
     #[test]
     fn shipped_models_run_under_their_methods_fix_floor() {
         for (path, card) in shipped_cards() {
@@ -1225,6 +1231,13 @@ mod tests {
                 got,
                 algo.fix_floor(),
                 "{}: fix_floor is not Algo::fix_floor()'s",
+                path.display()
+            );
+            let got = card.get("fix_min_u").and_then(|f| f.as_f64());
+            assert_eq!(
+                got,
+                algo.fix_min_u(),
+                "{}: fix_min_u is not Algo::fix_min_u()'s",
                 path.display()
             );
         }
