@@ -19,8 +19,8 @@
 #      1000`, disjoint from the evaluation's seed 0);
 #   3. the candidate with the best mean validation TCR is copied to
 #      models/NAME, its card extended with a `selection` record (every
-#      candidate's score) and, when it is a snapshot, its `evaluation` made
-#      again for it (scripts/select-seeds.sh; TOPK=1 keeps the rule before
+#      candidate's score) and its `evaluation` made again for it as it
+#      ships (scripts/select-seeds.sh; TOPK=1 keeps the rule before
 #      session 22, the kept actors alone).
 # Runs are independent; RAYON_NUM_THREADS=1 lets two share a 2-core machine
 # (about 10 min per run for the SAC family and 20 for G-PPO with two running,
