@@ -125,7 +125,7 @@ pub const GUIDED_FIX_FLOOR: f64 = 0.5;
 
 /// The GUIDEd methods' least r95 for a fix (m): no fix while u is below
 /// it, whatever U^τ asks. A fix alone leaves r95 ≈ 1.22 m (σ 0.5 m), so
-/// below 1.6 m a fix shrinks the disc by less than 0.6 m; where U^τ is
+/// below 1.6 m a fix shrinks the disc by at most about 0.6 m; where U^τ is
 /// 1 m (the outer metre of a corridor) the actors otherwise fixed every
 /// second, 297 fixes in one 1083 s multi-goal episode. Chosen on the
 /// validation episodes (`guidec eval --seed 1000 --trials 30`) among
