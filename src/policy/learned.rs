@@ -314,13 +314,6 @@ impl LearnedPolicy {
         self.fix_floor
     }
 
-    /// The same policy refusing fixes while u < `min_u` metres
-    /// ([`FixMask::with_min_u`]).
-    pub fn with_fix_min_u(mut self, min_u: Option<f64>) -> LearnedPolicy {
-        self.fix_min_u = min_u;
-        self
-    }
-
     /// The least r95 at which this policy may take a fix.
     pub fn fix_min_u(&self) -> Option<f64> {
         self.fix_min_u
