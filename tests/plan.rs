@@ -548,3 +548,41 @@ fn a_loop_whose_direction_is_open_runs_the_way_it_is_joined() {
     let twice = compile_text("map: lake\nstart at the dock, go around the shore clockwise, then patrol the shoreline.");
     assert!(area(&twice) < 0.0, "the second loop reverses the first");
 }
+
+/// The loop's own turn (degrees) between its points `w` metres of arc
+/// before and after its first point.
+fn bend_at_start_deg(path: &[Vec2], w: f64) -> f64 {
+    let n = path.len();
+    let walk = |step: usize| {
+        let (mut j, mut run) = (0, 0.0);
+        while run < w {
+            let next = (j + step) % n;
+            run += path[j].dist(path[next]);
+            j = next;
+        }
+        path[j]
+    };
+    let (a, b) = (path[0] - walk(n - 1), walk(1) - path[0]);
+    (a.dot(b) / (a.norm() * b.norm())).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Regression (session 24, `perimeter/44` of the evaluation, seed 0): the
+/// shoreline loop joined from (74.2, 35.6) heading 220° began where the
+/// bridge round the dock bends, so a boat that turned onto the path there
+/// swung on round the bend and out of the corridor; six of the nine
+/// methods failed that trial. An entry now costs the loop's own turn about
+/// it too, and the loop begins on a straighter stretch: at (46.5, 18.5) on
+/// a 37° bend over ±6 m, where it began at (46.4, 15.3) on a 46° one.
+#[test]
+fn a_loop_is_not_entered_on_a_bend() {
+    use guidec::plan::legs::begin_near;
+    let plan = compile_text("map: lake\nFollow the shoreline.");
+    let map = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
+    let from = Vec2::new(74.2, 35.6);
+    let near = begin_near(&map, &plan.mission, &plan.legs[0], from, 220f64.to_radians());
+    let LegKind::Follow { path, closed: true } = &near.kind else {
+        panic!("{:?}", near.kind)
+    };
+    let bend = bend_at_start_deg(path, 6.0);
+    assert!(bend < 40.0, "enters at {:?} on a {bend:.0}° bend", path[0]);
+}

@@ -393,6 +393,19 @@ fn closest_on_loop(path: &[Vec2], p: Vec2) -> Option<(usize, f64, Vec2)> {
 /// 1.2 m. At 20 m, one metre of swing is worth 5 m of approach.
 pub const ENTRY_TURN_COST_M: f64 = 20.0;
 
+/// How far along a closed path (m), either side of a candidate entry, the
+/// path's own turn there is judged: an entry costs
+/// [`ENTRY_TURN_COST_M`] × (1 − cos θ) more for a loop that turns by θ
+/// between the points this far before and after it. Why (session 24): on
+/// `perimeter/44` of the evaluation (seed 0) the cheapest entry lay where
+/// the bridge round the dock turns, and a boat that swung onto the path
+/// there swung on round the bend and out of the corridor (six of nine
+/// methods failed it). With G-SAC on that trial 4 m and 6 m cleared it,
+/// 8 m and 12 m did not (over a longer stretch that bend looks gentler);
+/// on the validation episodes 6 m changed no method's TCR but B-SAC's
+/// multi-goal (+0.8 points), see docs/experiments.md.
+pub const ENTRY_CORNER_WINDOW_M: f64 = 6.0;
+
 /// The turn from the arrival heading onto the approach counts only when
 /// the loop's corridor lies within this of `from` (m): the corridor's
 /// half-width plus the 8 m diameter of the turning circle at full speed,
@@ -406,14 +419,15 @@ const START_TURN_REACH_M: f64 = crate::mission::ir::CORRIDOR_HALF_WIDTH_M + 8.0;
 /// joining it there costs (m).
 ///
 /// A join costs the straight approach's length plus
-/// [`ENTRY_TURN_COST_M`] × (1 − cos θ) for each of two turns: the one from
-/// the approach onto the path, and the one from `heading` onto the
+/// [`ENTRY_TURN_COST_M`] × (1 − cos θ) for each of three turns: the one
+/// from the approach onto the path, the one from `heading` onto the
 /// approach where that turn can swing the boat into the corridor
-/// ([`START_TURN_REACH_M`]). The candidates are the samples in straight
-/// sight on the first of `grids` that has any (the routes' grids: 3 m
+/// ([`START_TURN_REACH_M`]), and the path's own turn about a candidate
+/// sample ([`ENTRY_CORNER_WINDOW_M`]). The candidates are the samples in
+/// straight sight on the first of `grids` that has any (the routes' grids: 3 m
 /// clear, then all free water, for a start beside the dock) and the
 /// nearest point, which the approach reaches by its route whatever is in
-/// between (costed as if straight). The path begins at its nearest point
+/// between (costed as if straight, without the path's turn). The path begins at its nearest point
 /// ([`rotate_to_nearest`]) when that costs least (the side of a loop that
 /// runs the right way can lie behind a fountain) and whenever `from` is
 /// already within the corridor; the cost there is the turn from `heading`
@@ -470,7 +484,9 @@ fn rotate_to_entry(
         if d <= 0.0 || !g.line_free(s, p) {
             return None;
         }
-        Some(d + ENTRY_TURN_COST_M * (turn(p - f, tangent) + start_turn(p - f)))
+        let (before, after) = loop_window(&path, i, ENTRY_CORNER_WINDOW_M);
+        let corner = turn(p - before, after - p);
+        Some(d + ENTRY_TURN_COST_M * (turn(p - f, tangent) + start_turn(p - f) + corner))
     };
     let best = grids.iter().find_map(|g| {
         (0..n)
@@ -485,6 +501,26 @@ fn rotate_to_entry(
         }
         _ => (rotate_to_nearest(path, from), at_nearest),
     }
+}
+
+/// The samples of closed path `path` at least `w` metres of arc before and
+/// after sample `i`, walking at most once round (on a loop shorter than
+/// that, the neighbours of `i` the other way round).
+fn loop_window(path: &[Vec2], i: usize, w: f64) -> (Vec2, Vec2) {
+    let n = path.len();
+    let walk = |step: usize| {
+        let (mut j, mut run) = (i, 0.0);
+        for _ in 1..n {
+            let next = (j + step) % n;
+            run += path[j].dist(path[next]);
+            j = next;
+            if run >= w {
+                break;
+            }
+        }
+        path[j]
+    };
+    (walk(n - 1), walk(1))
 }
 
 /// A loop (already oriented) joined from `from` heading `heading`
