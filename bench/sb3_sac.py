@@ -30,9 +30,11 @@ learner. Differences that remain: guidec's G-SAC also has a discrete fix
 head (a Bernoulli beside the Gaussian, with its own temperature) that SB3's
 SAC lacks, so guidec does slightly more work per update.
 
-Threads: by default torch and rayon keep their own defaults and the script
-reports them; `--threads K` sets `torch.set_num_threads(K)` and passes
-RAYON_NUM_THREADS=K to guidec.
+Threads: by default each learner keeps its own default and the script
+reports it: torch's (one per core) and `guidec train`'s (one thread for
+candle's matrix products unless RAYON_NUM_THREADS is set, the fastest on
+two cores); `--threads K` sets `torch.set_num_threads(K)` and passes
+`--threads K` to guidec.
 """
 
 import argparse
@@ -189,8 +191,6 @@ def run_guidec(args):
         print(f"error: no guidec binary at {exe}; run `cargo build --release` first", file=sys.stderr)
         sys.exit(2)
     env = dict(os.environ)
-    if args.threads:
-        env["RAYON_NUM_THREADS"] = str(args.threads)
     help_text = subprocess.run([exe, "train", "--help"], cwd=ROOT, env=env, capture_output=True, text=True).stdout
     if "--warmup" not in help_text:
         print(
@@ -204,6 +204,8 @@ def run_guidec(args):
             "--hidden", "256,256", "--warmup", str(args.warmup), "--eval-every", "0",
             "--final-trials", "0", "--checkpoint-every", "0", "--out", tmp,
         ]
+        if args.threads:
+            cmd += ["--threads", str(args.threads)]
         t0 = time.perf_counter()
         p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t0
@@ -219,7 +221,11 @@ def run_guidec(args):
         "sps": args.steps / wall,
         "printed_sps": float(m.group(1)) if m else None,
         "line": line.strip(),
-        "rayon": env.get("RAYON_NUM_THREADS"),
+        "threads": (
+            f"--threads {args.threads}" if args.threads
+            else f"RAYON_NUM_THREADS={env['RAYON_NUM_THREADS']}" if env.get("RAYON_NUM_THREADS")
+            else "guidec's default, 1"
+        ),
     }
 
 
@@ -228,7 +234,7 @@ def main():
     ap.add_argument("--steps", type=int, default=3000, help="environment steps for each learner (default 3000)")
     ap.add_argument("--warmup", type=int, default=1000, help="random-action steps before updates (default 1000)")
     ap.add_argument("--guidec", default=None, help="the guidec binary (default: target/release/guidec in the repo)")
-    ap.add_argument("--threads", type=int, default=None, help="torch threads and RAYON_NUM_THREADS (default: leave both)")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads and guidec's --threads (default: each its own)")
     ap.add_argument("--skip-guidec", action="store_true", help="time SB3 only (checks the script's SB3 half)")
     args = ap.parse_args()
     if args.steps < 1 or args.warmup < 0:
@@ -241,10 +247,9 @@ def main():
     s = run_sb3(args)
 
     if g:
-        rayon = g["rayon"] or f"unset (rayon's default: {os.cpu_count()} threads)"
         printed = f", guidec's own figure {g['printed_sps']:.1f}" if g["printed_sps"] is not None else ""
         print(f"guidec g-sac:   {g['sps']:8.1f} env steps/s  ({g['wall']:.1f} s wall incl. start-up{printed}; "
-              f"RAYON_NUM_THREADS {rayon})")
+              f"compute threads: {g['threads']})")
         print(f"  {g['line']}")
     print(f"SB3 SAC:        {s['sps']:8.1f} env steps/s  ({s['wall']:.1f} s in learn(); {s['updates']} updates, "
           f"{s['episodes']} episodes; torch {s['torch_version']}, {s['torch_threads']} threads; "

@@ -1,5 +1,7 @@
 //! The `guidec` binary: all logic lives in the library (`guidec::cli`).
 
+use guidec::cli::{self, COMPUTE_THREADS_VAR};
+
 fn main() -> std::process::ExitCode {
     // Like other Unix tools, end quietly when the reader of our output goes
     // away (`guidec eval | head`): Rust ignores SIGPIPE, so a closed pipe
@@ -10,5 +12,17 @@ fn main() -> std::process::ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    guidec::cli::run()
+    let cli = match cli::parse() {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    if let Some(n) = cli.compute_threads(std::env::var_os(COMPUTE_THREADS_VAR).is_some()) {
+        // SAFETY: parsing spawns no thread, so none exists yet to read the
+        // environment while it changes. candle reads this variable for
+        // its thread count and offers no other way to set it.
+        unsafe {
+            std::env::set_var(COMPUTE_THREADS_VAR, n.to_string());
+        }
+    }
+    cli::dispatch(cli)
 }

@@ -173,3 +173,53 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
     assert!(err.contains("one method"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `guidec train --threads N` only sets how many threads candle's matrix
+/// products use (default 1, the fastest on two cores): the trained weights
+/// are the same bit for bit on one thread or two, at a width (256) whose
+/// products candle does split, so the default changes no model. A count
+/// of 0 is a usage error.
+#[test]
+fn training_threads_do_not_change_the_weights() {
+    let dir = std::env::temp_dir().join(format!("guidec-threads-{}", std::process::id()));
+    let train = |threads: &str| -> Vec<u8> {
+        let out = dir.join(threads);
+        let (code, _, err) = guidec(&[
+            "train",
+            "--algo",
+            "g-sac",
+            "--steps",
+            "400",
+            "--warmup",
+            "200",
+            "--hidden",
+            "256,256",
+            "--eval-every",
+            "0",
+            "--final-trials",
+            "0",
+            "--checkpoint-every",
+            "0",
+            "--threads",
+            threads,
+            "--out",
+            &out.to_string_lossy(),
+        ]);
+        assert_eq!(code, 0, "{err}");
+        std::fs::read(out.join("actor.safetensors")).unwrap()
+    };
+    let one = train("1");
+    assert!(one == train("2"), "one thread and two trained different weights");
+    let (code, _, err) = guidec(&[
+        "train",
+        "--algo",
+        "g-sac",
+        "--threads",
+        "0",
+        "--out",
+        &dir.to_string_lossy(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--threads"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -56,14 +56,44 @@ pub enum Command {
 
 /// Runs the command line; returns the process exit code.
 pub fn run() -> ExitCode {
-    let cli = match Cli::try_parse() {
-        Ok(c) => c,
-        Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
-            let _ = e.print();
-            return ExitCode::from(code);
+    match parse() {
+        Ok(cli) => dispatch(cli),
+        Err(code) => code,
+    }
+}
+
+/// The command line parsed, or the exit code of a usage error (printed)
+/// or of `--help` / `--version`.
+pub fn parse() -> Result<Cli, ExitCode> {
+    Cli::try_parse().map_err(|e| {
+        let code = if e.use_stderr() { 2 } else { 0 };
+        let _ = e.print();
+        ExitCode::from(code)
+    })
+}
+
+/// The environment variable candle reads, on every matrix product, for
+/// the number of threads its CPU backend uses (rayon's own name).
+pub const COMPUTE_THREADS_VAR: &str = "RAYON_NUM_THREADS";
+
+impl Cli {
+    /// The value the binary should give [`COMPUTE_THREADS_VAR`] before the
+    /// command runs, if any: `guidec train`'s `--threads`, else 1 for
+    /// `guidec train` when the variable is unset; `None` for every other
+    /// command, and when the user's own setting should stand. candle
+    /// reads the variable itself, so it can only be set process-wide, and
+    /// that is sound only before any thread exists: the binary does it
+    /// first thing (`main.rs`), never the library.
+    pub fn compute_threads(&self, env_set: bool) -> Option<usize> {
+        match &self.command {
+            Command::Train(a) => a.threads.map(usize::from).or((!env_set).then_some(1)),
+            _ => None,
         }
-    };
+    }
+}
+
+/// Runs a parsed command line; returns the process exit code.
+pub fn dispatch(cli: Cli) -> ExitCode {
     match cli.command {
         Command::Check(args) => check::run(&args),
         Command::Lsp => crate::lsp::run_stdio(),

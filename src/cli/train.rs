@@ -77,6 +77,13 @@ pub struct TrainArgs {
     /// model; tried for G-SAC in session 16 and not kept (docs/experiments.md).
     #[arg(long)]
     pub select_under_floor: bool,
+    /// Threads for candle's matrix products [default: 1, or
+    /// RAYON_NUM_THREADS when set]. The trained weights are the same for
+    /// any number; on 2 cores one thread trains fastest (a 128-128 G-SAC
+    /// 146 → 170 env steps/s, 256-256 65 → 88; ARCHITECTURE.md), since
+    /// candle's split of these small products costs more than it gains.
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    pub threads: Option<u16>,
 }
 
 /// `--fix-floor`: a fraction from 0 to 1.
