@@ -569,8 +569,8 @@ fn bend_at_start_deg(path: &[Vec2], w: f64) -> f64 {
 /// Regression (session 24, `perimeter/44` of the evaluation, seed 0): the
 /// shoreline loop joined from (74.2, 35.6) heading 220° began where the
 /// bridge round the dock bends, so a boat that turned onto the path there
-/// swung on round the bend and out of the corridor; six of the nine
-/// methods failed that trial. An entry now costs the loop's own turn about
+/// swung on round the bend and out of the corridor; seven of the nine
+/// methods failed that trial (four since). An entry now costs the loop's own turn about
 /// it too, and the loop begins on a straighter stretch: at (46.5, 18.5) on
 /// a 37° bend over ±6 m, where it began at (46.4, 15.3) on a 46° one.
 #[test]

@@ -399,8 +399,8 @@ pub const ENTRY_TURN_COST_M: f64 = 20.0;
 /// between the points this far before and after it. Why (session 24): on
 /// `perimeter/44` of the evaluation (seed 0) the cheapest entry lay where
 /// the bridge round the dock turns, and a boat that swung onto the path
-/// there swung on round the bend and out of the corridor (six of nine
-/// methods failed it). With G-SAC on that trial 4 m and 6 m cleared it,
+/// there swung on round the bend and out of the corridor (seven of nine
+/// methods failed it; four since, G-SAC, CVaR and HEU no longer). With G-SAC on that trial 4 m and 6 m cleared it,
 /// 8 m and 12 m did not (over a longer stretch that bend looks gentler);
 /// on the validation episodes 6 m changed no method's TCR but B-SAC's
 /// multi-goal (+0.8 points), see docs/experiments.md.
@@ -427,8 +427,8 @@ const START_TURN_REACH_M: f64 = crate::mission::ir::CORRIDOR_HALF_WIDTH_M + 8.0;
 /// straight sight on the first of `grids` that has any (the routes' grids: 3 m
 /// clear, then all free water, for a start beside the dock) and the
 /// nearest point, which the approach reaches by its route whatever is in
-/// between (costed as if straight, without the path's turn). The path begins at its nearest point
-/// ([`rotate_to_nearest`]) when that costs least (the side of a loop that
+/// between (costed as if straight, without the path's turn). The path
+/// begins at its nearest point ([`rotate_to_nearest`]) when that costs least (the side of a loop that
 /// runs the right way can lie behind a fountain) and whenever `from` is
 /// already within the corridor; the cost there is the turn from `heading`
 /// onto the path.
@@ -505,7 +505,7 @@ fn rotate_to_entry(
 
 /// The samples of closed path `path` at least `w` metres of arc before and
 /// after sample `i`, walking at most once round (on a loop shorter than
-/// that, the neighbours of `i` the other way round).
+/// that, each walk stops at `i`'s neighbour on the other side).
 fn loop_window(path: &[Vec2], i: usize, w: f64) -> (Vec2, Vec2) {
     let n = path.len();
     let walk = |step: usize| {
