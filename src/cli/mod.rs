@@ -123,3 +123,27 @@ pub fn dispatch(cli: Cli) -> ExitCode {
         },
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cli(args: &[&str]) -> Cli {
+        Cli::try_parse_from(std::iter::once("guidec").chain(args.iter().copied())).unwrap()
+    }
+
+    /// `guidec train` gets one compute thread unless told otherwise: its
+    /// `--threads` wins, a `RAYON_NUM_THREADS` the user set stands, and no
+    /// other command touches the variable.
+    #[test]
+    fn training_gets_one_compute_thread_unless_told_otherwise() {
+        let train = cli(&["train", "--algo", "g-sac", "--out", "m"]);
+        assert_eq!(train.compute_threads(false), Some(1));
+        assert_eq!(train.compute_threads(true), None);
+        let four = cli(&["train", "--algo", "g-sac", "--out", "m", "--threads", "4"]);
+        assert_eq!(four.compute_threads(false), Some(4));
+        assert_eq!(four.compute_threads(true), Some(4));
+        assert_eq!(cli(&["eval"]).compute_threads(false), None);
+        assert!(Cli::try_parse_from(["guidec", "train", "--algo", "g-sac", "--out", "m", "--threads", "0"]).is_err());
+    }
+}
