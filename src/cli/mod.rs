@@ -54,14 +54,6 @@ pub enum Command {
     },
 }
 
-/// Runs the command line; returns the process exit code.
-pub fn run() -> ExitCode {
-    match parse() {
-        Ok(cli) => dispatch(cli),
-        Err(code) => code,
-    }
-}
-
 /// The command line parsed, or the exit code of a usage error (printed)
 /// or of `--help` / `--version`.
 pub fn parse() -> Result<Cli, ExitCode> {

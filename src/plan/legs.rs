@@ -400,10 +400,11 @@ pub const ENTRY_TURN_COST_M: f64 = 20.0;
 /// `perimeter/44` of the evaluation (seed 0) the cheapest entry lay where
 /// the bridge round the dock turns, and a boat that swung onto the path
 /// there swung on round the bend and out of the corridor (seven of nine
-/// methods failed it; four since, G-SAC, CVaR and HEU no longer). With G-SAC on that trial 4 m and 6 m cleared it,
-/// 8 m and 12 m did not (over a longer stretch that bend looks gentler);
-/// on the validation episodes 6 m changed no method's TCR but B-SAC's
-/// multi-goal (+0.8 points), see docs/experiments.md.
+/// methods failed it; four since, G-SAC, CVaR and HEU no longer). With
+/// G-SAC on that trial 4 m and 6 m cleared it, 8 m and 12 m did not (over
+/// a longer stretch that bend looks gentler); on the validation episodes
+/// 6 m changed no method's TCR but B-SAC's multi-goal (+0.8 points), see
+/// docs/experiments.md.
 pub const ENTRY_CORNER_WINDOW_M: f64 = 6.0;
 
 /// The turn from the arrival heading onto the approach counts only when
@@ -424,14 +425,14 @@ const START_TURN_REACH_M: f64 = crate::mission::ir::CORRIDOR_HALF_WIDTH_M + 8.0;
 /// approach where that turn can swing the boat into the corridor
 /// ([`START_TURN_REACH_M`]), and the path's own turn about a candidate
 /// sample ([`ENTRY_CORNER_WINDOW_M`]). The candidates are the samples in
-/// straight sight on the first of `grids` that has any (the routes' grids: 3 m
-/// clear, then all free water, for a start beside the dock) and the
+/// straight sight on the first of `grids` that has any (the routes' grids:
+/// 3 m clear, then all free water, for a start beside the dock) and the
 /// nearest point, which the approach reaches by its route whatever is in
 /// between (costed as if straight, without the path's turn). The path
-/// begins at its nearest point ([`rotate_to_nearest`]) when that costs least (the side of a loop that
-/// runs the right way can lie behind a fountain) and whenever `from` is
-/// already within the corridor; the cost there is the turn from `heading`
-/// onto the path.
+/// begins at its nearest point ([`rotate_to_nearest`]) when that costs
+/// least (the side of a loop that runs the right way can lie behind a
+/// fountain) and whenever `from` is already within the corridor; the cost
+/// there is the turn from `heading` onto the path.
 ///
 /// Why (session 19): begun at its nearest point, a loop is joined square
 /// on (perpendicular to a circle round a fountain, to the shoreline from
