@@ -171,9 +171,8 @@ fn polyline_distance(p: Vec2, path: &[Vec2], closed: bool) -> f64 {
 /// The reference TSUM of a mission over its map: at each cell the smallest
 /// of what every part of the task tolerates there —
 /// goals: their tolerance, relaxing by [`RELAX_PER_M`] per metre away;
-/// paths to follow: what is left of the 3.5 m corridor
-/// ([`corridor_margin`]); areas to sweep: the 3.5 m coverage radius on the
-/// sweep, relaxing away from it ([`coverage_tolerance`]);
+/// paths to follow or cover: what is left of the 3.5 m corridor
+/// ([`corridor_margin`]);
 /// areas to keep away from: their distance (3 m) at and inside the
 /// boundary band, relaxing outside it; obstacles and shore: the clearance
 /// itself (an r95 larger than the clearance could be a collision);
@@ -195,7 +194,7 @@ pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
             match &leg.kind {
                 LegKind::Goal { point, tolerance_m } => u = u.min(tolerance_m + RELAX_PER_M * p.dist(*point)),
                 LegKind::Follow { path, closed } => u = u.min(corridor_margin(polyline_distance(p, path, *closed))),
-                LegKind::Cover { path } => u = u.min(coverage_tolerance(polyline_distance(p, path, false))),
+                LegKind::Cover { path } => u = u.min(corridor_margin(polyline_distance(p, path, false))),
             }
         }
         for (area, d) in &keep_away {
@@ -225,19 +224,6 @@ pub fn corridor_margin(d: f64) -> f64 {
     } else {
         U_MIN_M + RELAX_PER_M * (d - CORRIDOR_HALF_WIDTH_M)
     }
-}
-
-/// What an area to explore tolerates at `d` metres from its sweep (the
-/// plan's lawnmower): the 3.5 m coverage radius on the sweep, relaxing by
-/// [`RELAX_PER_M`] per metre away. An area is judged by its coverage (90 %
-/// of its open water passed within 3.5 m, `world::completion`), not by a
-/// corridor: lanes are 5 m apart, so a boat drifted off one lane still
-/// covers the water beside it, and the next lane covers what it left. The
-/// corridor's margin ([`corridor_margin`]), which falls to U_MIN 2.5 m off
-/// a path, asked the GUIDEd methods for fixes the criterion never counts
-/// (docs/experiments.md, "An area's TSUM is its coverage, session 26").
-pub fn coverage_tolerance(d: f64) -> f64 {
-    CORRIDOR_HALF_WIDTH_M + RELAX_PER_M * d.max(0.0)
 }
 
 /// The heatmap over the overhead image: a dark blue veil whose opacity
@@ -308,18 +294,6 @@ mod tests {
         let inside: Vec<f64> = (0..=35).map(|i| corridor_margin(i as f64 * 0.1)).collect();
         assert!(inside.windows(2).all(|w| w[1] <= w[0]), "{inside:?}");
         assert!(corridor_margin(20.0) > corridor_margin(10.0));
-    }
-
-    #[test]
-    fn an_area_tolerates_its_coverage_radius_relaxing_off_the_sweep() {
-        assert!(close(coverage_tolerance(0.0), 3.5), "on the sweep: the coverage radius");
-        assert!(close(coverage_tolerance(2.5), 6.0), "between two lanes 5 m apart");
-        assert!(
-            coverage_tolerance(2.5) > corridor_margin(2.5),
-            "looser than a path's corridor off the path"
-        );
-        let off: Vec<f64> = (0..=60).map(|i| coverage_tolerance(i as f64 * 0.1)).collect();
-        assert!(off.windows(2).all(|w| w[1] > w[0]), "grows away from the sweep");
     }
 
     #[test]
