@@ -131,6 +131,39 @@ fn legs_route_around_keep_out_areas() {
     }
 }
 
+/// Regression (session 27): line-of-sight shortening laid routes along a
+/// keep-out's inflated edge, at the required distance exactly, so any
+/// drift toward it broke the constraint (G-SAC's restricted misses came
+/// within 1.4–2.9 m of 3 m keep-outs). Routes keep `KEEP_OUT_MARGIN_M`
+/// more where the water allows, and still reach a goal inside that band.
+#[test]
+fn a_route_past_a_keep_out_keeps_a_margin_beyond_its_distance() {
+    use guidec::plan::legs::KEEP_OUT_MARGIN_M;
+    let c = Vec2::new(56.0, 56.0);
+    let least = |route: &[Vec2]| {
+        route
+            .windows(2)
+            .flat_map(|w| (0..=20).map(move |k| w[0] + (w[1] - w[0]) * (k as f64 / 20.0)))
+            .map(|p| p.dist(c) - 2.5)
+            .fold(f64::INFINITY, f64::min)
+    };
+    let plan = compile_text("Start at the dock, go to (56, 95) and keep 10 m from the central fountain.");
+    let route = &plan.legs[1].approach;
+    // 1 m cells: within a cell's diagonal of the margin
+    let d = least(route);
+    assert!(
+        d >= 10.0 + KEEP_OUT_MARGIN_M - 0.75,
+        "{d:.2} m from the fountain: {route:?}"
+    );
+    // a goal 10.5 m from the fountain's edge lies inside the margin's band:
+    // the route still ends there, and keeps the required distance
+    let plan = compile_text("Start at the dock, go to (56, 69) and keep 10 m from the central fountain.");
+    let route = &plan.legs[1].approach;
+    assert_eq!(route.last().copied(), Some(Vec2::new(56.0, 69.0)), "{route:?}");
+    let d = least(route);
+    assert!(d >= 10.0 - 0.8, "{d:.2} m from the fountain: {route:?}");
+}
+
 #[test]
 fn sweeps_and_circles_have_the_right_shape() {
     let plan = compile_text("explore the north-east quadrant. circle the right fountain clockwise");

@@ -108,6 +108,15 @@ impl Leg {
 /// channel) the bridge falls back to all free water.
 pub const FOLLOW_CLEARANCE_M: f64 = 3.0;
 
+/// Room (m) a route or a path to follow keeps beyond a keep-out's required
+/// distance where the water allows, on the same grids as the clearance
+/// (and the same fallback to all free water). Why (session 27): line-of-
+/// sight shortening laid routes along the inflated keep-out's edge, at the
+/// required distance exactly, so any drift of the true track toward it
+/// broke the constraint: most of G-SAC's restricted misses came within
+/// 1.4–2.9 m of a 3 m keep-out.
+pub const KEEP_OUT_MARGIN_M: f64 = 2.0;
+
 /// A route between legs keeps the same clearance where the water allows,
 /// and falls back to all free water (1 m) where it does not. Why (session
 /// 17): on the 1 m grid an approach's straight line passed 0.6 m from the
@@ -128,6 +137,9 @@ struct FreeGrid {
     h: usize,
     free: Vec<bool>,
     clearance: Vec<f32>,
+    /// Least room beyond the required distance over the keep-outs (m;
+    /// infinite without any).
+    slack: Vec<f32>,
 }
 
 impl FreeGrid {
@@ -145,15 +157,27 @@ impl FreeGrid {
             .collect();
         let mut free = vec![false; w * h];
         let mut clearance = vec![0.0f32; w * h];
+        let mut slack = vec![f32::INFINITY; w * h];
         for j in 0..h {
             for i in 0..w {
                 let p = Vec2::new(i as f64 + 0.5, j as f64 + 0.5);
                 let c = map.clearance(p);
+                let room = keep
+                    .iter()
+                    .map(|(a, d)| a.signed_distance(p) - *d)
+                    .fold(f64::INFINITY, f64::min);
                 clearance[j * w + i] = c as f32;
-                free[j * w + i] = c > 1.0 && keep.iter().all(|(a, d)| a.signed_distance(p) >= *d);
+                slack[j * w + i] = room as f32;
+                free[j * w + i] = c > 1.0 && room >= 0.0;
             }
         }
-        FreeGrid { w, h, free, clearance }
+        FreeGrid {
+            w,
+            h,
+            free,
+            clearance,
+            slack,
+        }
     }
 
     /// Clearance (m) at the cell of `p`; 0 off the grid.
@@ -167,11 +191,12 @@ impl FreeGrid {
     }
 
     /// The grid with cells closer than `min` (m) to an obstacle or the
-    /// shore taken out.
+    /// shore, or within [`KEEP_OUT_MARGIN_M`] of a keep-out's required
+    /// distance, taken out.
     fn narrowed(&self, min: f64) -> FreeGrid {
         let mut g = self.clone();
-        for (f, c) in g.free.iter_mut().zip(&g.clearance) {
-            *f = *f && (*c as f64) >= min;
+        for ((f, c), s) in g.free.iter_mut().zip(&g.clearance).zip(&g.slack) {
+            *f = *f && (*c as f64) >= min && (*s as f64) >= KEEP_OUT_MARGIN_M;
         }
         g
     }
