@@ -310,11 +310,15 @@ fn faulty_link_degrades_then_a_5_s_silence_trips_the_failsafe_and_the_run_resume
         .position(|s| matches!(s.link, LinkState::Lost { silence_s } if silence_s >= 4.0))
         .expect("the silence is reported as a lost link");
     assert!(wall[lost] >= Duration::from_secs(4), "the step waited out the silence");
-    let hold = out
-        .iter()
-        .position(|s| s.mode == VehicleMode::Hold)
-        .expect("the failsafe is reported");
-    assert!(hold >= lost);
+    // The silence trips the failsafe: HOLD comes with the lost link or on
+    // the step after it. A lossy link may trip it earlier too (a CI run of
+    // session 27 held at step 4, before the silence: 1.5 s of vehicle time
+    // without a heartbeat, i.e. three in a row lost at 20 % loss, or a
+    // 75 ms stall of the test's threads at its 20x speed-up), as
+    // ArduPilot's own failsafe would; that is not what this test pins.
+    let hold = (lost..out.len().min(lost + 2))
+        .find(|&i| out[i].mode == VehicleMode::Hold)
+        .expect("the silence trips the failsafe");
     assert!(
         out[hold + 1..].iter().any(|s| s.mode == VehicleMode::Guided),
         "GUIDED is restored after the silence"
