@@ -111,6 +111,17 @@ fn reference_tsum_shrinks_with_clearance() {
     assert!(us[5] < us[0], "{us:?}");
 }
 
+/// The least distance (m) of `route`, sampled 20 times per segment, from
+/// the central fountain's edge (centre (56, 56), radius 2.5 m).
+fn least_from_central_fountain(route: &[Vec2]) -> f64 {
+    let c = Vec2::new(56.0, 56.0);
+    route
+        .windows(2)
+        .flat_map(|w| (0..=20).map(move |k| w[0] + (w[1] - w[0]) * (k as f64 / 20.0)))
+        .map(|p| p.dist(c) - 2.5)
+        .fold(f64::INFINITY, f64::min)
+}
+
 #[test]
 fn legs_route_around_keep_out_areas() {
     let plan = compile_text("Start at the dock, go to (56, 95) and keep 10 m from the central fountain.");
@@ -118,17 +129,8 @@ fn legs_route_around_keep_out_areas() {
     assert!(matches!(leg.kind, LegKind::Goal { .. }));
     let route = &leg.approach;
     assert!(route.len() > 2, "a straight line would cross the keep-out: {route:?}");
-    let c = Vec2::new(56.0, 56.0);
-    for w in route.windows(2) {
-        for k in 0..=20 {
-            let p = w[0] + (w[1] - w[0]) * (k as f64 / 20.0);
-            assert!(
-                p.dist(c) - 2.5 >= 10.0 - 0.8,
-                "route passes {} m from the fountain",
-                p.dist(c) - 2.5
-            );
-        }
-    }
+    let d = least_from_central_fountain(route);
+    assert!(d >= 10.0 - 0.8, "route passes {d} m from the fountain");
 }
 
 /// Regression (session 27): line-of-sight shortening laid routes along a
@@ -139,14 +141,7 @@ fn legs_route_around_keep_out_areas() {
 #[test]
 fn a_route_past_a_keep_out_keeps_a_margin_beyond_its_distance() {
     use guidec::plan::legs::KEEP_OUT_MARGIN_M;
-    let c = Vec2::new(56.0, 56.0);
-    let least = |route: &[Vec2]| {
-        route
-            .windows(2)
-            .flat_map(|w| (0..=20).map(move |k| w[0] + (w[1] - w[0]) * (k as f64 / 20.0)))
-            .map(|p| p.dist(c) - 2.5)
-            .fold(f64::INFINITY, f64::min)
-    };
+    let least = least_from_central_fountain;
     let plan = compile_text("Start at the dock, go to (56, 95) and keep 10 m from the central fountain.");
     let route = &plan.legs[1].approach;
     // 1 m cells: within a cell's diagonal of the margin
