@@ -7,7 +7,9 @@ An executor, planner or TSUM change is scored on the pooled validation set
 once with the change. This script pairs each trial of a new run with the
 same trial (method, task type, trial number) of the base run of the same
 set and prints, per method, the pooled mean TCR of both, the trials that
-went up and down, and the GPS fixes per episode:
+went up and down with the two-sided sign test's p on those counts (how
+often a change that moves trials at random would split them at least this
+unevenly), and the GPS fixes per episode:
 
     scripts/compare-evals.py --base runs/v1000 runs/v2000 --new runs/v1000-x runs/v2000-x
     scripts/compare-evals.py --base runs/v1000 --new runs/v1000-x --changed   # and list the trials that moved
@@ -21,6 +23,7 @@ Only the standard library: it reads `DIR/trials.jsonl` and nothing else.
 
 import argparse
 import json
+import math
 import signal
 import sys
 from collections import Counter, defaultdict
@@ -37,6 +40,17 @@ def load(folder):
     except json.JSONDecodeError as e:
         sys.exit(f"compare-evals: {path} is not JSON lines: {e}")
     return {(t["method"], t["task_type"], t["trial"]): t for t in rows}
+
+
+def sign_test(up, down):
+    """Two-sided exact sign test: the chance that `up + down` fair coin flips
+    split at least as unevenly as `up` against `down`."""
+    n = up + down
+    if n == 0:
+        return 1.0
+    k = min(up, down)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    return min(1.0, 2 * tail)
 
 
 def kind(unmet):
@@ -79,7 +93,7 @@ def compare(base_folders, new_folders, changed):
     for k in new:
         if k[1] not in methods:
             methods.append(k[1])
-    print(f"{'method':10s} {'trials':>6s}  {'base':>7s} {'new':>7s} {'change':>7s}  {'up':>3s} {'down':>4s}  fixes")
+    print(f"{'method':10s} {'trials':>6s}  {'base':>7s} {'new':>7s} {'change':>7s}  {'up':>3s} {'down':>4s} {'p':>5s}  fixes")
     moved = []
     for m in methods:
         keys = [k for k in new if k[1] == m and k in base]
@@ -94,13 +108,13 @@ def compare(base_folders, new_folders, changed):
         down = [k for k in keys if new[k]["tcr"] < base[k]["tcr"] - 1e-9]
         moved += up + down
         print(
-            f"{m:10s} {len(keys):6d}  {bt:7.2f} {nt:7.2f} {nt - bt:+7.2f}  {len(up):3d} {len(down):4d}  {bf:5.1f} -> {nf:5.1f}"
+            f"{m:10s} {len(keys):6d}  {bt:7.2f} {nt:7.2f} {nt - bt:+7.2f}  {len(up):3d} {len(down):4d} {sign_test(len(up), len(down)):5.2f}  {bf:5.1f} -> {nf:5.1f}"
         )
     if changed:
         for k in sorted(moved):
             b, n = base[k], new[k]
             why = (n["unmet"] or b["unmet"] or [""])[0]
-            print(f"  set {k[0]} {k[1]} {k[2]}/{k[3]}: {b['tcr']:.2f} -> {n['tcr']:.2f} ({why[:110]})")
+            print(f"  set {k[0]} {k[1]} {k[2]}/{k[3]}: {b['tcr']:.2f} -> {n['tcr']:.2f} ({why})")
 
 
 def main():
