@@ -261,11 +261,13 @@ fn then(mut a: Vec<Sample>, b: Vec<Sample>) -> Vec<Sample> {
 fn a_path_is_judged_from_its_own_leg_not_from_an_earlier_pass_through_its_corridor() {
     let (m, map) = mission("visit (60, 50), then go around the perimeter");
     let loop_ = closed_loop(&m, &map, 1);
-    // on the way to the visit the boat passes the loop's start, turns back
-    // without reaching (60, 50), then follows the whole loop
+    // on the way to the visit the boat reaches the loop's start, runs 6 m
+    // along it and back, turns back without reaching (60, 50), then
+    // follows the whole loop
     let start = loop_[0];
+    let along = *loop_.iter().find(|p| p.dist(start) >= 6.0).unwrap();
     let mid = Vec2::new(50.0, 50.0);
-    let before = through(&[mid, start, mid]);
+    let before = through(&[mid, start, along, start, mid]);
     let following = through(&loop_);
     let untagged = then(before.clone(), following.clone());
     let r = judge(&m, &map, &untagged);
@@ -298,4 +300,97 @@ fn the_second_of_two_perimeters_is_judged_on_its_own_loop() {
     let r = judge(&m, &map, &then(through(&first), through(&loop_)));
     let met: Vec<bool> = r.verdicts.iter().map(|v| v.met).collect();
     assert_eq!(met, [false, false], "without the record: {:#?}", r.verdicts);
+}
+
+/// Regression (session 30): a loop run again the other way round the same
+/// path was judged from the first sample of its leg, which lies inside
+/// the corridor where the first loop ended, heading against the new way
+/// round; the U-turn there swung out of the 7 m band, and five to seven
+/// of the nine methods failed every such trial ("loop around the right
+/// fountain clockwise. After that, loop around the right fountain
+/// counterclockwise", seed 0 multi-goal 34). The path is now judged from
+/// where the track joins it: inside the corridor, moving its way round.
+#[test]
+fn a_loop_run_back_the_other_way_is_judged_from_where_the_track_joins_it() {
+    let (m, map) = mission("go around the left fountain clockwise, then go around the left fountain counterclockwise");
+    let c = Vec2::new(28.0, 62.0);
+    let mut cw = circle(c, 7.0, 1.0);
+    cw.reverse();
+    // from the circle's east point out 5 m into the lake and back (the
+    // turn), then once round counterclockwise from the same point
+    let turn = through(&[
+        c + Vec2::new(7.0, 0.0),
+        c + Vec2::new(12.0, 0.0),
+        c + Vec2::new(7.0, 0.0),
+    ]);
+    let ccw = through(&circle(c, 7.0, 1.0));
+    let second = then(turn, ccw);
+    let r = judge(&m, &map, &then(tagged(through(&cw), 0), tagged(second.clone(), 1)));
+    let met: Vec<bool> = r.verdicts.iter().map(|v| v.met).collect();
+    assert_eq!(met, [true, true], "{:#?}", r.verdicts);
+    // once joined, the corridor binds: the same swing after a quarter of
+    // the second loop fails it
+    let quarter = circle(c, 7.0, 0.25);
+    let east_swing = [
+        *quarter.last().unwrap(),
+        c + Vec2::new(0.0, 12.0),
+        *quarter.last().unwrap(),
+    ];
+    let late = then(
+        then(through(&quarter), through(&east_swing)),
+        through(&circle(c, 7.0, 1.0)),
+    );
+    let r = judge(&m, &map, &then(tagged(through(&cw), 0), tagged(late, 1)));
+    assert!(
+        !r.verdicts[1].met && r.verdicts[1].detail.contains("left the 3.5 m corridor"),
+        "{:#?}",
+        r.verdicts
+    );
+}
+
+/// A directed loop begun inside its corridor and run the wrong way round
+/// never joins its path; one whose way the mission leaves open is met
+/// either way.
+#[test]
+fn a_directed_loop_begun_inside_its_corridor_and_run_the_wrong_way_round_is_missed() {
+    let c = Vec2::new(28.0, 62.0);
+    let ccw = through(&circle(c, 7.0, 1.0));
+    let mut cw_pts = circle(c, 7.0, 1.0);
+    cw_pts.reverse();
+    let cw = through(&cw_pts);
+    let (m, map) = mission("go around the left fountain clockwise");
+    assert!(judge(&m, &map, &cw).success);
+    let r = judge(&m, &map, &ccw);
+    assert!(
+        !r.success && r.verdicts[0].detail.contains("never joined the path"),
+        "{:#?}",
+        r.verdicts
+    );
+    let (m, map) = mission("go around the left fountain");
+    assert!(judge(&m, &map, &cw).success);
+    assert!(judge(&m, &map, &ccw).success);
+}
+
+/// A leg begun outside its corridor is judged from where the track enters
+/// it, whatever its heading there (session 30: judging those joins by
+/// direction too forgave an overshoot across the path on a steep join from
+/// open water): a boat that comes straight in from 11 m out, runs 3.7 m
+/// past the circle toward the fountain before turning onto it, misses.
+#[test]
+fn a_leg_begun_outside_its_corridor_is_judged_from_where_the_track_enters_it() {
+    let (m, map) = mission("go around the left fountain");
+    let c = Vec2::new(28.0, 62.0);
+    let top = c + Vec2::new(0.0, 7.0);
+    let mut ccw_from_top: Vec<Vec2> = circle(c, 7.0, 1.25)[90..].to_vec();
+    ccw_from_top.insert(0, top);
+    let straight_in = through(&[c + Vec2::new(0.0, 18.0), top, c + Vec2::new(0.0, 3.3), top]);
+    let r = judge(&m, &map, &then(straight_in, through(&ccw_from_top)));
+    assert!(
+        !r.success && r.verdicts[0].detail.contains("left the 3.5 m corridor"),
+        "{:#?}",
+        r.verdicts
+    );
+    // the same join without the overshoot is met
+    let clean = through(&[c + Vec2::new(0.0, 18.0), top]);
+    assert!(judge(&m, &map, &then(clean, through(&ccw_from_top))).success);
 }

@@ -188,13 +188,62 @@ pub struct Session<'a> {
     t: f64,
     link_lost: bool,
     mode: VehicleMode,
-    /// The last path leg whose corridor the truth left (charged once).
-    corridor_left_on: Option<usize>,
+    /// The reward's once-per-leg charge for a path corridor left.
+    corridor: CorridorWatch,
     ended: Option<String>,
     aborted: bool,
     decisions: u64,
     /// The observation for the next decision, once [`Session::observe`] made it.
     obs: Option<Observation>,
+}
+
+/// The reward's view of a path leg's corridor, as the judge has it
+/// ([`crate::world::completion`]): the truth reaches a path leg on entering
+/// its corridor, or, for a leg it begins inside the corridor, on moving
+/// along it ([`crate::world::completion::moving_along`]); a corridor left
+/// after that is charged once per leg.
+#[derive(Clone, Debug, Default)]
+struct CorridorWatch {
+    /// The path leg being watched and whether the truth began it inside
+    /// its corridor.
+    leg: Option<(usize, bool)>,
+    reached: bool,
+    charged: bool,
+    /// The true position at the previous decision (the step's direction).
+    last: Option<Vec2>,
+}
+
+impl CorridorWatch {
+    /// One decision on leg `leg`, the truth at `pos`, `cross_track` from
+    /// the leg's route when it is a path leg (`None` otherwise) and `dir`
+    /// the route's direction there; true when the corridor is newly left.
+    fn step(&mut self, leg: usize, cross_track: Option<f64>, dir: Option<Vec2>, pos: Vec2) -> bool {
+        let last = self.last.replace(pos);
+        let Some(d) = cross_track else {
+            return false;
+        };
+        let inside = d <= CORRIDOR_HALF_WIDTH_M;
+        if self.leg.is_none_or(|(l, _)| l != leg) {
+            *self = CorridorWatch {
+                leg: Some((leg, inside)),
+                last: Some(pos),
+                ..CorridorWatch::default()
+            };
+        }
+        let begun_inside = self.leg.is_some_and(|(_, b)| b);
+        let along = || match (dir, last) {
+            (Some(dir), Some(prev)) => crate::world::completion::moving_along(pos - prev, dir, false),
+            _ => false,
+        };
+        if inside && !self.reached && (!begun_inside || along()) {
+            self.reached = true;
+        }
+        if !inside && self.reached && !self.charged {
+            self.charged = true;
+            return true;
+        }
+        false
+    }
 }
 
 impl<'a> Session<'a> {
@@ -244,7 +293,7 @@ impl<'a> Session<'a> {
             truth_tracker,
             shield: Shield::new(map, opts.shield, start.heading),
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
-            corridor_left_on: None,
+            corridor: CorridorWatch::default(),
             leg_met: false,
             legs_met: 0,
             gps_cost,
@@ -442,20 +491,17 @@ impl<'a> Session<'a> {
         }
         let progress_m = self.truth_tracker.progress() - progress_before;
         let cross_track_m = self.truth_tracker.cross_track(judged.pos);
-        // leaving a path's 3.5 m corridor fails its criterion for good: the
-        // reward charges it once per leg, like a broken constraint
+        // leaving a path's 3.5 m corridor once the truth has reached the path
+        // fails its criterion for good: the reward charges it once per leg,
+        // like a broken constraint
         let leg = self.truth_tracker.current();
-        let corridors_left = match (cross_track_m, self.plan.legs.get(leg)) {
-            (Some(d), Some(l))
-                if matches!(l.kind, LegKind::Follow { .. })
-                    && d > CORRIDOR_HALF_WIDTH_M
-                    && self.corridor_left_on != Some(leg) =>
-            {
-                self.corridor_left_on = Some(leg);
-                1
-            }
-            _ => 0,
-        };
+        let on_path = matches!(self.plan.legs.get(leg).map(|l| &l.kind), Some(LegKind::Follow { .. }));
+        let corridors_left = usize::from(self.corridor.step(
+            leg,
+            cross_track_m.filter(|_| on_path),
+            self.truth_tracker.route_direction(judged.pos),
+            judged.pos,
+        ));
         // the next observation: the estimate decides when a leg is done (the
         // policy then steers for the next one); its bonus is paid if the
         // truth met the leg, so a goal reached only in belief earns nothing
@@ -646,5 +692,65 @@ fn log_line(
         fix,
         reward,
         events,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CorridorWatch;
+    use crate::map::geometry::Vec2;
+
+    /// Steps a watch along `track` on leg `leg` of a path running east
+    /// along y = 0; the decisions at which it charges.
+    fn charges(w: &mut CorridorWatch, leg: usize, track: &[(f64, f64)]) -> Vec<usize> {
+        track
+            .iter()
+            .enumerate()
+            .filter_map(|(i, &(x, y))| {
+                w.step(leg, Some(y.abs()), Some(Vec2::new(1.0, 0.0)), Vec2::new(x, y))
+                    .then_some(i)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_leg_begun_outside_is_charged_once_after_it_enters() {
+        let mut w = CorridorWatch::default();
+        // from 6 m out, into the corridor heading across it, out again twice
+        let track = [
+            (0.0, 6.0),
+            (0.0, 3.0),
+            (0.0, -1.0),
+            (0.0, -4.0),
+            (1.0, -1.0),
+            (2.0, -5.0),
+        ];
+        assert_eq!(charges(&mut w, 0, &track), vec![3]);
+    }
+
+    #[test]
+    fn a_leg_begun_inside_is_charged_only_after_the_truth_moves_along_it() {
+        let mut w = CorridorWatch::default();
+        // begun on the path heading west (a reversal): a U-turn swings out
+        // 5 m, comes back heading east, and only a later exit is charged
+        let track = [
+            (0.0, 0.0),
+            (-1.0, 0.0),
+            (-2.0, 2.0),
+            (-1.0, 5.0),
+            (0.0, 2.0),
+            (2.0, 1.0),
+            (4.0, 1.0),
+            (5.0, 4.0),
+        ];
+        assert_eq!(charges(&mut w, 1, &track), vec![7]);
+        // a new leg starts a new watch
+        assert_eq!(charges(&mut w, 2, &[(6.0, 0.5), (7.0, 0.5), (8.0, 4.0)]), vec![2]);
+    }
+
+    #[test]
+    fn goal_legs_are_not_watched() {
+        let mut w = CorridorWatch::default();
+        assert!(!w.step(0, None, None, Vec2::new(0.0, 9.0)));
     }
 }

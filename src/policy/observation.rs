@@ -172,6 +172,18 @@ impl Route {
         }
     }
 
+    /// The direction of the segment at arc length `s` (clamped); zero on a
+    /// route of fewer than two points.
+    fn direction_at(&self, s: f64) -> Vec2 {
+        let n = self.points.len();
+        if n < 2 {
+            return Vec2::default();
+        }
+        let s = s.clamp(0.0, self.length());
+        let i = self.cum.partition_point(|c| *c <= s).clamp(1, n - 1);
+        self.points[i] - self.points[i - 1]
+    }
+
     /// Arc length of the closest point to `p` with arc length in [lo, hi],
     /// and the distance from `p` to that point.
     fn project_dist(&self, p: Vec2, lo: f64, hi: f64) -> (f64, f64) {
@@ -349,6 +361,17 @@ impl LegTracker {
             r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M)
                 .1,
         )
+    }
+
+    /// The current leg's route direction where `p` projects onto it (the
+    /// window of [`LegTracker::cross_track`]); `None` where that is `None`.
+    pub fn route_direction(&self, p: Vec2) -> Option<Vec2> {
+        let r = self.routes.get(self.current)?;
+        if r.goal.is_some() || r.points.len() < 2 {
+            return None;
+        }
+        let (s, _) = r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M);
+        Some(r.direction_at(s))
     }
 
     /// Remaining route length of the current leg (m).

@@ -85,10 +85,56 @@ fn fmt(v: f64) -> String {
     format!("{v:.1}")
 }
 
+/// How far (rad) the track's direction may be from the path's for the run
+/// to have joined the path (see [`follow`]).
+pub const JOIN_HEADING_RAD: f64 = std::f64::consts::FRAC_PI_4;
+/// The least displacement (m) between two samples that gives the track a
+/// direction: below it the boat is holding or turning on the spot.
+const JOIN_MIN_STEP_M: f64 = 0.1;
+
+/// Whether a track that moved by `step` goes along a path whose direction
+/// there is `dir`: within [`JOIN_HEADING_RAD`] of it, or of its reverse
+/// when `either_way`. The one test of joining a path, for the judge
+/// ([`follow`]) and the reward's corridor charge (`exec`).
+pub fn moving_along(step: Vec2, dir: Vec2, either_way: bool) -> bool {
+    let (ls, ld) = (step.norm(), dir.norm());
+    if ls < JOIN_MIN_STEP_M || ld < 1e-9 {
+        return false;
+    }
+    let c = step.dot(dir) / (ls * ld);
+    let cos_min = JOIN_HEADING_RAD.cos();
+    if either_way { c.abs() >= cos_min } else { c >= cos_min }
+}
+
 /// Follows a closed path given by `path` samples from time index `from`:
-/// the run enters the corridor, then must stay inside it until it has
-/// covered the path. Returns (met, index where it ended, detail, at).
-fn follow(samples: &[Sample], from: usize, path: &[Vec2], label: &str) -> (bool, usize, String, Option<(f64, Vec2)>) {
+/// the run reaches the path, then must stay inside the corridor until it
+/// has covered the path. Returns (met, index where it ended, detail, at).
+///
+/// A run that begins the leg outside the corridor reaches the path where it
+/// enters the corridor. One that begins it inside (a loop run again the
+/// other way round the same path, a goal or a sweep that ends inside the
+/// next loop's corridor) reaches it where it moves along it: inside the
+/// corridor, within [`JOIN_HEADING_RAD`] of the path's direction (of either
+/// direction when `either_way`: the mission left the way round open).
+///
+/// Why (session 30): judged from its first sample, a leg begun inside the
+/// corridor heading against the path ("circle the right fountain
+/// clockwise, then counterclockwise"; "go around the perimeter, then go
+/// around the shore clockwise"; "navigate to the east fountain and orbit
+/// it") asked for a U-turn inside the corridor's 7 m, which the hull
+/// cannot make at speed: five to seven of the nine methods failed every
+/// such trial within seconds of the switch. The turn onto the path is part
+/// of reaching it, as the approach from open water is. Legs begun outside
+/// keep the entry rule: judging their joins by direction too (tried) also
+/// forgave an overshoot on a steep join from open water and a crossing of
+/// a loop's corridor against its way before the loop began.
+fn follow(
+    samples: &[Sample],
+    from: usize,
+    path: &[Vec2],
+    either_way: bool,
+    label: &str,
+) -> (bool, usize, String, Option<(f64, Vec2)>) {
     if path.is_empty() {
         return (false, from, format!("{label}: no reference path"), None);
     }
@@ -109,12 +155,38 @@ fn follow(samples: &[Sample], from: usize, path: &[Vec2], label: &str) -> (bool,
             .map(|i| crate::map::geometry::segment_closest(p, path[i], path[(i + 1) % n]).0)
             .fold(f64::INFINITY, f64::min)
     };
-    let Some(entry) = (from..samples.len()).find(|&i| seg(samples[i].pos) <= CORRIDOR_HALF_WIDTH_M) else {
-        let closest = samples[from.min(samples.len().saturating_sub(1))..]
-            .iter()
-            .map(|s| (seg(s.pos), s))
-            .min_by(|a, b| a.0.total_cmp(&b.0));
+    // the nearest segment of the closed polyline: (distance, its direction)
+    let nearest = |p: Vec2| -> (f64, Vec2) {
+        let n = path.len();
+        (0..n)
+            .map(|i| {
+                let (a, b) = (path[i], path[(i + 1) % n]);
+                (crate::map::geometry::segment_closest(p, a, b).0, b - a)
+            })
+            .min_by(|x, y| x.0.total_cmp(&y.0))
+            .unwrap_or((f64::INFINITY, Vec2::default()))
+    };
+    let begun_inside = samples.get(from).is_some_and(|s| seg(s.pos) <= CORRIDOR_HALF_WIDTH_M);
+    let joins = |i: usize| -> bool {
+        let p = samples[i].pos;
+        let (d, dir) = nearest(p);
+        d <= CORRIDOR_HALF_WIDTH_M
+            && (!begun_inside || (i > 0 && moving_along(p - samples[i - 1].pos, dir, either_way)))
+    };
+    let Some(entry) = (from..samples.len()).find(|&i| joins(i)) else {
+        let tail = &samples[from.min(samples.len().saturating_sub(1))..];
+        let closest = tail.iter().map(|s| (seg(s.pos), s)).min_by(|a, b| a.0.total_cmp(&b.0));
         return match closest {
+            Some((d, s)) if d <= CORRIDOR_HALF_WIDTH_M => (
+                false,
+                from,
+                format!(
+                    "{label}: never joined the path within the {} m corridor going {}",
+                    CORRIDOR_HALF_WIDTH_M,
+                    if either_way { "along it" } else { "its way round" }
+                ),
+                Some((s.t, s.pos)),
+            ),
             Some((d, s)) => (
                 false,
                 from,
@@ -273,8 +345,14 @@ pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], 
                         }
                         _ => "perimeter".to_string(),
                     };
+                    let either_way = matches!(
+                        &o.kind,
+                        ObjectiveKind::Circumnavigate { direction: None, .. }
+                            | ObjectiveKind::Perimeter { direction: None, .. }
+                    );
                     let path = references.get(index).and_then(|r| r.as_deref()).unwrap_or(&[]);
-                    let (met, end, detail, at) = follow(samples, leg_start(samples, cursor, index), path, &label);
+                    let (met, end, detail, at) =
+                        follow(samples, leg_start(samples, cursor, index), path, either_way, &label);
                     if met {
                         cursor = end;
                     }
