@@ -12,7 +12,8 @@ often a change that moves trials at random would split them at least this
 unevenly), and the GPS fixes per episode:
 
     scripts/compare-evals.py --base runs/v1000 runs/v2000 --new runs/v1000-x runs/v2000-x
-    scripts/compare-evals.py --base runs/v1000 --new runs/v1000-x --changed   # and list the trials that moved
+    scripts/compare-evals.py --base runs/v1000 --new runs/v1000-x --changed   # and list the trials that moved,
+                                                                              # each with the criteria met now, missed now, still missed
 
 `--misses DIR ...` instead counts each method's unmet criteria by kind
 (corridor left, goal or end point missed, keep-out broken, area covered
@@ -24,6 +25,7 @@ Only the standard library: it reads `DIR/trials.jsonl` and nothing else.
 import argparse
 import json
 import math
+import re
 import signal
 import sys
 from collections import Counter, defaultdict
@@ -82,6 +84,31 @@ def misses(folders):
         print(f"| {m} | " + " | ".join(str(counts[m][k]) for k in kinds) + " |")
 
 
+def criteria_moved(base_unmet, new_unmet):
+    """The criteria of one trial that moved: ("met now:", its base miss) for
+    each miss the new run no longer has, ("missed now:", the new miss) for
+    each it adds, and ("still missed:", the new miss) where a miss is the
+    same but for its figures (how far, how much covered, when, where).
+    Misses equal in both runs are left out; the rest are paired in order."""
+
+    def key(u):
+        return re.sub(r"-?\d+(\.\d+)?", "#", u)
+
+    b, n = list(base_unmet), list(new_unmet)
+    for u in list(b):
+        if u in n:
+            b.remove(u)
+            n.remove(u)
+    out = []
+    for u in list(n):
+        same = next((v for v in b if key(v) == key(u)), None)
+        if same is not None:
+            b.remove(same)
+            n.remove(u)
+            out.append((u, "still missed:"))
+    return [(u, "met now:    ") for u in b] + [(u, "missed now: ") for u in n] + out
+
+
 def compare(base_folders, new_folders, changed):
     if len(base_folders) != len(new_folders):
         sys.exit("compare-evals: give one --base folder for each --new folder, in the same order")
@@ -113,8 +140,9 @@ def compare(base_folders, new_folders, changed):
     if changed:
         for k in sorted(moved):
             b, n = base[k], new[k]
-            why = (n["unmet"] or b["unmet"] or [""])[0]
-            print(f"  set {k[0]} {k[1]} {k[2]}/{k[3]}: {b['tcr']:.2f} -> {n['tcr']:.2f} ({why})")
+            print(f"  set {k[0]} {k[1]} {k[2]}/{k[3]}: {b['tcr']:.2f} -> {n['tcr']:.2f}  {n.get('mission', '')}")
+            for line, what in criteria_moved(b["unmet"], n["unmet"]):
+                print(f"      {what} {line}")
 
 
 def main():
