@@ -1,12 +1,15 @@
 //! The completion evaluator on hand-built trajectories: each criterion met,
-//! and missed by a small margin.
+//! and missed by a small margin; and a property test on arbitrary tracks.
 
 use guidec::map::Map;
 use guidec::map::geometry::Vec2;
+use guidec::mission::generate::{self, TaskType};
 use guidec::mission::ir::Mission;
 use guidec::mission::{self, CheckOptions, MapCache};
 use guidec::plan::legs::{LegKind, plan, references};
 use guidec::world::completion::{Completion, Sample, evaluate};
+use proptest::prelude::*;
+use rand::SeedableRng;
 use std::path::Path;
 
 fn mission(text: &str) -> (Mission, Map) {
@@ -393,4 +396,44 @@ fn a_leg_begun_outside_its_corridor_is_judged_from_where_the_track_enters_it() {
     // the same join without the overshoot is met
     let clean = through(&[c + Vec2::new(0.0, 18.0), top]);
     assert!(judge(&m, &map, &then(clean, through(&ccw_from_top))).success);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+
+    /// The judge never panics on any track against any generated mission
+    /// (points anywhere, NaN and infinite ones, repeats, any objective
+    /// record), gives one verdict per criterion, and its TCR is a fraction.
+    #[test]
+    fn judging_any_track_never_panics(
+        seed in any::<u64>(),
+        t in 0usize..7,
+        track in proptest::collection::vec(
+            (
+                prop_oneof![8 => -20.0f64..130.0, 1 => Just(f64::NAN), 1 => Just(f64::INFINITY)],
+                -20.0f64..130.0,
+                proptest::option::of(0usize..8),
+            ),
+            0..150,
+        ),
+    ) {
+        let lake = Map::load(Path::new("maps/lake")).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let g = generate::generate_task(&lake, &mut rng, TaskType::ALL[t]).expect("a valid mission");
+        let (m, map) = mission(&g.text);
+        let samples: Vec<Sample> = track
+            .iter()
+            .enumerate()
+            .map(|(i, &(x, y, objective))| Sample {
+                t: i as f64,
+                pos: Vec2::new(x, y),
+                speed: 1.0,
+                fix: i % 7 == 0,
+                objective,
+            })
+            .collect();
+        let r = judge(&m, &map, &samples);
+        prop_assert!((0.0..=1.0).contains(&r.tcr), "{}", r.tcr);
+        prop_assert_eq!(r.verdicts.len(), m.objectives.len() + m.constraints.len());
+    }
 }
