@@ -200,8 +200,10 @@ pub struct Session<'a> {
 /// The reward's view of a path leg's corridor, as the judge has it
 /// ([`crate::world::completion`]): the truth reaches a path leg on entering
 /// its corridor, or, for a leg it begins inside the corridor, on moving
-/// along it ([`crate::world::completion::moving_along`]); a corridor left
-/// after that is charged once per leg.
+/// along it ([`crate::world::completion::moving_along`], the route's own
+/// way round: the executor runs an open loop the way the plan oriented it,
+/// where the judge accepts either); a corridor left after that is charged
+/// once per leg.
 #[derive(Clone, Debug, Default)]
 struct CorridorWatch {
     /// The path leg being watched and whether the truth began it inside
