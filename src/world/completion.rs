@@ -148,24 +148,21 @@ fn follow(
         }
         best
     };
-    let seg = |p: Vec2| -> f64 {
-        // distance to the polyline (closed), finer than to the samples
-        let n = path.len();
-        (0..n)
-            .map(|i| crate::map::geometry::segment_closest(p, path[i], path[(i + 1) % n]).0)
-            .fold(f64::INFINITY, f64::min)
-    };
-    // the nearest segment of the closed polyline: (distance, its direction)
+    // the nearest segment of the closed polyline, finer than the samples:
+    // (distance, its direction)
     let nearest = |p: Vec2| -> (f64, Vec2) {
         let n = path.len();
-        (0..n)
-            .map(|i| {
-                let (a, b) = (path[i], path[(i + 1) % n]);
-                (crate::map::geometry::segment_closest(p, a, b).0, b - a)
-            })
-            .min_by(|x, y| x.0.total_cmp(&y.0))
-            .unwrap_or((f64::INFINITY, Vec2::default()))
+        let mut best = (f64::INFINITY, Vec2::default());
+        for i in 0..n {
+            let (a, b) = (path[i], path[(i + 1) % n]);
+            let d = crate::map::geometry::segment_closest(p, a, b).0;
+            if d < best.0 {
+                best = (d, b - a);
+            }
+        }
+        best
     };
+    let seg = |p: Vec2| nearest(p).0;
     let begun_inside = samples.get(from).is_some_and(|s| seg(s.pos) <= CORRIDOR_HALF_WIDTH_M);
     let joins = |i: usize| -> bool {
         let p = samples[i].pos;
