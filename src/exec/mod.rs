@@ -216,12 +216,12 @@ struct CorridorWatch {
 }
 
 impl CorridorWatch {
-    /// One decision on leg `leg`, the truth at `pos`, `cross_track` from
-    /// the leg's route when it is a path leg (`None` otherwise) and `dir`
-    /// the route's direction there; true when the corridor is newly left.
-    fn step(&mut self, leg: usize, cross_track: Option<f64>, dir: Option<Vec2>, pos: Vec2) -> bool {
+    /// One decision on leg `leg`, the truth at `pos`, `track` its distance
+    /// from the leg's route and the route's direction there when it is a
+    /// path leg (`None` otherwise); true when the corridor is newly left.
+    fn step(&mut self, leg: usize, track: Option<(f64, Vec2)>, pos: Vec2) -> bool {
         let last = self.last.replace(pos);
-        let Some(d) = cross_track else {
+        let Some((d, dir)) = track else {
             return false;
         };
         let inside = d <= CORRIDOR_HALF_WIDTH_M;
@@ -233,10 +233,7 @@ impl CorridorWatch {
             };
         }
         let begun_inside = self.leg.is_some_and(|(_, b)| b);
-        let along = || match (dir, last) {
-            (Some(dir), Some(prev)) => crate::world::completion::moving_along(pos - prev, dir, false),
-            _ => false,
-        };
+        let along = || last.is_some_and(|prev| crate::world::completion::moving_along(pos - prev, dir, false));
         if inside && !self.reached && (!begun_inside || along()) {
             self.reached = true;
         }
@@ -492,18 +489,14 @@ impl<'a> Session<'a> {
             self.leg_met = true;
         }
         let progress_m = self.truth_tracker.progress() - progress_before;
-        let cross_track_m = self.truth_tracker.cross_track(judged.pos);
+        let track = self.truth_tracker.cross_track(judged.pos);
+        let cross_track_m = track.map(|(d, _)| d);
         // leaving a path's 3.5 m corridor once the truth has reached the path
         // fails its criterion for good: the reward charges it once per leg,
         // like a broken constraint
         let leg = self.truth_tracker.current();
         let on_path = matches!(self.plan.legs.get(leg).map(|l| &l.kind), Some(LegKind::Follow { .. }));
-        let corridors_left = usize::from(self.corridor.step(
-            leg,
-            cross_track_m.filter(|_| on_path),
-            self.truth_tracker.route_direction(judged.pos),
-            judged.pos,
-        ));
+        let corridors_left = usize::from(self.corridor.step(leg, track.filter(|_| on_path), judged.pos));
         // the next observation: the estimate decides when a leg is done (the
         // policy then steers for the next one); its bonus is paid if the
         // truth met the leg, so a goal reached only in belief earns nothing
@@ -709,7 +702,7 @@ mod tests {
             .iter()
             .enumerate()
             .filter_map(|(i, &(x, y))| {
-                w.step(leg, Some(y.abs()), Some(Vec2::new(1.0, 0.0)), Vec2::new(x, y))
+                w.step(leg, Some((y.abs(), Vec2::new(1.0, 0.0))), Vec2::new(x, y))
                     .then_some(i)
             })
             .collect()
@@ -753,6 +746,6 @@ mod tests {
     #[test]
     fn goal_legs_are_not_watched() {
         let mut w = CorridorWatch::default();
-        assert!(!w.step(0, None, None, Vec2::new(0.0, 9.0)));
+        assert!(!w.step(0, None, Vec2::new(0.0, 9.0)));
     }
 }

@@ -156,32 +156,32 @@ impl Route {
         self.cum.last().copied().unwrap_or(0.0)
     }
 
+    /// The segment (its end point's index) holding arc length `s`, and `s`
+    /// clamped to the route; `None` on a route of fewer than two points.
+    fn segment_at(&self, s: f64) -> Option<(usize, f64)> {
+        let n = self.points.len();
+        (n >= 2).then(|| {
+            let s = s.clamp(0.0, self.length());
+            (self.cum.partition_point(|c| *c <= s).clamp(1, n - 1), s)
+        })
+    }
+
     /// The point at arc length `s` (clamped).
     fn at(&self, s: f64) -> Vec2 {
-        match self.points.len() {
-            0 => Vec2::default(),
-            1 => self.points[0],
-            n => {
-                let s = s.clamp(0.0, self.length());
-                let i = self.cum.partition_point(|c| *c <= s).clamp(1, n - 1);
-                let (a, b) = (self.points[i - 1], self.points[i]);
-                let seg = self.cum[i] - self.cum[i - 1];
-                let f = if seg > 0.0 { (s - self.cum[i - 1]) / seg } else { 0.0 };
-                a + (b - a) * f
-            }
-        }
+        let Some((i, s)) = self.segment_at(s) else {
+            return self.points.first().copied().unwrap_or_default();
+        };
+        let (a, b) = (self.points[i - 1], self.points[i]);
+        let seg = self.cum[i] - self.cum[i - 1];
+        let f = if seg > 0.0 { (s - self.cum[i - 1]) / seg } else { 0.0 };
+        a + (b - a) * f
     }
 
     /// The direction of the segment at arc length `s` (clamped); zero on a
     /// route of fewer than two points.
     fn direction_at(&self, s: f64) -> Vec2 {
-        let n = self.points.len();
-        if n < 2 {
-            return Vec2::default();
-        }
-        let s = s.clamp(0.0, self.length());
-        let i = self.cum.partition_point(|c| *c <= s).clamp(1, n - 1);
-        self.points[i] - self.points[i - 1]
+        self.segment_at(s)
+            .map_or_else(Vec2::default, |(i, _)| self.points[i] - self.points[i - 1])
     }
 
     /// Arc length of the closest point to `p` with arc length in [lo, hi],
@@ -350,28 +350,15 @@ impl LegTracker {
     }
 
     /// How far `p` is from the current leg's route where it is being
-    /// followed (m), on a path or sweep leg; `None` on a goal leg or when
-    /// done. The reward's corridor term.
-    pub fn cross_track(&self, p: Vec2) -> Option<f64> {
+    /// followed (m), and the route's direction there, on a path or sweep
+    /// leg; `None` on a goal leg or when done. The reward's corridor terms.
+    pub fn cross_track(&self, p: Vec2) -> Option<(f64, Vec2)> {
         let r = self.routes.get(self.current)?;
         if r.goal.is_some() || r.points.len() < 2 {
             return None;
         }
-        Some(
-            r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M)
-                .1,
-        )
-    }
-
-    /// The current leg's route direction where `p` projects onto it (the
-    /// window of [`LegTracker::cross_track`]); `None` where that is `None`.
-    pub fn route_direction(&self, p: Vec2) -> Option<Vec2> {
-        let r = self.routes.get(self.current)?;
-        if r.goal.is_some() || r.points.len() < 2 {
-            return None;
-        }
-        let (s, _) = r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M);
-        Some(r.direction_at(s))
+        let (s, d) = r.project_dist(p, self.progress - SEARCH_BACK_M, self.progress + SEARCH_AHEAD_M);
+        Some((d, r.direction_at(s)))
     }
 
     /// Remaining route length of the current leg (m).
