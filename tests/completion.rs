@@ -311,8 +311,9 @@ fn the_second_of_two_perimeters_is_judged_on_its_own_loop() {
 /// round; the U-turn there swung out of the 7 m band, and five to seven
 /// of the nine methods failed every such trial ("loop around the right
 /// fountain clockwise. After that, loop around the right fountain
-/// counterclockwise", seed 0 multi-goal 34). The path is now judged from
-/// where the track joins it: inside the corridor, moving its way round.
+/// counterclockwise", seed 0 multi-goal 34). A leg begun inside its
+/// corridor is now judged from where the track joins the path: inside the
+/// corridor, moving its way round.
 #[test]
 fn a_loop_run_back_the_other_way_is_judged_from_where_the_track_joins_it() {
     let (m, map) = mission("go around the left fountain clockwise, then go around the left fountain counterclockwise");
@@ -328,21 +329,18 @@ fn a_loop_run_back_the_other_way_is_judged_from_where_the_track_joins_it() {
     ]);
     let ccw = through(&circle(c, 7.0, 1.0));
     let second = then(turn, ccw);
-    let r = judge(&m, &map, &then(tagged(through(&cw), 0), tagged(second.clone(), 1)));
+    let r = judge(&m, &map, &then(tagged(through(&cw), 0), tagged(second, 1)));
     let met: Vec<bool> = r.verdicts.iter().map(|v| v.met).collect();
     assert_eq!(met, [true, true], "{:#?}", r.verdicts);
-    // once joined, the corridor binds: the same swing after a quarter of
-    // the second loop fails it
+    // once joined, the corridor binds: the same 5 m swing (north, from the
+    // circle's top) after a quarter of the second loop fails it
     let quarter = circle(c, 7.0, 0.25);
-    let east_swing = [
+    let swing = [
         *quarter.last().unwrap(),
         c + Vec2::new(0.0, 12.0),
         *quarter.last().unwrap(),
     ];
-    let late = then(
-        then(through(&quarter), through(&east_swing)),
-        through(&circle(c, 7.0, 1.0)),
-    );
+    let late = then(then(through(&quarter), through(&swing)), through(&circle(c, 7.0, 1.0)));
     let r = judge(&m, &map, &then(tagged(through(&cw), 0), tagged(late, 1)));
     assert!(
         !r.verdicts[1].met && r.verdicts[1].detail.contains("left the 3.5 m corridor"),
