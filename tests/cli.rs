@@ -133,6 +133,29 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
     for task in ["waypoint", "perimeter", "multi-goal"] {
         assert!(success.contains(&strict(task)), "{}\n{md}", strict(task));
     }
+    // and how often u and the true error were above the TSUM, the mean of
+    // the trials' shares, each share a fraction
+    let rows: Vec<serde_json::Value> = trials.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    for t in &rows {
+        for k in ["u_over_tsum", "error_over_tsum"] {
+            let v = t[k].as_f64().unwrap_or(-1.0);
+            assert!((0.0..=1.0).contains(&v), "{k} {v} in {t}");
+        }
+    }
+    let over = md
+        .split("Decisions over the TSUM")
+        .nth(1)
+        .expect("table.md has the TSUM table");
+    for task in ["waypoint", "perimeter", "multi-goal"] {
+        let of: Vec<&serde_json::Value> = rows.iter().filter(|t| t["task_type"] == task).collect();
+        let mean = |k: &str| 100.0 * of.iter().map(|t| t[k].as_f64().unwrap()).sum::<f64>() / of.len() as f64;
+        let cell = format!(
+            "| {task} | {:.1} / {:.1} |",
+            mean("u_over_tsum"),
+            mean("error_over_tsum")
+        );
+        assert!(over.contains(&cell), "{cell}\n{md}");
+    }
     let recorded: serde_json::Value = trials
         .lines()
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())

@@ -165,6 +165,8 @@ pub fn run(args: &EvalArgs) -> ExitCode {
     let mut md = table.markdown();
     md.push('\n');
     md.push_str(&crate::policy::eval::success_markdown(&trials));
+    md.push('\n');
+    md.push_str(&crate::policy::eval::tsum_kept_markdown(&trials));
     // G-SAC (else the first method) against each other method, paired by episode
     let reference = cfg
         .methods

@@ -9,6 +9,7 @@ use super::{Policy, PolicyError};
 use crate::exec::sim::SimTarget;
 use crate::exec::{self, RunOptions};
 use crate::map::Map;
+use crate::map::geometry::Vec2;
 use crate::mission::generate::TaskType;
 use crate::report::log::LogLine;
 use crate::world::WorldConfig;
@@ -73,8 +74,52 @@ pub struct Trial {
     pub reward: f64,
     pub fixes: f64,
     pub collisions: f64,
+    /// Share of the decisions at which u, the estimate's r95, exceeded
+    /// U^τ at the true position: where the task's tolerance was not kept
+    /// on the filter's own account ([`TsumKept`]). 0 in files written
+    /// before session 31.
+    #[serde(default)]
+    pub u_over_tsum: f64,
+    /// Share of the decisions at which the estimate's true error exceeded
+    /// U^τ at the true position.
+    #[serde(default)]
+    pub error_over_tsum: f64,
     /// The criteria not met, with why, when and where.
     pub unmet: Vec<String>,
+}
+
+/// Whether a run kept the task's tolerance (the paper's u(s_t) ≤ U^τ(s_t),
+/// its "spatially heterogeneous tolerance"), counted decision by decision
+/// from the run's log lines with U^τ read at the true position: how often
+/// u, and how often the estimate's true error, were above what the task
+/// accepts where the vessel was. A method that spends its fixes where the
+/// TSUM asks keeps both low with few fixes; one that fixes by the clock
+/// does not. Lines without the truth (a boat) are not counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TsumKept {
+    decisions: usize,
+    u_over: usize,
+    error_over: usize,
+}
+
+impl TsumKept {
+    /// Counts one decision's log line against `tsum`.
+    pub fn add(&mut self, line: &LogLine, tsum: &crate::tsum::TsumGrid) {
+        let Some(truth) = &line.truth else { return };
+        let at = Vec2::new(truth.x, truth.y);
+        let tolerance = tsum.at(at);
+        let error = Vec2::new(line.estimate.x, line.estimate.y).dist(at);
+        self.decisions += 1;
+        self.u_over += usize::from(line.u > tolerance);
+        self.error_over += usize::from(error > tolerance);
+    }
+
+    /// (share of decisions with u > U^τ, share with the true error > U^τ),
+    /// each in [0, 1]; (0, 0) for a run without decisions.
+    pub fn shares(&self) -> (f64, f64) {
+        let n = self.decisions.max(1) as f64;
+        (self.u_over as f64 / n, self.error_over as f64 / n)
+    }
 }
 
 /// Why an evaluation failed.
@@ -145,7 +190,12 @@ pub fn run_episode(
 }
 
 fn run_trial(ep: &Episode, policy: &mut dyn Policy, goal_aim: f64) -> Result<Trial, String> {
-    let out = run_episode(ep, policy, goal_aim, &mut |_: &LogLine| Ok(()))?;
+    let mut kept = TsumKept::default();
+    let out = run_episode(ep, policy, goal_aim, &mut |l: &LogLine| {
+        kept.add(l, &ep.plan.tsum);
+        Ok(())
+    })?;
+    let (u_over_tsum, error_over_tsum) = kept.shares();
     Ok(Trial {
         method: String::new(),
         task_type: ep.task.as_str().to_string(),
@@ -155,6 +205,8 @@ fn run_trial(ep: &Episode, policy: &mut dyn Policy, goal_aim: f64) -> Result<Tri
         reward: out.summary.reward,
         fixes: out.summary.fixes as f64,
         collisions: out.summary.collisions as f64,
+        u_over_tsum,
+        error_over_tsum,
         unmet: out
             .completion
             .verdicts
@@ -390,11 +442,22 @@ pub fn paired_markdown(pairs: &[Paired], reference: &str) -> String {
 /// trials. `table.json` keeps the issue's exact row shape, so this is in
 /// `table.md` (and derivable from `trials.jsonl`).
 pub fn success_markdown(trials: &[Trial]) -> String {
+    per_cell_markdown(trials, "Strict success % (trials with every criterion met)", |of| {
+        let met = of.iter().filter(|t| t.tcr >= 1.0 - 1e-9).count();
+        format!("{:.1}", 100.0 * met as f64 / of.len() as f64)
+    })
+}
+
+/// A markdown table of `trials`, task types down and methods across (in
+/// their order of first appearance), under `title`; each cell is `cell` of
+/// that method's trials of that task type, "–" where there are none.
+/// Empty without trials.
+fn per_cell_markdown(trials: &[Trial], title: &str, cell: impl Fn(&[&Trial]) -> String) -> String {
     let methods = first_seen(trials.iter().map(|t| t.method.as_str()));
     if methods.is_empty() {
         return String::new();
     }
-    let mut s = String::from("Strict success % (trials with every criterion met)\n\n");
+    let mut s = format!("{title}\n\n");
     s.push_str(&md_header(&methods));
     for task in TaskType::ALL {
         s.push_str(&format!("| {} |", task.as_str()));
@@ -406,13 +469,28 @@ pub fn success_markdown(trials: &[Trial]) -> String {
             if of.is_empty() {
                 s.push_str(" – |");
             } else {
-                let met = of.iter().filter(|t| t.tcr >= 1.0 - 1e-9).count();
-                s.push_str(&format!(" {:.1} |", 100.0 * met as f64 / of.len() as f64));
+                s.push_str(&format!(" {} |", cell(&of)));
             }
         }
         s.push('\n');
     }
     s
+}
+
+/// How well each method kept the task's tolerance ([`TsumKept`]), per
+/// method and task type, as a markdown table: in each cell the percentage
+/// of decisions with u above U^τ at the true position, then with the
+/// estimate's true error above it, over all trials. In `table.md` (and
+/// derivable from `trials.jsonl`), like strict success.
+pub fn tsum_kept_markdown(trials: &[Trial]) -> String {
+    per_cell_markdown(
+        trials,
+        "Decisions over the TSUM, % (u > U^τ / true error > U^τ, U^τ at the true position; mean over trials)",
+        |of| {
+            let mean = |share: fn(&Trial) -> f64| 100.0 * of.iter().map(|t| share(t)).sum::<f64>() / of.len() as f64;
+            format!("{:.1} / {:.1}", mean(|t| t.u_over_tsum), mean(|t| t.error_over_tsum))
+        },
+    )
 }
 
 /// The paper's Table I for reference (TCR %, DESIGN §6), by method and
@@ -467,6 +545,38 @@ impl Table {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A decision's log line: the estimate at (`ex`, 5) with r95 `u`, the
+    /// truth at (`tx`, 5) when given.
+    fn line(ex: f64, tx: Option<f64>, u: f64) -> LogLine {
+        let truth = tx.map_or(String::new(), |x| {
+            format!(r#""truth":{{"x":{x},"y":5,"heading":0,"speed":1}},"#)
+        });
+        serde_json::from_str(&format!(
+            r#"{{"t":1,"estimate":{{"x":{ex},"y":5,"heading":0,"speed":1,"yaw_rate":0,"r95":{u}}},{truth}"u":{u},"u_tau":0,
+            "action":{{"throttle":0,"heading":0,"exact_fix":false}},"mode":"guided","leg":0,"fix":false,"reward":0,"events":[]}}"#
+        ))
+        .unwrap()
+    }
+
+    #[test]
+    fn tsum_kept_counts_u_and_the_true_error_against_the_tsum_at_the_truth() {
+        // U^τ 1 m in the west half of a 10 m square, 4 m in the east half
+        let tsum = crate::tsum::TsumGrid::from_fn(10, 10, 1.0, |p| if p.x < 5.0 { 1.0 } else { 4.0 });
+        let mut k = TsumKept::default();
+        assert_eq!(k.shares(), (0.0, 0.0), "no decisions: nothing over");
+        // truth in the west (U^τ 1 m): u 2 m is over, the error 0.5 m is not
+        k.add(&line(2.0, Some(2.5), 2.0), &tsum);
+        // the estimate in the west but the truth in the east (U^τ 4 m): neither
+        k.add(&line(4.0, Some(7.5), 3.0), &tsum);
+        // truth in the west, 1.5 m off: the error is over, u 0.8 m is not
+        k.add(&line(1.0, Some(2.5), 0.8), &tsum);
+        // truth in the east, error 4.5 m and u 5 m: both over
+        k.add(&line(3.0, Some(7.5), 5.0), &tsum);
+        // a line without the truth (a boat) is not counted
+        k.add(&line(2.0, None, 9.0), &tsum);
+        assert_eq!(k.shares(), (0.5, 0.5));
+    }
 
     fn trial(method: &str, task: &str, k: usize, tcr: f64) -> Trial {
         Trial {
