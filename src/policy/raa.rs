@@ -343,8 +343,13 @@ impl Policy for Raa {
     fn act(&mut self, obs: &Observation) -> Action {
         let c = self.config;
         let p = obs.estimate.pose.position;
+        // the last waypoint is never passed: RAA closes on it and holds
+        // there until the executor ends the leg. Why (session 31): once
+        // past it RAA cut the throttle, short of where the executor ends a
+        // goal leg, and drifted with the current until the run's time
+        // limit, into the shore or the dock.
         while let Some(&(w, r)) = self.waypoints.get(self.next) {
-            if p.dist(w) > r {
+            if self.next + 1 >= self.waypoints.len() || p.dist(w) > r {
                 break;
             }
             self.next += 1;
@@ -423,6 +428,27 @@ mod tests {
         }
         assert!(subsample(&[], 8.0).is_empty());
         assert_eq!(subsample(&[v(1.0, 2.0)], 8.0), vec![v(1.0, 2.0)]);
+    }
+
+    /// Regression (session 31): past its last waypoint RAA cut the
+    /// throttle, short of where the executor ends a goal leg, and drifted
+    /// with the current into the shore until the run's time limit.
+    #[test]
+    fn raa_closes_on_its_last_waypoint_instead_of_stopping_within_its_radius() {
+        // the estimate at (50, 50) heading east; the last goal 0.6 m east,
+        // inside its 0.75 m radius; an earlier one at 0.5 m is passed
+        let goal = Vec2::new(50.6, 50.0);
+        let mut raa = Raa::new(RaaConfig::default());
+        raa.grid = Some(open_grid(112, 112));
+        raa.waypoints = vec![(Vec2::new(50.0, 50.5), 0.75), (goal, 0.75)];
+        let a = raa.act(&Observation::test_at_50_50(goal, 1.0, 15.0, 15.0));
+        assert_eq!(raa.next, 1, "the earlier waypoint is passed, the last is not");
+        assert!(a.throttle > 0.0, "it keeps closing on the goal: {a:?}");
+        assert!(wrap_pi(a.heading).abs() < 0.2, "steering for the goal, east: {a:?}");
+        // still so on the next decision: it holds the point
+        let again = raa.act(&Observation::test_at_50_50(goal, 1.0, 15.0, 15.0));
+        assert_eq!(raa.next, 1);
+        assert!(again.throttle > 0.0);
     }
 
     #[test]
