@@ -156,6 +156,26 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
         );
         assert!(over.contains(&cell), "{cell}\n{md}");
     }
+    // and the collisions split by how hard they were: each trial's impacts
+    // a part of its collisions, each cell the trials' means
+    for t in &rows {
+        let (all, impacts) = (t["collisions"].as_f64().unwrap(), t["impacts"].as_f64().unwrap_or(-1.0));
+        assert!((0.0..=all).contains(&impacts), "impacts {impacts} of {all} in {t}");
+    }
+    let hard = md
+        .split("Collisions per episode: touches / impacts")
+        .nth(1)
+        .expect("table.md has the collisions table");
+    for task in ["waypoint", "perimeter", "multi-goal"] {
+        let of: Vec<&serde_json::Value> = rows.iter().filter(|t| t["task_type"] == task).collect();
+        let mean = |k: &str| of.iter().map(|t| t[k].as_f64().unwrap()).sum::<f64>() / of.len() as f64;
+        let cell = format!(
+            "| {task} | {:.2} / {:.2} |",
+            mean("collisions") - mean("impacts"),
+            mean("impacts")
+        );
+        assert!(hard.contains(&cell), "{cell}\n{md}");
+    }
     let recorded: serde_json::Value = trials
         .lines()
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())

@@ -159,6 +159,7 @@ fn summary(plan: &Plan, lines: &[LogLine]) -> Summary {
         reward: -1.2,
         fixes: 1,
         collisions: 1,
+        impacts: 0,
         decisions: lines.len() as u64,
         duration_s: 11.0,
         wall_s: 0.02,

@@ -167,6 +167,8 @@ pub fn run(args: &EvalArgs) -> ExitCode {
     md.push_str(&crate::policy::eval::success_markdown(&trials));
     md.push('\n');
     md.push_str(&crate::policy::eval::tsum_kept_markdown(&trials));
+    md.push('\n');
+    md.push_str(&crate::policy::eval::collisions_markdown(&trials));
     // G-SAC (else the first method) against each other method, paired by episode
     let reference = cfg
         .methods

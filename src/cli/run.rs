@@ -367,7 +367,7 @@ pub(crate) fn finish(
         }
         let s = &out.summary;
         println!(
-            "{}: {} on {} with {} — TCR {:.0} %, {} fix(es), {} collision(s), reward {:.1}, {:.0} s ({:.2} s wall); outputs in {}",
+            "{}: {} on {} with {} — TCR {:.0} %, {} fix(es), {} collision(s) ({} at {} m/s or more), reward {:.1}, {:.0} s ({:.2} s wall); outputs in {}",
             s.mission,
             if s.success {
                 "met"
@@ -381,6 +381,8 @@ pub(crate) fn finish(
             s.tcr * 100.0,
             s.fixes,
             s.collisions,
+            s.impacts,
+            crate::world::collision::TOUCH_SPEED_M_S,
             s.reward,
             s.duration_s,
             s.wall_s,

@@ -183,6 +183,7 @@ pub struct Session<'a> {
     gps_cost: f64,
     fixes: u64,
     collisions: u64,
+    impacts: u64,
     reward_sum: f64,
     pending_events: Vec<Event>,
     t: f64,
@@ -298,6 +299,7 @@ impl<'a> Session<'a> {
             gps_cost,
             fixes: 0,
             collisions: 0,
+            impacts: 0,
             reward_sum: 0.0,
             pending_events: Vec::new(),
             t: 0.0,
@@ -466,9 +468,17 @@ impl<'a> Session<'a> {
         }
         for c in &sensed.collisions {
             self.collisions += 1;
+            let impact = c.speed >= crate::world::collision::TOUCH_SPEED_M_S;
+            self.impacts += u64::from(impact);
             events.push(Event {
                 kind: EventKind::Collision,
-                message: format!("collision with {} at t = {:.1} s", c.what, c.t),
+                message: format!(
+                    "collision with {} at t = {:.1} s, {:.2} m/s ({})",
+                    c.what,
+                    c.t,
+                    c.speed,
+                    if impact { "an impact" } else { "a touch" }
+                ),
                 span: None,
                 at: Some([c.point.x, c.point.y]),
             });
@@ -602,6 +612,7 @@ impl<'a> Session<'a> {
             reward: self.reward_sum,
             fixes: self.fixes,
             collisions: self.collisions,
+            impacts: self.impacts,
             decisions: self.decisions,
             duration_s: self.t,
             wall_s: self.wall.elapsed().as_secs_f64(),

@@ -74,6 +74,12 @@ pub struct Trial {
     pub reward: f64,
     pub fixes: f64,
     pub collisions: f64,
+    /// Of the collisions, the impacts: contacts at
+    /// [`TOUCH_SPEED_M_S`](crate::world::collision::TOUCH_SPEED_M_S) or
+    /// faster (the rest were touches). 0 in files written before session
+    /// 32.
+    #[serde(default)]
+    pub impacts: f64,
     /// Share of the decisions at which u, the estimate's r95, exceeded
     /// U^τ at the true position: where the task's tolerance was not kept
     /// on the filter's own account ([`TsumKept`]). 0 in files written
@@ -205,6 +211,7 @@ fn run_trial(ep: &Episode, policy: &mut dyn Policy, goal_aim: f64) -> Result<Tri
         reward: out.summary.reward,
         fixes: out.summary.fixes as f64,
         collisions: out.summary.collisions as f64,
+        impacts: out.summary.impacts as f64,
         u_over_tsum,
         error_over_tsum,
         unmet: out
@@ -493,6 +500,28 @@ pub fn tsum_kept_markdown(trials: &[Trial]) -> String {
     )
 }
 
+/// Collisions per episode by how hard they were, per method and task
+/// type, as a markdown table: in each cell the touches (contacts under
+/// [`TOUCH_SPEED_M_S`](crate::world::collision::TOUCH_SPEED_M_S): a drift
+/// or a glide against the shore or a dock), then the impacts. The table's
+/// collisions column counts both. In `table.md` (and derivable from
+/// `trials.jsonl`), like strict success.
+pub fn collisions_markdown(trials: &[Trial]) -> String {
+    per_cell_markdown(
+        trials,
+        &format!(
+            "Collisions per episode: touches / impacts (under / at {} m/s or more into the object)",
+            crate::world::collision::TOUCH_SPEED_M_S
+        ),
+        |of| {
+            let n = of.len() as f64;
+            let impacts = of.iter().map(|t| t.impacts).sum::<f64>();
+            let all = of.iter().map(|t| t.collisions).sum::<f64>();
+            format!("{:.2} / {:.2}", (all - impacts) / n, impacts / n)
+        },
+    )
+}
+
 /// The paper's Table I for reference (TCR %, DESIGN §6), by method and
 /// task type.
 pub const PAPER_TCR: &[(&str, [f64; 7])] = &[
@@ -557,6 +586,28 @@ mod tests {
             "action":{{"throttle":0,"heading":0,"exact_fix":false}},"mode":"guided","leg":0,"fix":false,"reward":0,"events":[]}}"#
         ))
         .unwrap()
+    }
+
+    #[test]
+    fn the_collision_table_splits_touches_from_impacts() {
+        let trial = |method: &str, task: &str, collisions: f64, impacts: f64| Trial {
+            method: method.into(),
+            task_type: task.into(),
+            collisions,
+            impacts,
+            ..Trial::default()
+        };
+        let trials = [
+            trial("g-sac", "waypoint", 2.0, 1.0),
+            trial("g-sac", "waypoint", 1.0, 0.0),
+            trial("sac", "waypoint", 0.0, 0.0),
+            trial("sac", "explore", 3.0, 3.0),
+        ];
+        let md = collisions_markdown(&trials);
+        assert!(md.starts_with("Collisions per episode: touches / impacts"), "{md}");
+        assert!(md.contains("| waypoint | 1.00 / 0.50 | 0.00 / 0.00 |"), "{md}");
+        assert!(md.contains("| explore | – | 0.00 / 3.00 |"), "{md}");
+        assert!(collisions_markdown(&[]).is_empty());
     }
 
     #[test]

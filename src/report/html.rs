@@ -354,7 +354,16 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
     );
     stat(&mut h, "reward", num(summary.reward, 2));
     stat(&mut h, "exact fixes", summary.fixes.to_string());
-    stat(&mut h, "collisions", summary.collisions.to_string());
+    stat(
+        &mut h,
+        "collisions",
+        format!(
+            "{} ({} at {} m/s or more)",
+            summary.collisions,
+            summary.impacts,
+            crate::world::collision::TOUCH_SPEED_M_S
+        ),
+    );
     stat(&mut h, "decisions", summary.decisions.to_string());
     stat(
         &mut h,

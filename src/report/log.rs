@@ -175,6 +175,10 @@ pub struct Summary {
     pub fixes: u64,
     /// Collisions that began.
     pub collisions: u64,
+    /// Of those, the impacts: contacts at
+    /// [`TOUCH_SPEED_M_S`](crate::world::collision::TOUCH_SPEED_M_S) or
+    /// faster; the rest were touches.
+    pub impacts: u64,
     /// Decisions taken.
     pub decisions: u64,
     /// Vehicle time the run lasted (s).

@@ -36,7 +36,19 @@ pub struct Collision {
     pub point: Vec2,
     /// The feature's name, or `"shore"`.
     pub what: String,
+    /// The hull's speed over ground into the object as contact began
+    /// (m/s, the part of the velocity along the contact normal): a drift
+    /// or glide against a dock is a few centimetres a second, a crash
+    /// about 2 m/s.
+    pub speed: f64,
 }
+
+/// A contact slower than this (m/s) is a touch, a drift or a glide against
+/// the object; faster, an impact. The evaluation counts the two apart. Why
+/// (session 32): 169 of the 192 collisions on the pooled validation came at
+/// under 0.3 m/s (median 0.11 m/s), the hull stopped by the shield and set
+/// onto a dock or the shore by the current.
+pub const TOUCH_SPEED_M_S: f64 = 0.3;
 
 /// The name used for contact with the edge of the water.
 pub const SHORE: &str = "shore";
@@ -249,22 +261,23 @@ impl CollisionModel {
 
     /// Checks the hull at `*position` against everything, pushes it out of
     /// whatever it touches and appends a [`Collision`] at time `t` for each
-    /// contact that begins. Returns the unit normals (into the water) of
+    /// contact that begins, its speed the part of the hull's ground
+    /// velocity `velocity` into the object. Returns the unit normals (into the water) of
     /// what was touched, empty when nothing was (the caller then takes the
     /// vessel's motion into those surfaces away).
     #[inline]
-    pub fn resolve(&mut self, t: f64, position: &mut Vec2, out: &mut Vec<Collision>) -> Vec<Vec2> {
+    pub fn resolve(&mut self, t: f64, position: &mut Vec2, velocity: Vec2, out: &mut Vec<Collision>) -> Vec<Vec2> {
         if !self.any_touching && self.cache_clear.is_finite() {
             let moved = position.dist(self.cache_at);
             if moved < self.cache_clear - self.hull_radius {
                 return Vec::new();
             }
         }
-        self.resolve_slow(t, position, out)
+        self.resolve_slow(t, position, velocity, out)
     }
 
     #[cold]
-    fn resolve_slow(&mut self, t: f64, position: &mut Vec2, out: &mut Vec<Collision>) -> Vec<Vec2> {
+    fn resolve_slow(&mut self, t: f64, position: &mut Vec2, velocity: Vec2, out: &mut Vec<Collision>) -> Vec<Vec2> {
         let mut touched = Vec::new();
         let mut min_clear = f64::INFINITY;
         for i in 0..self.len() {
@@ -287,6 +300,7 @@ impl CollisionModel {
                         t,
                         point: prox.point,
                         what: self.names[i].clone(),
+                        speed: (-velocity.dot(prox.normal)).max(0.0),
                     });
                 }
                 // Push back to just touching, along the normal into the water.

@@ -299,7 +299,8 @@ impl World {
         // current set onto the shore, since it never got the speed to beat
         // the current (an evaluation run sat there 400 s, fixing each
         // second, at full throttle pointed away).
-        for n in self.collision.resolve(self.t, &mut s.pose.position, out) {
+        let ground = s.ground_velocity;
+        for n in self.collision.resolve(self.t, &mut s.pose.position, ground, out) {
             let (sn, cs) = s.pose.heading.sin_cos();
             let through = Vec2::new(cs * s.surge - sn * s.sway, sn * s.surge + cs * s.sway);
             let into = through.dot(n).min(0.0);

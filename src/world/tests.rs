@@ -275,6 +275,45 @@ fn a_boat_set_onto_the_shore_by_the_current_can_drive_off_it() {
     assert!(p.x < 20.0, "still at the shore: {p:?}");
 }
 
+/// A contact records the hull's speed into what it hit: driven at the
+/// shore at full throttle the boat makes an impact at about its top speed;
+/// set onto it by the current with the throttle at zero, a touch at the
+/// current's speed (most collisions of the evaluation, session 32).
+#[test]
+fn a_contact_records_the_speed_into_what_was_hit() {
+    let map = square_map(40.0, "  []\n");
+    let mut w = calm(&map, Pose::new(20.0, 20.0, 0.0));
+    for _ in 0..30 {
+        w.step(Action::new(THROTTLE_MAX, 0.0, false));
+    }
+    let hit = w.collisions().first().expect("it reached the east shore");
+    assert!(
+        (1.5..=2.3).contains(&hit.speed) && hit.speed >= collision::TOUCH_SPEED_M_S,
+        "head-on at full throttle: {hit:?}"
+    );
+    let config = WorldConfig {
+        disturbance: DisturbanceConfig {
+            current_max: 0.15,
+            ..DisturbanceConfig::CALM
+        },
+        ..WorldConfig::calm()
+    };
+    let start = Pose::new(37.0, 20.0, PI);
+    let mut w = (0..500u64)
+        .map(|seed| World::with_config(&map, start, seed, config).expect("open water"))
+        .find(|w| w.disturbance.current().x > 0.13)
+        .expect("some seed draws an easterly current");
+    let set = w.disturbance.current().x;
+    for _ in 0..60 {
+        w.step(Action::new(0.0, PI, false));
+    }
+    let touch = w.collisions().first().expect("the current set it onto the east shore");
+    assert!(
+        touch.speed < collision::TOUCH_SPEED_M_S && (touch.speed - set).abs() < 0.05,
+        "set on at {set:.3} m/s: {touch:?}"
+    );
+}
+
 #[test]
 fn obstacle_polygons_and_point_buoys_collide() {
     let map = square_map(
