@@ -45,9 +45,10 @@ pub struct Collision {
 
 /// A contact slower than this (m/s) is a touch, a drift or a glide against
 /// the object; faster, an impact. The evaluation counts the two apart. Why
-/// (session 32): 169 of the 192 collisions on the pooled validation came at
-/// under 0.3 m/s (median 0.11 m/s), the hull stopped by the shield and set
-/// onto a dock or the shore by the current.
+/// (session 32): 130 of the 192 collisions on the pooled validation came at
+/// under 0.3 m/s (median 0.22 m/s, none at 1 m/s or more), the hull slowed
+/// or stopped by the shield and set onto a dock or the shore by the current
+/// or gliding on through a turn.
 pub const TOUCH_SPEED_M_S: f64 = 0.3;
 
 /// The name used for contact with the edge of the water.
