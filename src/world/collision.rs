@@ -38,8 +38,8 @@ pub struct Collision {
     pub what: String,
     /// The hull's speed over ground into the object as contact began
     /// (m/s, the part of the velocity along the contact normal): a drift
-    /// or glide against a dock is a few centimetres a second, a crash
-    /// about 2 m/s.
+    /// or a glide against a dock comes at a tenth or two of a metre a
+    /// second, a crash at up to the top speed, about 2 m/s.
     pub speed: f64,
 }
 
@@ -263,9 +263,9 @@ impl CollisionModel {
     /// Checks the hull at `*position` against everything, pushes it out of
     /// whatever it touches and appends a [`Collision`] at time `t` for each
     /// contact that begins, its speed the part of the hull's ground
-    /// velocity `velocity` into the object. Returns the unit normals (into the water) of
-    /// what was touched, empty when nothing was (the caller then takes the
-    /// vessel's motion into those surfaces away).
+    /// velocity `velocity` into the object. Returns the unit normals (into
+    /// the water) of what was touched, empty when nothing was (the caller
+    /// then takes the vessel's motion into those surfaces away).
     #[inline]
     pub fn resolve(&mut self, t: f64, position: &mut Vec2, velocity: Vec2, out: &mut Vec<Collision>) -> Vec<Vec2> {
         if !self.any_touching && self.cache_clear.is_finite() {
