@@ -142,17 +142,20 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
             assert!((0.0..=1.0).contains(&v), "{k} {v} in {t}");
         }
     }
+    // `scale` × the mean of field `k` over the trials of `task`
+    let mean = |task: &str, k: &str, scale: f64| {
+        let of: Vec<&serde_json::Value> = rows.iter().filter(|t| t["task_type"] == task).collect();
+        scale * of.iter().map(|t| t[k].as_f64().unwrap()).sum::<f64>() / of.len() as f64
+    };
     let over = md
         .split("Decisions over the TSUM")
         .nth(1)
         .expect("table.md has the TSUM table");
     for task in ["waypoint", "perimeter", "multi-goal"] {
-        let of: Vec<&serde_json::Value> = rows.iter().filter(|t| t["task_type"] == task).collect();
-        let mean = |k: &str| 100.0 * of.iter().map(|t| t[k].as_f64().unwrap()).sum::<f64>() / of.len() as f64;
         let cell = format!(
             "| {task} | {:.1} / {:.1} |",
-            mean("u_over_tsum"),
-            mean("error_over_tsum")
+            mean(task, "u_over_tsum", 100.0),
+            mean(task, "error_over_tsum", 100.0)
         );
         assert!(over.contains(&cell), "{cell}\n{md}");
     }
@@ -167,12 +170,10 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
         .nth(1)
         .expect("table.md has the collisions table");
     for task in ["waypoint", "perimeter", "multi-goal"] {
-        let of: Vec<&serde_json::Value> = rows.iter().filter(|t| t["task_type"] == task).collect();
-        let mean = |k: &str| of.iter().map(|t| t[k].as_f64().unwrap()).sum::<f64>() / of.len() as f64;
         let cell = format!(
             "| {task} | {:.2} / {:.2} |",
-            mean("collisions") - mean("impacts"),
-            mean("impacts")
+            mean(task, "collisions", 1.0) - mean(task, "impacts", 1.0),
+            mean(task, "impacts", 1.0)
         );
         assert!(hard.contains(&cell), "{cell}\n{md}");
     }
