@@ -223,12 +223,61 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
 /// are the same bit for bit on one thread or two, at a width (256) whose
 /// products candle does split, so the default changes no model. A count
 /// of 0 is a usage error.
+/// Counts of 0, time limits that are not positive seconds, and a training
+/// that would end before its first update are usage errors that name the
+/// flag: not values quietly raised to 1, a run ended before its first
+/// decision or a NaN limit that never ends it, or a random actor written
+/// under a trained one's card.
+#[test]
+fn flag_values_that_cannot_run_are_usage_errors() {
+    let dir = std::env::temp_dir().join(format!("guidec-counts-{}", std::process::id()));
+    let out = dir.to_string_lossy().into_owned();
+    let cases: [(&[&str], &str); 12] = [
+        (&["run", "missions/paper/avoid.yaml", "--max-time=-5"], "--max-time"),
+        (&["run", "missions/paper/avoid.yaml", "--max-time", "nan"], "--max-time"),
+        (&["run", "missions/paper/avoid.yaml", "--max-time", "inf"], "--max-time"),
+        (
+            &["run", "missions/paper/avoid.yaml", "--abort-after", "0"],
+            "--abort-after",
+        ),
+        (&["eval", "--trials", "0"], "--trials"),
+        (&["eval", "--map", "generated", "--lakes", "0"], "--lakes"),
+        (&["eval", "--threads", "0"], "--threads"),
+        (&["eval", "--trials", "many"], "--trials"),
+        (&["train", "--algo", "g-sac", "--steps", "0"], "--steps"),
+        (&["train", "--algo", "sac", "--eval-trials", "0"], "--eval-trials"),
+        (
+            &["train", "--algo", "cvar", "--updates-per-step", "0"],
+            "--updates-per-step",
+        ),
+        (&["train", "--algo", "g-sac", "--steps", "1500"], "--warmup of 2000"),
+    ];
+    for (args, flag) in cases {
+        let mut argv = args.to_vec();
+        argv.extend(["--out", &out]);
+        let (code, stdout, err) = guidec(&argv);
+        assert_eq!(code, 2, "{argv:?}: {stdout}{err}");
+        assert!(err.contains(flag), "{argv:?}: {err}");
+        assert!(!dir.exists(), "{argv:?} wrote {}", dir.display());
+    }
+    // the same steps pass the check once the warm-up is shorter, and PPO
+    // has none (an unknown --tasks, checked after it, stops them)
+    for (algo, warmup) in [("g-sac", "100"), ("g-ppo", "2000")] {
+        let argv = [
+            "train", "--algo", algo, "--steps", "1500", "--warmup", warmup, "--tasks", "nope", "--out", &out,
+        ];
+        let (code, _, err) = guidec(&argv);
+        assert_eq!(code, 2, "{argv:?}");
+        assert!(err.contains("unknown task type `nope`"), "{argv:?}: {err}");
+    }
+}
+
 #[test]
 fn training_threads_do_not_change_the_weights() {
     let dir = std::env::temp_dir().join(format!("guidec-threads-{}", std::process::id()));
     let train = |threads: &str| -> Vec<u8> {
         let out = dir.join(threads);
-        let (code, _, err) = guidec(&[
+        let (code, stdout, err) = guidec(&[
             "train",
             "--algo",
             "g-sac",
@@ -250,6 +299,12 @@ fn training_threads_do_not_change_the_weights() {
             &out.to_string_lossy(),
         ]);
         assert_eq!(code, 0, "{err}");
+        // with the evaluations off the last actor is kept, and said so
+        // rather than given a quick-eval TCR of 0 %
+        assert!(
+            stdout.contains("kept the actor of step 400 (no evaluation ran"),
+            "{stdout}"
+        );
         std::fs::read(out.join("actor.safetensors")).unwrap()
     };
     let one = train("1");

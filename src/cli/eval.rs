@@ -1,7 +1,8 @@
 //! `guidec eval`: the paper's Table I reproduced in our simulator — every
 //! method on the seven task types, the same episodes for each — printed in
-//! the paper's layout and written to `DIR/table.md`, `DIR/table.json` and
-//! `DIR/chart.png`.
+//! the paper's layout and written to `DIR/table.md`, `DIR/table.json`,
+//! `DIR/chart.png` (TCR per task type) and `DIR/fixes.png` (each method's
+//! mean TCR against its GPS fixes).
 
 use crate::map::Map;
 use crate::mission::generate::TaskType;
@@ -27,12 +28,12 @@ pub struct EvalArgs {
     #[arg(long, value_delimiter = ',')]
     pub methods: Option<Vec<String>>,
     /// Trials per task type.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = at_least_one)]
     pub trials: usize,
     #[arg(long, value_enum, default_value = "lake")]
     pub map: EvalMapKind,
     /// Number of generated lakes (with `--map generated`).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = at_least_one)]
     pub lakes: usize,
     /// Seed of the first generated lake; lakes 0..10000 are the training range.
     #[arg(long, default_value_t = 1_000_000)]
@@ -44,7 +45,7 @@ pub struct EvalArgs {
     #[arg(long, default_value = "eval")]
     pub out: PathBuf,
     /// Worker threads (default: the machine's cores).
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one)]
     pub threads: Option<usize>,
     /// A goal leg ends when the estimate is within this fraction of the
     /// goal's tolerance (an experiment's knob; the default is the
@@ -84,6 +85,17 @@ pub fn parse_replay(s: &str) -> Result<Replay, String> {
     Ok(Replay { task, trial })
 }
 
+/// A count that must be at least 1 (`--trials`, `--lakes`, `--threads`):
+/// 0 is a usage error rather than a count quietly raised to 1, so a table
+/// never claims what the command line did not ask for.
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(0) => Err("must be at least 1".to_string()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("`{s}` is not a whole number")),
+    }
+}
+
 /// `--goal-aim`: a fraction of the goal's tolerance, 0.05 to 1.
 pub fn parse_goal_aim(s: &str) -> Result<f64, String> {
     let v: f64 = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
@@ -117,7 +129,7 @@ pub fn run(args: &EvalArgs) -> ExitCode {
             }
         },
         EvalMapKind::Generated => EvalMaps::Generated {
-            count: args.lakes.max(1),
+            count: args.lakes,
             first_seed: args.lake_seed,
         },
     };
@@ -130,7 +142,7 @@ pub fn run(args: &EvalArgs) -> ExitCode {
     }
     let cfg = EvalConfig {
         methods,
-        trials: args.trials.max(1),
+        trials: args.trials,
         seed: args.seed,
         maps,
         threads: args
@@ -186,7 +198,7 @@ pub fn run(args: &EvalArgs) -> ExitCode {
     match write(&args.out, &table, &md, &trials) {
         Ok(()) => {
             println!(
-                "wrote {0}/table.md, {0}/table.json, {0}/chart.png, {0}/trials.jsonl",
+                "wrote {0}/table.md, {0}/table.json, {0}/chart.png, {0}/fixes.png, {0}/trials.jsonl",
                 args.out.display()
             );
             ExitCode::SUCCESS
@@ -265,5 +277,8 @@ fn write(dir: &Path, table: &crate::policy::eval::Table, md: &str, trials: &[Tri
     std::fs::write(dir.join("table.json"), json).map_err(|e| format!("cannot write table.json: {e}"))?;
     crate::report::chart::tcr_chart(table)
         .save(dir.join("chart.png"))
-        .map_err(|e| format!("cannot write chart.png: {e}"))
+        .map_err(|e| format!("cannot write chart.png: {e}"))?;
+    crate::report::chart::fixes_chart(table)
+        .save(dir.join("fixes.png"))
+        .map_err(|e| format!("cannot write fixes.png: {e}"))
 }

@@ -33,7 +33,7 @@ pub enum Command {
     Compile(compile::CompileArgs),
     /// Run a mission or plan on the simulator or a boat; write the log, summary, plots and report.
     Run(run::RunArgs),
-    /// Evaluate methods on the seven task types of Table I; write table.md, table.json, chart.png.
+    /// Evaluate methods on the seven task types of Table I; write table.md, table.json, chart.png, fixes.png.
     Eval(eval::EvalArgs),
     /// Train a policy (g-sac, sac, sac-p, b-sac, cvar, g-ppo): progress, periodic evaluation, curve, checkpoints, --resume.
     Train(train::TrainArgs),

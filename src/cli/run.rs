@@ -55,7 +55,7 @@ pub struct RunArgs {
     pub realtime: bool,
     /// Stop after this many seconds of vehicle time (default: the mission's
     /// time limit, else from the route length).
-    #[arg(long)]
+    #[arg(long, value_parser = positive_seconds)]
     pub max_time: Option<f64>,
     /// Calm water: no current, out-flow or turbulence (simulator only).
     #[arg(long)]
@@ -72,7 +72,7 @@ pub struct RunArgs {
     pub insecure: bool,
     /// Abort (exit 3) after this many seconds without a message from the
     /// vehicle (wall time; default 10).
-    #[arg(long)]
+    #[arg(long, value_parser = positive_seconds)]
     pub abort_after: Option<f64>,
     /// Start pose X,Y[,HEADING_DEG] for the simulator (default: the
     /// mission's start, else the most open water).
@@ -218,6 +218,17 @@ pub fn run_diagnostics(out: &RunOutput) -> Vec<Diagnostic> {
         v.push(Diagnostic::new(Code::RunAborted, span, out.summary.ended.clone()).label("the run stopped here"));
     }
     v
+}
+
+/// `--max-time`, `--abort-after`: a finite number of seconds above 0. A
+/// negative limit would end the run before its first decision, and NaN
+/// would compare false with every clock and so be no limit at all.
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(v) => Err(format!("{v} is not a positive number of seconds")),
+        Err(_) => Err(format!("`{s}` is not a number of seconds")),
+    }
 }
 
 pub fn run(args: &RunArgs) -> ExitCode {

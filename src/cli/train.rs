@@ -21,7 +21,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub algo: String,
     /// Environment steps.
-    #[arg(long, default_value_t = 60_000)]
+    #[arg(long, default_value_t = 60_000, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: u64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -34,8 +34,9 @@ pub struct TrainArgs {
     /// Steps between evaluations of the greedy actor (0: never).
     #[arg(long, default_value_t = 2_500)]
     pub eval_every: u64,
-    /// Episodes per task type in each periodic evaluation.
-    #[arg(long, default_value_t = 10)]
+    /// Episodes per task type in each periodic evaluation (turn the
+    /// evaluations off with `--eval-every 0`).
+    #[arg(long, default_value_t = 10, value_parser = super::eval::at_least_one)]
     pub eval_trials: usize,
     /// Steps between checkpoints.
     #[arg(long, default_value_t = 5_000)]
@@ -47,7 +48,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 2_000)]
     pub warmup: u64,
     /// Gradient updates per environment step.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::eval::at_least_one)]
     pub updates_per_step: usize,
     /// Environment steps per stored transition of the SAC family (n-step
     /// returns; 1 is one-step SAC).
@@ -84,6 +85,26 @@ pub struct TrainArgs {
     /// candle's split of these small products costs more than it gains.
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
     pub threads: Option<u16>,
+}
+
+/// Why `--steps` and `--warmup` train nothing, if they don't: the SAC
+/// family acts at random for its warm-up and makes its first update after
+/// it, once the replay holds a batch, so a run that ends before then would
+/// write an untrained actor under a trained one's card. PPO has neither.
+fn warmup_error(algo: Algo, steps: u64, warmup: u64, batch: usize) -> Option<String> {
+    let first_update = warmup.max(batch as u64);
+    (algo != Algo::GPpo && steps <= first_update).then(|| {
+        let or = if warmup >= batch as u64 {
+            " or a smaller --warmup"
+        } else {
+            ""
+        };
+        format!(
+            "--steps {steps} ends before the first gradient update, which comes after the --warmup of \
+             {warmup} random-action steps and once the replay holds a batch of {batch}; give more than \
+             {first_update} --steps{or}"
+        )
+    })
 }
 
 /// `--fix-floor`: a fraction from 0 to 1.
@@ -126,9 +147,13 @@ pub fn run(args: &TrainArgs) -> ExitCode {
     cfg.eval_trials = args.eval_trials;
     cfg.checkpoint_every = args.checkpoint_every;
     cfg.sac.hidden = args.hidden.clone();
-    cfg.sac.updates_per_step = args.updates_per_step.max(1);
+    cfg.sac.updates_per_step = args.updates_per_step;
     cfg.sac.warmup_steps = args.warmup;
     cfg.sac.n_step = args.n_step as usize;
+    if let Some(e) = warmup_error(algo, args.steps, args.warmup, cfg.sac.batch) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     cfg.goal_aim = args.goal_aim;
     cfg.fix_floor = args.fix_floor;
     cfg.select_under_run_floor = args.select_under_floor;
@@ -178,8 +203,14 @@ pub fn run(args: &TrainArgs) -> ExitCode {
         }
     };
     bar.finish_and_clear();
+    // the kept actor's score, or why there is none
+    let kept = if report.curve.iter().any(|p| p.eval_tcr.is_some()) {
+        format!("quick-eval TCR {:.1} %", report.best_tcr * 100.0)
+    } else {
+        "no evaluation ran, so the last actor".to_string()
+    };
     println!(
-        "{}: {} steps, {} episodes, {} updates in {:.0} s ({:.1} env steps/s); kept the actor of step {} (quick-eval TCR {:.1} %)",
+        "{}: {} steps, {} episodes, {} updates in {:.0} s ({:.1} env steps/s); kept the actor of step {} ({kept})",
         algo.as_str(),
         report.steps,
         report.episodes,
@@ -187,7 +218,6 @@ pub fn run(args: &TrainArgs) -> ExitCode {
         report.wall_s,
         report.env_steps_per_s,
         report.best_step,
-        report.best_tcr * 100.0
     );
     if args.final_trials > 0 {
         match final_eval(algo, &args.out, args.final_trials, &lake) {
