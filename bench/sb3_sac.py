@@ -4,14 +4,17 @@
 
     pip install stable-baselines3 gymnasium torch   # CPU torch is large
     cargo build --release
-    python3 bench/sb3_sac.py [--steps 3000] [--warmup 1000] [--threads K]
+    python3 bench/sb3_sac.py [--steps 3000] [--warmup 1000] [--threads K] [--marginal]
 
 Both learners use the same settings: two hidden layers of 256 units, batch
 256, one gradient update per environment step after `--warmup` steps of
 random actions, a 200 000-transition replay buffer, seed 0, on the CPU. Both
 are timed for `--steps` environment steps (warm-up included) and reported
 as env steps/s, with the ratio guidec / SB3 (target >= 3: guidec trains at
-least three times as many steps per second as SB3).
+least three times as many steps per second as SB3). A third of the default
+run is warm-up, which costs each learner little, so these figures are above
+either's rate while it learns; `--marginal` runs both again for twice the
+steps and reports the rate over the extra steps, all of them update steps.
 
 guidec runs `guidec train --algo g-sac` with evaluation, checkpoints and the
 final Table I evaluation turned off. Its figure is wall time around the
@@ -236,6 +239,9 @@ def main():
     ap.add_argument("--guidec", default=None, help="the guidec binary (default: target/release/guidec in the repo)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads and guidec's --threads (default: each its own)")
     ap.add_argument("--skip-guidec", action="store_true", help="time SB3 only (checks the script's SB3 half)")
+    ap.add_argument("--marginal", action="store_true",
+                    help="also run each learner for twice --steps and report the rate over the extra steps, "
+                         "every one of them an update step (no warm-up, no start-up)")
     args = ap.parse_args()
     if args.steps < 1 or args.warmup < 0:
         ap.error("--steps must be >= 1 and --warmup >= 0")
@@ -259,6 +265,20 @@ def main():
         extra = f" (by guidec's own figure {g['printed_sps'] / s['sps']:.2f}x)" if g["printed_sps"] else ""
         verdict = "meets" if ratio >= 3.0 else "misses"
         print(f"ratio guidec / SB3: {ratio:.2f}x{extra}; {verdict} the target >= 3x")
+    if args.marginal:
+        # the same runs at twice the steps: the difference is steps update
+        # steps of each learner, with warm-up and start-up cancelled out
+        long_args = argparse.Namespace(**{**vars(args), "steps": 2 * args.steps})
+        g2 = run_guidec(long_args) if g else None
+        s2 = run_sb3(long_args)
+        s_m = args.steps / (s2["wall"] - s["wall"])
+        print(f"marginal, steps {args.steps} to {2 * args.steps} (each one an update step):")
+        print(f"  SB3 SAC:      {s_m:8.1f} env steps/s ({1e3 / s_m:.2f} ms a step)")
+        if g2:
+            g_m = args.steps / (g2["wall"] - g["wall"])
+            print(f"  guidec g-sac: {g_m:8.1f} env steps/s ({1e3 / g_m:.2f} ms a step)")
+            print(f"  ratio guidec / SB3: {g_m / s_m:.2f}x; 3x SB3 leaves {1e3 / (3 * s_m):.2f} ms a step "
+                  "(set it against `cargo bench --bench sac`'s printed peak)")
     print("differences: guidec steps its full simulator/estimator/observation pipeline and trains an extra "
           "discrete fix head; SB3 steps a numpy point-mass env with a 2-D Box action only")
 

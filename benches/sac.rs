@@ -9,6 +9,12 @@
 //! without its thread pool (faster for these small operations on 2 cores).
 //! Environment steps per second during training are printed by
 //! `guidec train` and compared with Stable-Baselines3 by `bench/sb3_sac.py`.
+//!
+//! It also prints the machine's own ceiling (about 2 s, not a criterion
+//! measurement): independent fp32 fused multiply-adds on one thread and on
+//! every core, and the least time one update's matrix products could take
+//! at that rate, so the SB3 ratio can be set against what the CPU allows
+//! (ARCHITECTURE.md, `bench/sb3_sac.py`).
 
 use candle_core::{Device, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -67,5 +73,107 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+/// Multiply-adds per sample in the matrix products of one G-SAC update with
+/// two hidden layers of `h`, counted at their least: nothing recomputed, no
+/// gradient a step does not use. The actor is obs → h → h → 6, each critic
+/// (obs + 2) → h → h → 2 (a Q per η). The critic step: the actor at s′,
+/// both target critics and both critics forward, the critics' weight
+/// gradients and their input gradients below the output (not into the
+/// first layer's inputs). The actor step: the actor and both critics
+/// forward, both critics' input gradients down to the action inputs only,
+/// the actor's weight gradients and its input gradients below the output.
+/// Biases, activations, the temperatures and Adam are left out (they are
+/// O(h²), not O(batch · h²)).
+fn update_macs_per_sample(obs: usize, h: usize) -> usize {
+    let actor = obs * h + h * h + h * 6;
+    let critic = (obs + 2) * h + h * h + h * 2;
+    let critic_below_output = h * h + h * 2;
+    let critic_step = actor + 4 * critic + 2 * critic + 2 * critic_below_output;
+    let critic_to_action = h * h + h * 2 + 2 * h;
+    let actor_step = actor + 2 * critic + 2 * critic_to_action + actor + (h * h + h * 6);
+    critic_step + actor_step
+}
+
+/// Independent chains of 8-lane fp32 FMAs: 12 chains cover the latency of
+/// two FMA pipes, so this runs at the core's peak. The lanes start apart
+/// so nothing can be folded.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn fma_chains(iters: u64, seed: f32) -> f32 {
+    use std::arch::x86_64::*;
+    let m = _mm256_set1_ps(0.999_999_9);
+    let c = _mm256_set1_ps(1e-7);
+    let mut x = [_mm256_setzero_ps(); 12];
+    for (i, v) in x.iter_mut().enumerate() {
+        let s = seed + i as f32;
+        *v = _mm256_setr_ps(s, s + 0.1, s + 0.2, s + 0.3, s + 0.4, s + 0.5, s + 0.6, s + 0.7);
+    }
+    for _ in 0..iters {
+        for v in x.iter_mut() {
+            *v = _mm256_fmadd_ps(*v, m, c);
+        }
+    }
+    let mut acc = _mm256_setzero_ps();
+    for v in x {
+        acc = _mm256_add_ps(acc, v);
+    }
+    let h = _mm256_hadd_ps(acc, acc);
+    let h = _mm256_hadd_ps(h, h);
+    _mm256_cvtss_f32(_mm256_add_ps(h, _mm256_permute2f128_ps(h, h, 1)))
+}
+
+/// FLOPs of one `fma_chains` call of `iters` iterations.
+const FMA_CHAIN_FLOPS_PER_ITER: u64 = 12 * 8 * 2;
+
+/// The best of five timings of `fma_chains` on `threads` threads at once,
+/// in GFLOP/s.
+#[cfg(target_arch = "x86_64")]
+fn fma_peak_gflops(threads: usize) -> f64 {
+    let iters = 20_000_000u64;
+    let mut best = 0.0f64;
+    for _ in 0..5 {
+        let t0 = std::time::Instant::now();
+        let sum: f32 = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..threads)
+                // SAFETY: the caller detected AVX2 and FMA.
+                .map(|t| s.spawn(move || unsafe { fma_chains(black_box(iters), t as f32) }))
+                .collect();
+            hs.into_iter().map(|h| h.join().expect("thread")).sum()
+        });
+        black_box(sum);
+        let flops = (threads as u64 * iters * FMA_CHAIN_FLOPS_PER_ITER) as f64;
+        best = best.max(flops / t0.elapsed().as_secs_f64() / 1e9);
+    }
+    best
+}
+
+/// The machine's ceiling for these updates, printed (not a criterion
+/// measurement: a fixed protocol of five timings, about 2 s).
+fn peak(_: &mut Criterion) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            eprintln!("peak: this CPU has no AVX2 + FMA; not measured");
+            return;
+        }
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        let one = fma_peak_gflops(1);
+        let all = fma_peak_gflops(cores);
+        eprintln!("peak: fp32 FMA {one:.1} GFLOP/s on 1 thread, {all:.1} on {cores}");
+        let obs = ObsVariant::Guided.len();
+        for h in [256usize, 128] {
+            let gflop = 2.0 * (update_macs_per_sample(obs, h) * 256) as f64 / 1e9;
+            eprintln!(
+                "peak: one G-SAC update at {h}-{h}, batch 256: at least {gflop:.3} GFLOP of matrix products, \
+                 so at least {:.2} ms at the {cores}-thread peak ({:.2} ms at the 1-thread one)",
+                gflop / all * 1e3,
+                gflop / one * 1e3
+            );
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    eprintln!("peak: measured on x86_64 only");
+}
+
+criterion_group!(benches, bench, peak);
 criterion_main!(benches);
