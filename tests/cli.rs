@@ -232,7 +232,7 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
 fn flag_values_that_cannot_run_are_usage_errors() {
     let dir = std::env::temp_dir().join(format!("guidec-counts-{}", std::process::id()));
     let out = dir.to_string_lossy().into_owned();
-    let cases: [(&[&str], &str); 12] = [
+    let cases: [(&[&str], &str); 14] = [
         (&["run", "missions/paper/avoid.yaml", "--max-time=-5"], "--max-time"),
         (&["run", "missions/paper/avoid.yaml", "--max-time", "nan"], "--max-time"),
         (&["run", "missions/paper/avoid.yaml", "--max-time", "inf"], "--max-time"),
@@ -244,6 +244,8 @@ fn flag_values_that_cannot_run_are_usage_errors() {
         (&["eval", "--map", "generated", "--lakes", "0"], "--lakes"),
         (&["eval", "--threads", "0"], "--threads"),
         (&["eval", "--trials", "many"], "--trials"),
+        (&["eval", "--methods", "g-sac,,sac"], "an empty method name"),
+        (&["eval", "--methods", "sac,g-sac,sac"], "--methods names `sac` twice"),
         (&["train", "--algo", "g-sac", "--steps", "0"], "--steps"),
         (&["train", "--algo", "sac", "--eval-trials", "0"], "--eval-trials"),
         (

@@ -25,7 +25,7 @@ pub enum EvalMapKind {
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
     /// Methods, comma-separated (default: every shipped method).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = method_name)]
     pub methods: Option<Vec<String>>,
     /// Trials per task type.
     #[arg(long, default_value_t = 50, value_parser = at_least_one)]
@@ -115,11 +115,24 @@ pub fn lake_map() -> Result<Arc<Map>, String> {
     }
 }
 
+/// One name of `--methods`: not empty (`a,,b` or a trailing comma).
+fn method_name(s: &str) -> Result<String, String> {
+    let name = s.trim();
+    if name.is_empty() {
+        return Err("an empty method name (two commas in a row, or one at an end)".into());
+    }
+    Ok(name.to_string())
+}
+
 pub fn run(args: &EvalArgs) -> ExitCode {
     let methods = args
         .methods
         .clone()
         .unwrap_or_else(|| crate::policy::POLICY_NAMES.iter().map(|s| s.to_string()).collect());
+    if let Some((_, m)) = methods.iter().enumerate().find(|(i, m)| methods[..*i].contains(m)) {
+        eprintln!("error: --methods names `{m}` twice: each method is one column of the table");
+        return ExitCode::from(2);
+    }
     let maps = match args.map {
         EvalMapKind::Lake => match lake_map() {
             Ok(m) => EvalMaps::Lake(m),

@@ -38,7 +38,7 @@ pub struct TrainArgs {
     /// evaluations off with `--eval-every 0`).
     #[arg(long, default_value_t = 10, value_parser = super::eval::at_least_one)]
     pub eval_trials: usize,
-    /// Steps between checkpoints.
+    /// Steps between checkpoints (0: one, at the end; a run always ends with one).
     #[arg(long, default_value_t = 5_000)]
     pub checkpoint_every: u64,
     /// Hidden layer widths, comma-separated.
