@@ -10,9 +10,37 @@
 //! per-operation overhead of a tensor library dominates the arithmetic.
 //! A test holds it equal to the candle forward pass.
 
-use candle_core::{DType, Device, Result, Tensor, Var};
+use candle_core::{CpuStorage, CustomOp1, DType, Device, Layout, Result, Shape, Tensor, Var};
 use rand::Rng;
 use std::collections::HashMap;
+
+/// `x · wt` with `wt` a constant: forward as candle's `matmul`, backward
+/// to `x` only, as candle's own rule computes it (`grad · wtᵀ`), without
+/// the product for `wt`'s gradient that the rule also computes and this
+/// use throws away ([`Mlp::forward_frozen`]).
+struct FrozenMatmul {
+    wt: Tensor,
+}
+
+impl CustomOp1 for FrozenMatmul {
+    fn name(&self) -> &'static str {
+        "frozen-matmul"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (CpuStorage::F32(data), Some((start, end))) = (storage, layout.contiguous_offsets()) else {
+            candle_core::bail!("frozen-matmul takes a contiguous f32 input");
+        };
+        let x = Tensor::from_slice(&data[start..end], layout.shape(), &Device::Cpu)?;
+        let y = x.matmul(&self.wt)?;
+        let shape = y.shape().clone();
+        Ok((CpuStorage::F32(y.flatten_all()?.to_vec1::<f32>()?), shape))
+    }
+
+    fn bwd(&self, _x: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        Ok(Some(grad.matmul(&self.wt.t()?)?))
+    }
+}
 
 /// One fully connected layer; `w` is `[out, in]` as in PyTorch.
 #[derive(Clone, Debug)]
@@ -85,6 +113,32 @@ impl Mlp {
     /// flow to `x` only (the actor's loss through the critics).
     pub fn forward_detached(&self, x: &Tensor) -> Result<Tensor> {
         self.run(x, true)
+    }
+
+    /// The forward pass with the weights as constants, for a loss whose
+    /// gradient flows to `x` only (the actor's loss through the critics,
+    /// eq. (9)). The same arithmetic as [`Mlp::forward_detached`], value
+    /// and gradient bit for bit, but without the weights' gradients:
+    /// candle's backward pass of a matrix product computes both operands'
+    /// gradients even when one is detached, and for the actor's loss those
+    /// were a third of the products through the critics. Each product whose
+    /// input is contiguous (all of them here) goes through [`FrozenMatmul`].
+    pub fn forward_frozen(&self, x: &Tensor) -> Result<Tensor> {
+        let mut h = x.clone();
+        let n = self.layers.len();
+        for (k, l) in self.layers.iter().enumerate() {
+            let wt = l.w.as_tensor().detach().t()?;
+            h = if h.is_contiguous() {
+                h.apply_op1(FrozenMatmul { wt })?
+            } else {
+                h.matmul(&wt)?
+            };
+            h = h.broadcast_add(&l.b.as_tensor().detach())?;
+            if k + 1 < n {
+                h = h.relu()?;
+            }
+        }
+        Ok(h)
     }
 
     /// Every trainable variable.
@@ -326,6 +380,42 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    /// The frozen pass is the detached pass bit for bit, value and
+    /// gradient to the input, and gives the weights no gradient.
+    #[test]
+    fn the_frozen_forward_is_the_detached_one_without_weight_gradients() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let net = Mlp::new(&[6, 32, 32, 3], &mut rng).unwrap();
+        let x0: Vec<f32> = (0..60).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+        let x = Var::from_vec(x0, (10, 6), &Device::Cpu).unwrap();
+        let bits = |t: &Tensor| -> Vec<u32> {
+            t.flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+                .into_iter()
+                .map(f32::to_bits)
+                .collect()
+        };
+        let d = net.forward_detached(x.as_tensor()).unwrap();
+        let f = net.forward_frozen(x.as_tensor()).unwrap();
+        assert_eq!(bits(&d), bits(&f));
+        // a loss through both: the same gradient at x
+        let loss = |y: &Tensor| (y.sqr().unwrap().sum_all().unwrap() * 0.5).unwrap();
+        let gd = loss(&d).backward().unwrap();
+        let gf = loss(&f).backward().unwrap();
+        assert_eq!(bits(gd.get(&x).unwrap()), bits(gf.get(&x).unwrap()));
+        // the frozen pass reaches no weight; the detached one computes
+        // gradients for the detached copies, which nothing reads
+        for v in net.vars() {
+            assert!(gf.get(&v).is_none());
+        }
+        // a non-contiguous input takes candle's own product, same values
+        let xt = x.as_tensor().t().unwrap().contiguous().unwrap().t().unwrap();
+        assert!(!xt.is_contiguous());
+        assert_eq!(bits(&net.forward_frozen(&xt).unwrap()), bits(&f));
+    }
 
     #[test]
     fn fast_forward_equals_candle_forward() {

@@ -549,12 +549,11 @@ impl Agent {
     }
 
     /// Quantiles `[b, 2, n]` of critic `net` at (s, a).
-    fn quantiles(net: &Mlp, sa: &Tensor, n: usize, detached: bool) -> Result<Tensor> {
-        let out = if detached {
-            net.forward_detached(sa)?
-        } else {
-            net.forward(sa)?
-        };
+    /// `pass` is the forward pass: [`Mlp::forward`] to train `net`,
+    /// [`Mlp::forward_detached`] for a target, [`Mlp::forward_frozen`]
+    /// for the actor's loss through it.
+    fn quantiles(net: &Mlp, sa: &Tensor, n: usize, pass: fn(&Mlp, &Tensor) -> Result<Tensor>) -> Result<Tensor> {
+        let out = pass(net, sa)?;
         let b = out.dim(0)?;
         out.reshape((b, 2, n))
     }
@@ -601,20 +600,22 @@ impl Agent {
                     ad,
                 )?
                 .detach();
-                for j in 0..2 {
-                    let q = self.critics[j].forward(&sa)?.gather(&idx, 1)?.squeeze(1)?;
+                for (loss, q) in critic_steps(&self.critics, &mut self.opt_critics, |_, critic| {
+                    let q = critic.forward(&sa)?.gather(&idx, 1)?.squeeze(1)?;
                     let loss = (q.clone() - &y)?.sqr()?.mean_all()?;
-                    critic_loss += loss.to_scalar::<f32>()? as f64;
-                    q_mean += q.mean_all()?.to_scalar::<f32>()? as f64 / 2.0;
-                    self.opt_critics[j].backward_step(&loss)?;
+                    Ok((loss, q))
+                })? {
+                    critic_loss += loss;
+                    q_mean += q / 2.0;
                 }
             }
             CriticKind::Ensemble { .. } => {
                 // each head bootstraps from its own target on its own half
                 // of the data (mask bit j of each transition)
                 let k = self.critics.len();
-                for j in 0..k {
-                    let qt = self.targets[j].forward_detached(&sa_next)?;
+                let targets = &self.targets;
+                for (loss, q) in critic_steps(&self.critics, &mut self.opt_critics, |j, critic| {
+                    let qt = targets[j].forward_detached(&sa_next)?;
                     let y = soft_target(
                         &batch.reward,
                         &batch.done,
@@ -628,11 +629,11 @@ impl Agent {
                     )?
                     .detach();
                     let m = batch.mask.narrow(1, j % 8, 1)?.squeeze(1)?;
-                    let q = self.critics[j].forward(&sa)?.gather(&idx, 1)?.squeeze(1)?;
-                    let loss = masked_mse(&q, &y, &m)?;
-                    critic_loss += loss.to_scalar::<f32>()? as f64 / k as f64;
-                    q_mean += q.mean_all()?.to_scalar::<f32>()? as f64 / k as f64;
-                    self.opt_critics[j].backward_step(&loss)?;
+                    let q = critic.forward(&sa)?.gather(&idx, 1)?.squeeze(1)?;
+                    Ok((masked_mse(&q, &y, &m)?, q))
+                })? {
+                    critic_loss += loss / k as f64;
+                    q_mean += q / k as f64;
                 }
             }
             CriticKind::Quantile { n: nq } => {
@@ -648,8 +649,8 @@ impl Agent {
                     let gi = eta_idx.unsqueeze(2)?.broadcast_as((n, 1, nq))?.contiguous()?;
                     z.gather(&gi, 1)?.squeeze(1)
                 };
-                let z1 = pick(Agent::quantiles(&self.targets[0], &sa_next, nq, true)?)?;
-                let z2 = pick(Agent::quantiles(&self.targets[1], &sa_next, nq, true)?)?;
+                let z1 = pick(Agent::quantiles(&self.targets[0], &sa_next, nq, Mlp::forward_detached)?)?;
+                let z2 = pick(Agent::quantiles(&self.targets[1], &sa_next, nq, Mlp::forward_detached)?)?;
                 let zmin = z1.minimum(&z2)?;
                 let lp_eta = logp_d_next.gather(&eta_idx, 1)?.squeeze(1)?;
                 let entropy = ((lp_eta * ad)? + (&logp_c_next * ac)?)?;
@@ -661,14 +662,15 @@ impl Agent {
                     .broadcast_add(&next.broadcast_mul(&discount.factor(&not_done)?.unsqueeze(1)?)?)?
                     .detach();
                 let gi = idx.unsqueeze(2)?.broadcast_as((n, 1, nq))?.contiguous()?;
-                for j in 0..2 {
-                    let z = Agent::quantiles(&self.critics[j], &sa, nq, false)?
+                let kappa = self.config.huber_kappa;
+                for (loss, q) in critic_steps(&self.critics, &mut self.opt_critics, |_, critic| {
+                    let z = Agent::quantiles(critic, &sa, nq, Mlp::forward)?
                         .gather(&gi, 1)?
                         .squeeze(1)?;
-                    let loss = quantile_huber_loss(&z, &y, self.config.huber_kappa)?;
-                    critic_loss += loss.to_scalar::<f32>()? as f64;
-                    q_mean += z.mean_all()?.to_scalar::<f32>()? as f64 / 2.0;
-                    self.opt_critics[j].backward_step(&loss)?;
+                    Ok((quantile_huber_loss(&z, &y, kappa)?, z))
+                })? {
+                    critic_loss += loss;
+                    q_mean += q / 2.0;
                 }
             }
         }
@@ -677,13 +679,13 @@ impl Agent {
         let sa_new = Tensor::cat(&[&batch.obs, &a_new], 1)?;
         let value = match self.kind {
             CriticKind::Twin => self.critics[0]
-                .forward_detached(&sa_new)?
-                .minimum(&self.critics[1].forward_detached(&sa_new)?)?,
+                .forward_frozen(&sa_new)?
+                .minimum(&self.critics[1].forward_frozen(&sa_new)?)?,
             CriticKind::Ensemble { .. } => {
                 let heads = self
                     .critics
                     .iter()
-                    .map(|c| c.forward_detached(&sa_new))
+                    .map(|c| c.forward_frozen(&sa_new))
                     .collect::<Result<Vec<_>>>()?;
                 ensemble_stats(&heads)?.0
             }
@@ -691,8 +693,8 @@ impl Agent {
                 // CVaR_α: the mean of the lowest ⌈αn⌉ quantiles (output i
                 // is trained to be the τ_i quantile), of the two critics' mean
                 let k = cvar_count(nq, self.config.cvar_alpha);
-                let z = ((Agent::quantiles(&self.critics[0], &sa_new, nq, true)?
-                    + Agent::quantiles(&self.critics[1], &sa_new, nq, true)?)?
+                let z = ((Agent::quantiles(&self.critics[0], &sa_new, nq, Mlp::forward_frozen)?
+                    + Agent::quantiles(&self.critics[1], &sa_new, nq, Mlp::forward_frozen)?)?
                     * 0.5)?;
                 z.narrow(2, 0, k)?.mean(2)?
             }
@@ -838,6 +840,70 @@ pub struct AgentState {
     pub log_alpha_c: ScalarAdam,
     pub log_alpha_d: ScalarAdam,
     pub updates: u64,
+}
+
+/// The least critic size (weights) whose steps [`critic_steps`] splits
+/// over two threads. Measured on two cores (`cargo bench --bench sac --
+/// update`, `RAYON_NUM_THREADS=1`, session 34): a 256-256 critic (77 k
+/// weights) updates in 13.3 ms split against 14.5 ms in one thread; a
+/// 128-128 one (22 k) in 5.9 ms against 5.6, the second thread costing
+/// more than it saves.
+const PARALLEL_CRITIC_WEIGHTS: usize = 50_000;
+
+/// One gradient step of each critic: `step(j, critic)` builds critic j's
+/// loss and the values it judges, then its backward pass and Adam step run
+/// (eq. (8)). Returns (loss, mean value) per critic, in index order.
+///
+/// The critics' steps share no tensor that any of them writes (each loss
+/// reaches only its own critic's weights, and each critic has its own
+/// optimiser), so on a machine with two or more cores the odd-numbered
+/// critics of a network of at least [`PARALLEL_CRITIC_WEIGHTS`] weights
+/// step on a second thread while the even-numbered ones step on this one.
+/// Each critic's arithmetic is the same either way, so the weights are
+/// bit for bit those of the one-thread order; only the wall time changes
+/// (DESIGN §9's update figure).
+fn critic_steps<F>(critics: &[Mlp], opts: &mut [Adam], step: F) -> Result<Vec<(f64, f64)>>
+where
+    F: Fn(usize, &Mlp) -> Result<(Tensor, Tensor)> + Sync,
+{
+    let two_cores = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
+    let weights: usize = critics
+        .first()
+        .map_or(0, |c| c.vars().iter().map(|v| v.elem_count()).sum());
+    critic_steps_split(critics, opts, two_cores && weights >= PARALLEL_CRITIC_WEIGHTS, step)
+}
+
+/// [`critic_steps`] on two threads when `split`, else in index order.
+fn critic_steps_split<F>(critics: &[Mlp], opts: &mut [Adam], split: bool, step: F) -> Result<Vec<(f64, f64)>>
+where
+    F: Fn(usize, &Mlp) -> Result<(Tensor, Tensor)> + Sync,
+{
+    let one = |j: usize, opt: &mut Adam| -> Result<(f64, f64)> {
+        let (loss, q) = step(j, &critics[j])?;
+        let out = (
+            loss.to_scalar::<f32>()? as f64,
+            q.mean_all()?.to_scalar::<f32>()? as f64,
+        );
+        opt.backward_step(&loss)?;
+        Ok(out)
+    };
+    if !split || critics.len() < 2 {
+        return opts.iter_mut().enumerate().map(|(j, o)| one(j, o)).collect();
+    }
+    let (mut even, mut odd): (Vec<_>, Vec<_>) = opts.iter_mut().enumerate().partition(|(j, _)| j % 2 == 0);
+    let run = |part: &mut Vec<(usize, &mut Adam)>| -> Result<Vec<(usize, (f64, f64))>> {
+        part.iter_mut().map(|(j, o)| Ok((*j, one(*j, o)?))).collect()
+    };
+    let (a, b) = std::thread::scope(|scope| {
+        let other = scope.spawn(|| run(&mut odd));
+        let mine = run(&mut even);
+        (mine, other.join())
+    });
+    let b = b.map_err(|_| candle_core::Error::Msg("a critic's update thread panicked".into()))?;
+    let mut all = a?;
+    all.extend(b?);
+    all.sort_by_key(|(j, _)| *j);
+    Ok(all.into_iter().map(|(_, v)| v).collect())
 }
 
 /// The probability of an exact fix in actor outputs: softmax of the two
@@ -1105,6 +1171,50 @@ mod tests {
             assert!(greedy(&out).1, "{algo:?} should prefer the rewarded η: {out:?}");
             let (a, _) = agent.explore(&[1.0], &mut rng).unwrap();
             assert!(a.iter().all(|v| v.abs() <= 1.0));
+        }
+    }
+
+    /// The critics' steps on two threads train the same weights, bit for
+    /// bit, as in index order, and report the same losses.
+    #[test]
+    fn critic_steps_on_two_threads_equal_the_serial_order() {
+        let make = || {
+            let mut rng = ChaCha8Rng::seed_from_u64(7);
+            let critics: Vec<Mlp> = (0..4).map(|_| Mlp::new(&[5, 16, 16, 2], &mut rng).unwrap()).collect();
+            let opts: Vec<Adam> = critics.iter().map(|c| Adam::new(c.vars(), 1e-2).unwrap()).collect();
+            (critics, opts)
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let x: Vec<f32> = (0..40).map(|_| rng.random::<f32>()).collect();
+        let x = Tensor::from_vec(x, (8, 5), &Device::Cpu).unwrap();
+        let y: Vec<f32> = (0..8).map(|_| rng.random::<f32>()).collect();
+        let y = Tensor::from_vec(y, 8, &Device::Cpu).unwrap();
+        let step = |j: usize, c: &Mlp| -> Result<(Tensor, Tensor)> {
+            let q = c.forward(&x)?.narrow(1, j % 2, 1)?.squeeze(1)?;
+            Ok(((q.clone() - &y)?.sqr()?.mean_all()?, q))
+        };
+        let (ca, mut oa) = make();
+        let (cb, mut ob) = make();
+        for _ in 0..3 {
+            let a = critic_steps_split(&ca, &mut oa, false, step).unwrap();
+            let b = critic_steps_split(&cb, &mut ob, true, step).unwrap();
+            assert_eq!(a.len(), 4);
+            assert_eq!(a, b);
+        }
+        let bits = |m: &Mlp| -> Vec<u32> {
+            m.vars()
+                .iter()
+                .flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap())
+                .map(f32::to_bits)
+                .collect()
+        };
+        for (a, b) in ca.iter().zip(&cb) {
+            assert_eq!(bits(a), bits(b));
+        }
+        // and they trained: each critic moved from its start
+        let (start, _) = make();
+        for (a, s0) in ca.iter().zip(&start) {
+            assert_ne!(bits(a), bits(s0));
         }
     }
 
