@@ -10,7 +10,7 @@
 //! per-operation overhead of a tensor library dominates the arithmetic.
 //! A test holds it equal to the candle forward pass.
 
-use candle_core::{CpuStorage, CustomOp1, DType, Device, Layout, Result, Shape, Tensor, Var};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Device, Layout, Result, Shape, Tensor, Var};
 use rand::Rng;
 use std::collections::HashMap;
 
@@ -39,6 +39,65 @@ impl CustomOp1 for FrozenMatmul {
 
     fn bwd(&self, _x: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
         Ok(Some(grad.matmul(&self.wt.t()?)?))
+    }
+}
+
+/// `h + b` for `h` `[batch, out]` and a bias `b` `[out]`: candle's
+/// `broadcast_add`, value and gradients bit for bit, with the bias's
+/// gradient summed row by row. candle sums a gradient over the batch
+/// dimension one element at a time with a division per element to find its
+/// column, which took about 7 % of a 256-256 update (`perf`, session 34);
+/// this adds each row in turn, every column's sum in the same order, so
+/// the result is the same. A detached bias gets no gradient at all.
+fn add_bias(h: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let fits = h.rank() == 2
+        && b.rank() == 1
+        && h.dim(1)? == b.dim(0)?
+        && h.is_contiguous()
+        && b.is_contiguous()
+        && h.dtype() == DType::F32
+        && b.dtype() == DType::F32;
+    if fits {
+        h.apply_op2(b, BiasAdd)
+    } else {
+        h.broadcast_add(b)
+    }
+}
+
+struct BiasAdd;
+
+impl CustomOp2 for BiasAdd {
+    fn name(&self) -> &'static str {
+        "bias-add"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (CpuStorage::F32(h), CpuStorage::F32(b), Some((h0, h1)), Some((b0, b1))) =
+            (s1, s2, l1.contiguous_offsets(), l2.contiguous_offsets())
+        else {
+            candle_core::bail!("bias-add takes contiguous f32 inputs");
+        };
+        let (h, b) = (&h[h0..h1], &b[b0..b1]);
+        let mut out = Vec::with_capacity(h.len());
+        for row in h.chunks_exact(b.len()) {
+            out.extend(row.iter().zip(b).map(|(x, c)| x + c));
+        }
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+
+    fn bwd(&self, _h: &Tensor, b: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        if !b.track_op() {
+            return Ok((Some(grad.clone()), None));
+        }
+        let cols = b.dim(0)?;
+        let g = grad.flatten_all()?.to_vec1::<f32>()?;
+        let mut sum = vec![0f32; cols];
+        for row in g.chunks_exact(cols) {
+            for (acc, v) in sum.iter_mut().zip(row) {
+                *acc += v;
+            }
+        }
+        Ok((Some(grad.clone()), Some(Tensor::from_vec(sum, cols, grad.device())?)))
     }
 }
 
@@ -96,7 +155,7 @@ impl Mlp {
             } else {
                 (l.w.as_tensor().clone(), l.b.as_tensor().clone())
             };
-            h = h.matmul(&w.t()?)?.broadcast_add(&b)?;
+            h = add_bias(&h.matmul(&w.t()?)?, &b)?;
             if k + 1 < n {
                 h = h.relu()?;
             }
@@ -133,7 +192,7 @@ impl Mlp {
             } else {
                 h.matmul(&wt)?
             };
-            h = h.broadcast_add(&l.b.as_tensor().detach())?;
+            h = add_bias(&h, &l.b.as_tensor().detach())?;
             if k + 1 < n {
                 h = h.relu()?;
             }
@@ -380,6 +439,44 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    /// The bias op is candle's broadcast_add bit for bit, value and both
+    /// gradients, and gives a detached bias none.
+    #[test]
+    fn the_bias_add_is_broadcast_add_with_the_same_gradients() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect() };
+        let h = Var::from_vec(draw(7 * 5), (7, 5), &Device::Cpu).unwrap();
+        let b = Var::from_vec(draw(5), 5, &Device::Cpu).unwrap();
+        let w = Tensor::from_vec(draw(7 * 5), (7, 5), &Device::Cpu).unwrap();
+        let bits = |t: &Tensor| -> Vec<u32> {
+            t.flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+                .into_iter()
+                .map(f32::to_bits)
+                .collect()
+        };
+        let ours = add_bias(h.as_tensor(), b.as_tensor()).unwrap();
+        let theirs = h.as_tensor().broadcast_add(b.as_tensor()).unwrap();
+        assert_eq!(bits(&ours), bits(&theirs));
+        // a weighted sum, so each element's gradient differs
+        let loss = |y: &Tensor| (y * &w).unwrap().sqr().unwrap().sum_all().unwrap();
+        let go = loss(&ours).backward().unwrap();
+        let gt = loss(&theirs).backward().unwrap();
+        assert_eq!(bits(go.get(&h).unwrap()), bits(gt.get(&h).unwrap()));
+        assert_eq!(bits(go.get(&b).unwrap()), bits(gt.get(&b).unwrap()));
+        // detached: the input still gets its gradient, the bias none
+        let bd = b.as_tensor().detach();
+        let gd = loss(&add_bias(h.as_tensor(), &bd).unwrap()).backward().unwrap();
+        assert_eq!(bits(gd.get(&h).unwrap()), bits(gt.get(&h).unwrap()));
+        assert!(gd.get(&bd).is_none() && gd.get(&b).is_none());
+        // shapes it does not take go to broadcast_add
+        let col = Tensor::from_vec(draw(7), (7, 1), &Device::Cpu).unwrap();
+        let y = add_bias(h.as_tensor(), &col).unwrap();
+        assert_eq!(bits(&y), bits(&h.as_tensor().broadcast_add(&col).unwrap()));
+    }
 
     /// The frozen pass is the detached pass bit for bit, value and
     /// gradient to the input, and gives the weights no gradient.
