@@ -53,6 +53,7 @@ fn add_bias(h: &Tensor, b: &Tensor) -> Result<Tensor> {
     let fits = h.rank() == 2
         && b.rank() == 1
         && h.dim(1)? == b.dim(0)?
+        && b.dim(0)? > 0
         && h.is_contiguous()
         && b.is_contiguous()
         && h.dtype() == DType::F32
