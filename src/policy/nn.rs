@@ -435,6 +435,19 @@ impl Adam {
     }
 }
 
+/// Every element's bit pattern, for tests that hold two computations
+/// equal bit for bit.
+#[cfg(test)]
+pub(crate) fn bits(t: &Tensor) -> Vec<u32> {
+    t.flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+        .into_iter()
+        .map(f32::to_bits)
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -450,15 +463,6 @@ mod tests {
         let h = Var::from_vec(draw(7 * 5), (7, 5), &Device::Cpu).unwrap();
         let b = Var::from_vec(draw(5), 5, &Device::Cpu).unwrap();
         let w = Tensor::from_vec(draw(7 * 5), (7, 5), &Device::Cpu).unwrap();
-        let bits = |t: &Tensor| -> Vec<u32> {
-            t.flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-                .into_iter()
-                .map(f32::to_bits)
-                .collect()
-        };
         let ours = add_bias(h.as_tensor(), b.as_tensor()).unwrap();
         let theirs = h.as_tensor().broadcast_add(b.as_tensor()).unwrap();
         assert_eq!(bits(&ours), bits(&theirs));
@@ -487,15 +491,6 @@ mod tests {
         let net = Mlp::new(&[6, 32, 32, 3], &mut rng).unwrap();
         let x0: Vec<f32> = (0..60).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
         let x = Var::from_vec(x0, (10, 6), &Device::Cpu).unwrap();
-        let bits = |t: &Tensor| -> Vec<u32> {
-            t.flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-                .into_iter()
-                .map(f32::to_bits)
-                .collect()
-        };
         let d = net.forward_detached(x.as_tensor()).unwrap();
         let f = net.forward_frozen(x.as_tensor()).unwrap();
         assert_eq!(bits(&d), bits(&f));

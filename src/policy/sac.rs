@@ -1201,13 +1201,7 @@ mod tests {
             assert_eq!(a.len(), 4);
             assert_eq!(a, b);
         }
-        let bits = |m: &Mlp| -> Vec<u32> {
-            m.vars()
-                .iter()
-                .flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap())
-                .map(f32::to_bits)
-                .collect()
-        };
+        let bits = |m: &Mlp| -> Vec<u32> { m.vars().iter().flat_map(|v| crate::policy::nn::bits(v)).collect() };
         for (a, b) in ca.iter().zip(&cb) {
             assert_eq!(bits(a), bits(b));
         }
