@@ -14,6 +14,10 @@ use guidec::plan::{Plan, TsumBy};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 
+// the binary's allocator (src/main.rs), so the figures are the binary's
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
 }

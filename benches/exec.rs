@@ -19,6 +19,10 @@ use guidec::world::{Action, WorldConfig};
 use std::hint::black_box;
 use std::path::Path;
 
+// the binary's allocator (src/main.rs), so the figures are the binary's
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn plan_of(path: &Path) -> (Plan, std::sync::Arc<guidec::map::Map>) {
     let mut maps = MapCache::default();
     let c = mission::check_file(path, &CheckOptions::default(), &mut maps).expect("mission reads");

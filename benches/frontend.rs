@@ -7,6 +7,10 @@ use guidec::mission::{self, CheckOptions, MapCache};
 use std::hint::black_box;
 use std::path::Path;
 
+// the binary's allocator (src/main.rs), so the figures are the binary's
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn bench(c: &mut Criterion) {
     let opts = CheckOptions::default();
     let files = mission::collect_files(Path::new("missions/paper")).expect("missions/paper");

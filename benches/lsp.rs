@@ -12,6 +12,10 @@ use lsp_types::{Position, Range, TextDocumentContentChangeEvent};
 use std::hint::black_box;
 use std::path::Path;
 
+// the binary's allocator (src/main.rs), so the figures are the binary's
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn bench(c: &mut Criterion) {
     let mut files: Vec<_> = std::fs::read_dir("missions/paper")
         .expect("missions/paper")

@@ -25,6 +25,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 
+// the binary's allocator (src/main.rs), so the figures are the binary's
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn filled(obs_len: usize, rng: &mut ChaCha8Rng) -> Replay {
     let mut r = Replay::new(obs_len, 10_000);
     for _ in 0..10_000 {

@@ -20,6 +20,10 @@ use guidec::world::{Action, AutopilotParams, Pose, SUBSTEPS_PER_STEP, Vessel, Ve
 use std::hint::black_box;
 use std::path::Path;
 
+// the binary's allocator (src/main.rs), so the figures are the binary's
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn lake() -> Map {
     Map::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("maps/lake")).expect("maps/lake")
 }

@@ -2,6 +2,13 @@
 
 use guidec::cli::{self, COMPUTE_THREADS_VAR};
 
+// mimalloc rather than the system allocator: candle allocates a fresh
+// buffer for every tensor operation, and glibc's malloc returned and refetched
+// those pages from the kernel often enough to cost a 256-256 SAC update up
+// to a third of its time in page faults (session 35, ARCHITECTURE.md).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> std::process::ExitCode {
     // Like other Unix tools, end quietly when the reader of our output goes
     // away (`guidec eval | head`): Rust ignores SIGPIPE, so a closed pipe

@@ -62,6 +62,12 @@ impl Mul<f64> for Vec2 {
 
 /// Distance from `p` to the segment `a`–`b`, and the closest point.
 pub fn segment_closest(p: Vec2, a: Vec2, b: Vec2) -> (f64, Vec2) {
+    let c = segment_closest_point(p, a, b);
+    (p.dist(c), c)
+}
+
+/// The point of the segment `a`–`b` closest to `p`.
+fn segment_closest_point(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
     let ab = b - a;
     let len2 = ab.dot(ab);
     let t = if len2 > 0.0 {
@@ -69,8 +75,7 @@ pub fn segment_closest(p: Vec2, a: Vec2, b: Vec2) -> (f64, Vec2) {
     } else {
         0.0
     };
-    let c = a + ab * t;
-    (p.dist(c), c)
+    a + ab * t
 }
 
 /// An axis-aligned box.
@@ -128,12 +133,27 @@ impl Polygon {
     }
 
     /// Distance from `p` to the boundary and the closest boundary point.
+    ///
+    /// The result is exactly that of taking [`segment_closest`] on every
+    /// edge in order and keeping the first strictly nearer one; the
+    /// distance (`hypot`, the simulator's hottest call) is computed only
+    /// for an edge whose squared distance does not already rule it out.
+    /// The squared distance is within a few ulps of the square of `hypot`'s
+    /// value, so with the margin of 1e-9 a skipped edge could never have
+    /// been strictly nearer.
     pub fn boundary_closest(&self, p: Vec2) -> (f64, Vec2) {
         let mut best = (f64::INFINITY, p);
+        let mut bound = f64::INFINITY;
         for (a, b) in self.edges() {
-            let c = segment_closest(p, a, b);
-            if c.0 < best.0 {
-                best = c;
+            let c = segment_closest_point(p, a, b);
+            let d = p - c;
+            if d.dot(d) > bound {
+                continue;
+            }
+            let dist = d.norm();
+            if dist < best.0 {
+                best = (dist, c);
+                bound = dist * dist * (1.0 + 1e-9);
             }
         }
         best
@@ -272,6 +292,50 @@ impl Shape {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The pruned search returns bit for bit what the plain search over
+    /// every edge returns: on random polygons with many vertices, at random
+    /// points, at the vertices and edge midpoints themselves (ties between
+    /// neighbouring edges), and at a NaN.
+    #[test]
+    fn the_pruned_boundary_search_equals_the_plain_one() {
+        use rand::{Rng, SeedableRng};
+        let plain = |poly: &Polygon, p: Vec2| {
+            let mut best = (f64::INFINITY, p);
+            for (a, b) in poly.edges() {
+                let c = segment_closest(p, a, b);
+                if c.0 < best.0 {
+                    best = c;
+                }
+            }
+            best
+        };
+        let key = |r: (f64, Vec2)| (r.0.to_bits(), r.1.x.to_bits(), r.1.y.to_bits());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..200 {
+            let n = rng.random_range(3..80);
+            let (cx, cy) = (rng.random_range(0.0..112.0), rng.random_range(0.0..112.0));
+            let points: Vec<Vec2> = (0..n)
+                .map(|i| {
+                    let a = i as f64 / n as f64 * std::f64::consts::TAU;
+                    let r = rng.random_range(5.0..50.0);
+                    Vec2::new(cx + r * a.cos(), cy + r * a.sin())
+                })
+                .collect();
+            let poly = Polygon::new(points.clone());
+            let mut probes: Vec<Vec2> = (0..50)
+                .map(|_| Vec2::new(rng.random_range(-20.0..130.0), rng.random_range(-20.0..130.0)))
+                .collect();
+            for (a, b) in poly.edges() {
+                probes.push(a);
+                probes.push((a + b) * 0.5);
+            }
+            probes.push(Vec2::new(f64::NAN, 3.0));
+            for p in probes {
+                assert_eq!(key(poly.boundary_closest(p)), key(plain(&poly, p)), "{p:?}");
+            }
+        }
+    }
 
     fn square() -> Polygon {
         Polygon::new(vec![

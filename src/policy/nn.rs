@@ -10,8 +10,9 @@
 //! per-operation overhead of a tensor library dominates the arithmetic.
 //! A test holds it equal to the candle forward pass.
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Device, Layout, Result, Shape, Tensor, Var};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Device, InplaceOp2, Layout, Result, Shape, Tensor, Var};
 use rand::Rng;
+use std::cell::RefCell;
 use std::collections::HashMap;
 
 /// `x · wt` with `wt` a constant: forward as candle's `matmul`, backward
@@ -102,6 +103,63 @@ impl CustomOp2 for BiasAdd {
     }
 }
 
+/// `max(x, 0)`: candle's `relu`, value and gradient bit for bit, in one
+/// pass each way. candle's backward rule builds the mask `x >= 0` from a
+/// tensor of zeros, a comparison (its slow strided path), a conversion
+/// and a product, four passes and three allocations per layer; this
+/// multiplies each gradient by the same 1 or 0 directly.
+fn relu(h: &Tensor) -> Result<Tensor> {
+    if h.is_contiguous() && h.dtype() == DType::F32 && h.elem_count() > 0 {
+        h.apply_op1(Relu)
+    } else {
+        h.relu()
+    }
+}
+
+struct Relu;
+
+/// The contiguous `f32` elements of a tensor's storage, or `None`.
+fn f32_slice<'a>(storage: &'a CpuStorage, layout: &Layout) -> Option<&'a [f32]> {
+    match (storage, layout.contiguous_offsets()) {
+        (CpuStorage::F32(data), Some((start, end))) => data.get(start..end),
+        _ => None,
+    }
+}
+
+impl CustomOp1 for Relu {
+    fn name(&self) -> &'static str {
+        "relu"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let Some(x) = f32_slice(storage, layout) else {
+            candle_core::bail!("relu takes a contiguous f32 input");
+        };
+        // candle's own rule, `v.max(0)` (a NaN gives 0)
+        let y: Vec<f32> = x.iter().map(|v| v.max(0f32)).collect();
+        Ok((CpuStorage::F32(y), layout.shape().clone()))
+    }
+
+    fn bwd(&self, x: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let grad = grad.contiguous()?;
+        let (xs, xl) = x.storage_and_layout();
+        let (gs, gl) = grad.storage_and_layout();
+        let (candle_core::Storage::Cpu(xs), candle_core::Storage::Cpu(gs)) = (&*xs, &*gs) else {
+            candle_core::bail!("relu runs on the CPU");
+        };
+        let (Some(xv), Some(gv)) = (f32_slice(xs, xl), f32_slice(gs, gl)) else {
+            candle_core::bail!("relu's gradient takes contiguous f32 tensors");
+        };
+        // candle: grad · (x >= 0 as 0/1), a NaN input masked to 0
+        let out: Vec<f32> = gv
+            .iter()
+            .zip(xv)
+            .map(|(g, v)| g * if *v >= 0.0 { 1.0 } else { 0.0 })
+            .collect();
+        Ok(Some(Tensor::from_vec(out, grad.shape(), grad.device())?))
+    }
+}
+
 /// One fully connected layer; `w` is `[out, in]` as in PyTorch.
 #[derive(Clone, Debug)]
 pub struct Dense {
@@ -158,7 +216,7 @@ impl Mlp {
             };
             h = add_bias(&h.matmul(&w.t()?)?, &b)?;
             if k + 1 < n {
-                h = h.relu()?;
+                h = relu(&h)?;
             }
         }
         Ok(h)
@@ -195,7 +253,7 @@ impl Mlp {
             };
             h = add_bias(&h, &l.b.as_tensor().detach())?;
             if k + 1 < n {
-                h = h.relu()?;
+                h = relu(&h)?;
             }
         }
         Ok(h)
@@ -265,11 +323,18 @@ impl Mlp {
     }
 
     /// Polyak averaging (paper Algorithm 1): θ̄ ← τ θ + (1 − τ) θ̄ for every
-    /// weight of `self` (the target) from `source`.
+    /// weight of `self` (the target) from `source`, in place, with the
+    /// arithmetic of candle's `t * (1 − τ) + s * τ` (see [`Polyak`]).
     pub fn polyak_from(&self, source: &Mlp, tau: f64) -> Result<()> {
+        let op = Polyak {
+            keep: (1.0 - tau) as f32,
+            take: tau as f32,
+        };
         for (t, s) in self.vars().iter().zip(source.vars()) {
-            let mixed = ((t.as_tensor() * (1.0 - tau))? + (s.as_tensor() * tau)?)?;
-            t.set(&mixed)?;
+            if t.dims() != s.dims() {
+                candle_core::bail!("polyak: shapes {:?} and {:?} differ", t.dims(), s.dims());
+            }
+            t.as_tensor().inplace_op2(&s.as_tensor().contiguous()?, &op)?;
         }
         Ok(())
     }
@@ -358,10 +423,17 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// Adam (Kingma & Ba) without weight decay — SAC's optimiser — over a
 /// fixed list of variables, with its moments and step count exposed for
 /// checkpoints.
+///
+/// Each variable's step is one pass over its weights, gradient and moments
+/// in place ([`AdamStep`]), with the arithmetic, operation for operation,
+/// of the candle tensor expression it replaced (scalars rounded to `f32`
+/// as candle's `affine` rounds them, `x · c + 0` where candle adds 0), so
+/// the weights are bit for bit those of that expression; a test holds the
+/// two equal. The expression made eleven tensors per variable and step.
 pub struct Adam {
     vars: Vec<Var>,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
     pub step: u64,
     pub lr: f64,
     pub beta1: f64,
@@ -371,8 +443,13 @@ pub struct Adam {
 
 impl Adam {
     pub fn new(vars: Vec<Var>, lr: f64) -> Result<Adam> {
-        let m = vars.iter().map(|v| v.zeros_like()).collect::<Result<Vec<_>>>()?;
-        let v = vars.iter().map(|v| v.zeros_like()).collect::<Result<Vec<_>>>()?;
+        for v in &vars {
+            if v.dtype() != DType::F32 {
+                candle_core::bail!("adam: a {:?} variable (f32 only)", v.dtype());
+            }
+        }
+        let m = vars.iter().map(|v| vec![0f32; v.elem_count()]).collect();
+        let v = vars.iter().map(|v| vec![0f32; v.elem_count()]).collect();
         Ok(Adam {
             vars,
             m,
@@ -392,15 +469,27 @@ impl Adam {
         let t = self.step as i32;
         let c1 = 1.0 - self.beta1.powi(t);
         let c2 = 1.0 - self.beta2.powi(t);
+        let k = AdamConsts {
+            beta1: self.beta1 as f32,
+            one_minus_beta1: (1.0 - self.beta1) as f32,
+            beta2: self.beta2 as f32,
+            one_minus_beta2: (1.0 - self.beta2) as f32,
+            inv_c1: (1.0 / c1) as f32,
+            inv_c2: (1.0 / c2) as f32,
+            eps: self.eps as f32,
+            lr: self.lr as f32,
+        };
         for (i, var) in self.vars.iter().enumerate() {
             let Some(g) = grads.get(var.as_tensor()) else { continue };
-            let m = ((&self.m[i] * self.beta1)? + (g * (1.0 - self.beta1))?)?;
-            let v = ((&self.v[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
-            let denom = ((&v / c2)?.sqrt()? + self.eps)?;
-            let update = ((&m / c1)? / denom)?;
-            var.set(&(var.as_tensor() - (update * self.lr)?)?)?;
-            self.m[i] = m;
-            self.v[i] = v;
+            let (Some(m), Some(v)) = (self.m.get_mut(i), self.v.get_mut(i)) else {
+                continue;
+            };
+            let op = AdamStep {
+                m: RefCell::new(m),
+                v: RefCell::new(v),
+                k,
+            };
+            var.as_tensor().inplace_op2(&g.contiguous()?, &op)?;
         }
         Ok(())
     }
@@ -408,29 +497,127 @@ impl Adam {
     /// The moments under `prefix` (for a checkpoint).
     pub fn named(&self, prefix: &str) -> Vec<(String, Tensor)> {
         let mut out = Vec::new();
-        for i in 0..self.vars.len() {
-            out.push((format!("{prefix}.m{i}"), self.m[i].clone()));
-            out.push((format!("{prefix}.v{i}"), self.v[i].clone()));
+        for (i, var) in self.vars.iter().enumerate() {
+            for (tag, moment) in [("m", &self.m[i]), ("v", &self.v[i])] {
+                if let Ok(t) = Tensor::from_slice(moment, var.shape(), &Device::Cpu) {
+                    out.push((format!("{prefix}.{tag}{i}"), t));
+                }
+            }
         }
         out
     }
 
     /// Restores the moments written by [`Adam::named`].
     pub fn load_named(&mut self, prefix: &str, tensors: &HashMap<String, Tensor>, step: u64) -> Result<()> {
-        for i in 0..self.vars.len() {
+        let mut loaded = Vec::with_capacity(self.vars.len());
+        for (i, var) in self.vars.iter().enumerate() {
             let (Some(m), Some(v)) = (
                 tensors.get(&format!("{prefix}.m{i}")),
                 tensors.get(&format!("{prefix}.v{i}")),
             ) else {
                 candle_core::bail!("checkpoint lacks the moments `{prefix}.m{i}`/`{prefix}.v{i}`");
             };
-            if m.dims() != self.vars[i].dims() || v.dims() != self.vars[i].dims() {
+            if m.dims() != var.dims() || v.dims() != var.dims() {
                 candle_core::bail!("checkpoint moments `{prefix}.{i}` have the wrong shape");
             }
-            self.m[i] = m.clone();
-            self.v[i] = v.clone();
+            let flat = |t: &Tensor| t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>();
+            loaded.push((flat(m)?, flat(v)?));
+        }
+        // nothing changes unless every moment was read
+        for (i, (m, v)) in loaded.into_iter().enumerate() {
+            self.m[i] = m;
+            self.v[i] = v;
         }
         self.step = step;
+        Ok(())
+    }
+}
+
+/// Adam's scalars for one step, each rounded to `f32` as candle rounds a
+/// scalar operand.
+#[derive(Clone, Copy)]
+struct AdamConsts {
+    beta1: f32,
+    one_minus_beta1: f32,
+    beta2: f32,
+    one_minus_beta2: f32,
+    inv_c1: f32,
+    inv_c2: f32,
+    eps: f32,
+    lr: f32,
+}
+
+/// One variable's Adam step, in place on its weights: with g the gradient,
+///
+/// m ← β₁ m + (1 − β₁) g,  v ← β₂ v + (1 − β₂) g²,
+/// w ← w − lr · (m / c₁) / (√(v / c₂) + ε),  c_i = 1 − β_iᵗ,
+///
+/// each product by a scalar followed by `+ 0` as in candle's `affine`
+/// (it turns a −0 into +0), so the result is the tensor expression's.
+struct AdamStep<'a> {
+    m: RefCell<&'a mut Vec<f32>>,
+    v: RefCell<&'a mut Vec<f32>>,
+    k: AdamConsts,
+}
+
+impl InplaceOp2 for AdamStep<'_> {
+    fn name(&self) -> &'static str {
+        "adam-step"
+    }
+
+    fn cpu_fwd(&self, s1: &mut CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<()> {
+        let (CpuStorage::F32(w), Some((w0, w1))) = (s1, l1.contiguous_offsets()) else {
+            candle_core::bail!("adam-step takes contiguous f32 weights");
+        };
+        let (Some(w), Some(g)) = (w.get_mut(w0..w1), f32_slice(s2, l2)) else {
+            candle_core::bail!("adam-step takes a contiguous f32 gradient");
+        };
+        let (mut m, mut v) = (self.m.borrow_mut(), self.v.borrow_mut());
+        if g.len() != w.len() || m.len() != w.len() || v.len() != w.len() {
+            candle_core::bail!(
+                "adam-step: {} weights, {} gradients, {} moments",
+                w.len(),
+                g.len(),
+                m.len()
+            );
+        }
+        let k = self.k;
+        for (((w, g), m), v) in w.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            *m = (*m * k.beta1 + 0.0) + (g * k.one_minus_beta1 + 0.0);
+            *v = (*v * k.beta2 + 0.0) + ((g * g) * k.one_minus_beta2 + 0.0);
+            let denom = (*v * k.inv_c2 + 0.0).sqrt() * 1.0 + k.eps;
+            let update = (*m * k.inv_c1 + 0.0) / denom;
+            *w -= update * k.lr + 0.0;
+        }
+        Ok(())
+    }
+}
+
+/// A target's Polyak step in place: θ̄ ← (θ̄ (1 − τ) + 0) + (θ τ + 0), the
+/// arithmetic of candle's `t * (1 − τ) + s * τ`.
+struct Polyak {
+    keep: f32,
+    take: f32,
+}
+
+impl InplaceOp2 for Polyak {
+    fn name(&self) -> &'static str {
+        "polyak"
+    }
+
+    fn cpu_fwd(&self, s1: &mut CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<()> {
+        let (CpuStorage::F32(t), Some((t0, t1))) = (s1, l1.contiguous_offsets()) else {
+            candle_core::bail!("polyak takes contiguous f32 targets");
+        };
+        let (Some(t), Some(s)) = (t.get_mut(t0..t1), f32_slice(s2, l2)) else {
+            candle_core::bail!("polyak takes a contiguous f32 source");
+        };
+        if t.len() != s.len() {
+            candle_core::bail!("polyak: {} targets, {} sources", t.len(), s.len());
+        }
+        for (t, s) in t.iter_mut().zip(s) {
+            *t = (*t * self.keep + 0.0) + (s * self.take + 0.0);
+        }
         Ok(())
     }
 }
@@ -481,6 +668,105 @@ mod tests {
         let col = Tensor::from_vec(draw(7), (7, 1), &Device::Cpu).unwrap();
         let y = add_bias(h.as_tensor(), &col).unwrap();
         assert_eq!(bits(&y), bits(&h.as_tensor().broadcast_add(&col).unwrap()));
+    }
+
+    /// The relu op is candle's relu bit for bit, value and gradient, at
+    /// exact zeros of both signs and at a NaN too.
+    #[test]
+    fn the_relu_op_is_candles_relu_with_the_same_gradient() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut x0: Vec<f32> = (0..6 * 9).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+        x0[3] = 0.0;
+        x0[7] = -0.0;
+        x0[11] = f32::NAN;
+        let x = Var::from_vec(x0, (6, 9), &Device::Cpu).unwrap();
+        let w0: Vec<f32> = (0..6 * 9).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+        let w = Tensor::from_vec(w0, (6, 9), &Device::Cpu).unwrap();
+        let ours = relu(x.as_tensor()).unwrap();
+        let theirs = x.as_tensor().relu().unwrap();
+        assert_eq!(bits(&ours), bits(&theirs));
+        // a weighted loss, with negative gradients (−0 products) and the
+        // NaN kept out of the loss so the gradient stays finite elsewhere
+        let loss = |y: &Tensor| (y.minimum(1e6).unwrap() * &w).unwrap().sum_all().unwrap();
+        let go = loss(&ours).backward().unwrap();
+        let gt = loss(&theirs).backward().unwrap();
+        assert_eq!(bits(go.get(&x).unwrap()), bits(gt.get(&x).unwrap()));
+        // a non-contiguous input takes candle's own relu
+        let xt = x.as_tensor().t().unwrap();
+        assert_eq!(bits(&relu(&xt).unwrap()), bits(&xt.relu().unwrap()));
+    }
+
+    /// The in-place Adam step leaves the weights and moments bit for bit
+    /// where the tensor expression it replaced leaves them, over many
+    /// steps, and the moments survive a checkpoint round trip.
+    #[test]
+    fn the_in_place_adam_is_the_tensor_expression_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let init: Vec<f32> = (0..40).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+        let target: Vec<f32> = (0..40).map(|_| rng.random::<f32>() * 4.0 - 2.0).collect();
+        let target = Tensor::from_vec(target, (8, 5), &Device::Cpu).unwrap();
+        let ours = Var::from_vec(init.clone(), (8, 5), &Device::Cpu).unwrap();
+        let theirs = Var::from_vec(init, (8, 5), &Device::Cpu).unwrap();
+        let mut opt = Adam::new(vec![ours.clone()], 3e-3).unwrap();
+        let (b1, b2, eps, lr) = (opt.beta1, opt.beta2, opt.eps, opt.lr);
+        let mut m = theirs.zeros_like().unwrap();
+        let mut v = theirs.zeros_like().unwrap();
+        let loss = |x: &Tensor| (x - &target).unwrap().sqr().unwrap().sqr().unwrap().mean_all().unwrap();
+        for t in 1..=60 {
+            opt.backward_step(&loss(ours.as_tensor())).unwrap();
+            // the expression of sessions 1–34
+            let grads = loss(theirs.as_tensor()).backward().unwrap();
+            let g = grads.get(theirs.as_tensor()).unwrap();
+            let (c1, c2) = (1.0 - b1.powi(t), 1.0 - b2.powi(t));
+            m = ((&m * b1).unwrap() + (g * (1.0 - b1)).unwrap()).unwrap();
+            v = ((&v * b2).unwrap() + (g.sqr().unwrap() * (1.0 - b2)).unwrap()).unwrap();
+            let denom = ((&v / c2).unwrap().sqrt().unwrap() + eps).unwrap();
+            let update = ((&m / c1).unwrap() / denom).unwrap();
+            theirs
+                .set(&(theirs.as_tensor() - (update * lr).unwrap()).unwrap())
+                .unwrap();
+            assert_eq!(bits(ours.as_tensor()), bits(theirs.as_tensor()), "step {t}");
+        }
+        let named: HashMap<String, Tensor> = opt.named("a").into_iter().collect();
+        assert_eq!(bits(&named["a.m0"]), bits(&m));
+        assert_eq!(bits(&named["a.v0"]), bits(&v));
+        // a restored optimiser takes the next step exactly as this one
+        let copy = Var::from_tensor(&ours.as_tensor().copy().unwrap()).unwrap();
+        let mut resumed = Adam::new(vec![copy.clone()], 3e-3).unwrap();
+        resumed.load_named("a", &named, opt.step).unwrap();
+        opt.backward_step(&loss(ours.as_tensor())).unwrap();
+        resumed.backward_step(&loss(copy.as_tensor())).unwrap();
+        assert_eq!(bits(ours.as_tensor()), bits(copy.as_tensor()));
+        // a checkpoint of the wrong shape is refused and changes nothing
+        let mut wrong = named.clone();
+        wrong.insert("a.v0".into(), Tensor::zeros((5, 8), DType::F32, &Device::Cpu).unwrap());
+        let before = resumed.named("a");
+        assert!(resumed.load_named("a", &wrong, 99).is_err());
+        assert_eq!(resumed.step, opt.step);
+        for ((_, a), (_, b)) in before.iter().zip(resumed.named("a")) {
+            assert_eq!(bits(a), bits(&b));
+        }
+    }
+
+    /// The in-place Polyak step is candle's `t (1 − τ) + s τ` bit for bit.
+    #[test]
+    fn the_in_place_polyak_is_the_tensor_expression_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let a = Mlp::new(&[5, 16, 3], &mut rng).unwrap();
+        let b = Mlp::new(&[5, 16, 3], &mut rng).unwrap();
+        let tau = 0.005;
+        let want: Vec<Vec<u32>> = b
+            .vars()
+            .iter()
+            .zip(a.vars())
+            .map(|(t, s)| bits(&((t.as_tensor() * (1.0 - tau)).unwrap() + (s.as_tensor() * tau).unwrap()).unwrap()))
+            .collect();
+        b.polyak_from(&a, tau).unwrap();
+        let got: Vec<Vec<u32>> = b.vars().iter().map(|t| bits(t.as_tensor())).collect();
+        assert_eq!(got, want);
+        // different architectures are refused
+        let c = Mlp::new(&[5, 8, 3], &mut rng).unwrap();
+        assert!(b.polyak_from(&c, tau).is_err());
     }
 
     /// The frozen pass is the detached pass bit for bit, value and
