@@ -562,12 +562,30 @@ impl Agent {
     /// on `batch` (Algorithm 1, lines 12–16); `rng` draws the
     /// reparameterisation noise, so updates are seeded too.
     pub fn update(&mut self, batch: &Batch, rng: &mut impl Rng) -> Result<Losses> {
+        let split = parallel_update(&self.critics);
+        self.update_split(batch, rng, split)
+    }
+
+    /// [`Agent::update`] with its independent passes on two threads when
+    /// `split` (the critics' steps, the actor's two passes, the targets'
+    /// and the frozen critics' passes, the Polyak step), else in order.
+    /// The arithmetic of every tensor is the same either way.
+    fn update_split(&mut self, batch: &Batch, rng: &mut impl Rng, split: bool) -> Result<Losses> {
         let n = batch.size;
         let dev = Device::Cpu;
         let noise = |rng: &mut dyn rand::RngCore| -> Result<Tensor> {
             let v: Vec<f32> = (0..n * ACTION_DIM).map(|_| StandardNormal.sample(rng)).collect();
             Tensor::from_vec(v, (n, ACTION_DIM), &dev)
         };
+        // Every random draw of the update, up front and in the order the
+        // update has always made them: ε for a' ~ π(·|s'), the η' draws of
+        // the quantile critics' targets, ε for the actor's loss.
+        let noise_next = noise(rng)?;
+        let eta_draws: Vec<f32> = match self.kind {
+            CriticKind::Quantile { .. } => (0..n).map(|_| rng.random::<f32>()).collect(),
+            _ => Vec::new(),
+        };
+        let noise_actor = noise(rng)?;
         let (ac, ad) = (self.alpha_c(), self.alpha_d());
         let discount = if self.config.n_step > 1 {
             Discount::Steps {
@@ -579,28 +597,42 @@ impl Agent {
         };
         let sa = Tensor::cat(&[&batch.obs, &batch.action], 1)?;
         let idx = batch.exact.unsqueeze(1)?;
-        let (a_next, logp_c_next, logp_d_next, p_next) = self.sample(&batch.next_obs, &noise(rng)?, true)?;
+        // The actor's two passes: at s' for the critics' targets, and at s
+        // for its own loss (eq. (9)); the critics' steps do not change the
+        // actor, so its loss's pass may come first.
+        let this = &*self;
+        let (next, new) = both(
+            split,
+            || this.sample(&batch.next_obs, &noise_next, true),
+            || this.sample(&batch.obs, &noise_actor, false),
+        )?;
+        let (a_next, logp_c_next, logp_d_next, p_next) = next?;
+        let (a_new, logp_c, logp_d, p_d) = new?;
         let sa_next = Tensor::cat(&[&batch.next_obs, &a_next], 1)?;
         let mut critic_loss = 0.0;
         let mut q_mean = 0.0;
         // ---- critics, eq. (7)–(8)
         match self.kind {
             CriticKind::Twin => {
-                let q1 = self.targets[0].forward_detached(&sa_next)?;
-                let q2 = self.targets[1].forward_detached(&sa_next)?;
+                let targets = &self.targets;
+                let (q1, q2) = both(
+                    split,
+                    || targets[0].forward_detached(&sa_next),
+                    || targets[1].forward_detached(&sa_next),
+                )?;
                 let y = soft_target(
                     &batch.reward,
                     &batch.done,
                     &discount,
                     &p_next,
-                    &q1.minimum(&q2)?,
+                    &q1?.minimum(&q2?)?,
                     &logp_d_next,
                     &logp_c_next,
                     ac,
                     ad,
                 )?
                 .detach();
-                for (loss, q) in critic_steps(&self.critics, &mut self.opt_critics, |_, critic| {
+                for (loss, q) in critic_steps_split(&self.critics, &mut self.opt_critics, split, |_, critic| {
                     let q = critic.forward(&sa)?.gather(&idx, 1)?.squeeze(1)?;
                     let loss = (q.clone() - &y)?.sqr()?.mean_all()?;
                     Ok((loss, q))
@@ -614,7 +646,7 @@ impl Agent {
                 // of the data (mask bit j of each transition)
                 let k = self.critics.len();
                 let targets = &self.targets;
-                for (loss, q) in critic_steps(&self.critics, &mut self.opt_critics, |j, critic| {
+                for (loss, q) in critic_steps_split(&self.critics, &mut self.opt_critics, split, |j, critic| {
                     let qt = targets[j].forward_detached(&sa_next)?;
                     let y = soft_target(
                         &batch.reward,
@@ -640,18 +672,21 @@ impl Agent {
                 // η' drawn from π_d(·|s'), the target quantiles of both
                 // target critics at (s', a', η'), elementwise minimum, and
                 // both entropy terms subtracted from every quantile
-                let u: Vec<f32> = (0..n).map(|_| rng.random::<f32>()).collect();
                 let p1 = p_next.narrow(1, 1, 1)?.squeeze(1)?.to_vec1::<f32>()?;
-                let eta: Vec<u32> = u.iter().zip(&p1).map(|(u, p)| (*u < *p) as u32).collect();
+                let eta: Vec<u32> = eta_draws.iter().zip(&p1).map(|(u, p)| (*u < *p) as u32).collect();
                 let eta_idx = Tensor::from_vec(eta, (n, 1), &dev)?;
                 let pick = |z: Tensor| -> Result<Tensor> {
                     // [b, 2, n] → [b, n] at η
                     let gi = eta_idx.unsqueeze(2)?.broadcast_as((n, 1, nq))?.contiguous()?;
                     z.gather(&gi, 1)?.squeeze(1)
                 };
-                let z1 = pick(Agent::quantiles(&self.targets[0], &sa_next, nq, Mlp::forward_detached)?)?;
-                let z2 = pick(Agent::quantiles(&self.targets[1], &sa_next, nq, Mlp::forward_detached)?)?;
-                let zmin = z1.minimum(&z2)?;
+                let targets = &self.targets;
+                let (z1, z2) = both(
+                    split,
+                    || Agent::quantiles(&targets[0], &sa_next, nq, Mlp::forward_detached),
+                    || Agent::quantiles(&targets[1], &sa_next, nq, Mlp::forward_detached),
+                )?;
+                let zmin = pick(z1?)?.minimum(&pick(z2?)?)?;
                 let lp_eta = logp_d_next.gather(&eta_idx, 1)?.squeeze(1)?;
                 let entropy = ((lp_eta * ad)? + (&logp_c_next * ac)?)?;
                 let not_done = (batch.done.neg()? + 1.0)?;
@@ -663,7 +698,7 @@ impl Agent {
                     .detach();
                 let gi = idx.unsqueeze(2)?.broadcast_as((n, 1, nq))?.contiguous()?;
                 let kappa = self.config.huber_kappa;
-                for (loss, q) in critic_steps(&self.critics, &mut self.opt_critics, |_, critic| {
+                for (loss, q) in critic_steps_split(&self.critics, &mut self.opt_critics, split, |_, critic| {
                     let z = Agent::quantiles(critic, &sa, nq, Mlp::forward)?
                         .gather(&gi, 1)?
                         .squeeze(1)?;
@@ -675,33 +710,51 @@ impl Agent {
             }
         }
         // ---- actor, eq. (9), through critics held constant
-        let (a_new, logp_c, logp_d, p_d) = self.sample(&batch.obs, &noise(rng)?, false)?;
         let sa_new = Tensor::cat(&[&batch.obs, &a_new], 1)?;
+        let critics = &self.critics;
         let value = match self.kind {
-            CriticKind::Twin => self.critics[0]
-                .forward_frozen(&sa_new)?
-                .minimum(&self.critics[1].forward_frozen(&sa_new)?)?,
+            CriticKind::Twin => {
+                let (v1, v2) = both(
+                    split,
+                    || critics[0].forward_frozen(&sa_new),
+                    || critics[1].forward_frozen(&sa_new),
+                )?;
+                v1?.minimum(&v2?)?
+            }
             CriticKind::Ensemble { .. } => {
-                let heads = self
-                    .critics
-                    .iter()
-                    .map(|c| c.forward_frozen(&sa_new))
-                    .collect::<Result<Vec<_>>>()?;
+                let heads = map_split(critics.len(), split, |j| critics[j].forward_frozen(&sa_new))?;
                 ensemble_stats(&heads)?.0
             }
             CriticKind::Quantile { n: nq } => {
                 // CVaR_α: the mean of the lowest ⌈αn⌉ quantiles (output i
                 // is trained to be the τ_i quantile), of the two critics' mean
                 let k = cvar_count(nq, self.config.cvar_alpha);
-                let z = ((Agent::quantiles(&self.critics[0], &sa_new, nq, Mlp::forward_frozen)?
-                    + Agent::quantiles(&self.critics[1], &sa_new, nq, Mlp::forward_frozen)?)?
-                    * 0.5)?;
+                let (z1, z2) = both(
+                    split,
+                    || Agent::quantiles(&critics[0], &sa_new, nq, Mlp::forward_frozen),
+                    || Agent::quantiles(&critics[1], &sa_new, nq, Mlp::forward_frozen),
+                )?;
+                let z = ((z1? + z2?)? * 0.5)?;
                 z.narrow(2, 0, k)?.mean(2)?
             }
         };
         let per = ((&p_d * ((&logp_d * ad)? - value)?)?.sum(D::Minus1)? + (&logp_c * ac)?)?;
         let actor_loss = per.mean_all()?;
-        self.opt_actor.backward_step(&actor_loss)?;
+        // ---- the actor's step, and the targets' Polyak step (Algorithm
+        // 1, line 16), which reads only the critics, already stepped
+        let (opt_actor, targets, tau) = (&mut self.opt_actor, &self.targets, self.config.tau);
+        let (stepped, averaged) = both(
+            split,
+            || opt_actor.backward_step(&actor_loss),
+            || -> Result<()> {
+                for (t, c) in targets.iter().zip(critics) {
+                    t.polyak_from(c, tau)?;
+                }
+                Ok(())
+            },
+        )?;
+        stepped?;
+        averaged?;
         // ---- temperatures, eq. (11)
         let entropy_c = -(logp_c.mean_all()?.to_scalar::<f32>()? as f64);
         let entropy_d = -((p_d * logp_d)?.sum(D::Minus1)?.mean_all()?.to_scalar::<f32>()? as f64);
@@ -709,10 +762,6 @@ impl Agent {
             .descend(temperature_grad(entropy_c, self.config.target_entropy_c));
         self.log_alpha_d
             .descend(temperature_grad(entropy_d, self.config.target_entropy_d));
-        // ---- targets
-        for (t, c) in self.targets.iter().zip(&self.critics) {
-            t.polyak_from(c, self.config.tau)?;
-        }
         self.updates += 1;
         Ok(Losses {
             critic: critic_loss,
@@ -842,13 +891,59 @@ pub struct AgentState {
     pub updates: u64,
 }
 
-/// The least critic size (weights) whose steps [`critic_steps`] splits
-/// over two threads. Measured on two cores (`cargo bench --bench sac --
-/// update`, `RAYON_NUM_THREADS=1`, session 34): a 256-256 critic (77 k
-/// weights) updates in 13.3 ms split against 14.5 ms in one thread; a
-/// 128-128 one (22 k) in 5.9 ms against 5.6, the second thread costing
-/// more than it saves.
-const PARALLEL_CRITIC_WEIGHTS: usize = 50_000;
+/// The least critic size (weights) at which an update runs its
+/// independent parts on two threads ([`parallel_update`]). Measured on two
+/// cores (`cargo bench --bench sac -- update`, `RAYON_NUM_THREADS=1`): in
+/// session 34, with only the critics' steps split, a 128-128 critic (22 k
+/// weights) updated in 5.9 ms split against 5.6 in one thread; in session
+/// 35, with the actor's passes, the targets' and the frozen critics' passes
+/// and the Polyak step split too (and the in-place optimiser), 3.18 ms
+/// against 3.51, and 7.5 ms at 256-256 (77 k). A 64-64 critic (7 k) stays
+/// on one thread.
+const PARALLEL_CRITIC_WEIGHTS: usize = 10_000;
+
+/// Whether an update of these critics runs its independent parts on two
+/// threads: a machine with two or more cores, and critics of at least
+/// [`PARALLEL_CRITIC_WEIGHTS`] weights.
+fn parallel_update(critics: &[Mlp]) -> bool {
+    let two_cores = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
+    let weights: usize = critics
+        .first()
+        .map_or(0, |c| c.vars().iter().map(|v| v.elem_count()).sum());
+    two_cores && weights >= PARALLEL_CRITIC_WEIGHTS
+}
+
+/// `a()` and `b()`, which share nothing either writes: `b` on a second
+/// thread while `a` runs here when `split`, else `a` and then `b`. Each
+/// computes what it computes alone, so the results are the same either way.
+fn both<A: Send, B: Send>(split: bool, a: impl FnOnce() -> A + Send, b: impl FnOnce() -> B + Send) -> Result<(A, B)> {
+    if !split {
+        let ra = a();
+        return Ok((ra, b()));
+    }
+    std::thread::scope(|scope| {
+        let other = scope.spawn(b);
+        let ra = a();
+        let rb = other
+            .join()
+            .map_err(|_| candle_core::Error::Msg("an update thread panicked".into()))?;
+        Ok((ra, rb))
+    })
+}
+
+/// `f(0), …, f(n − 1)` in index order, the odd indices on a second thread
+/// when `split` (as [`both`]).
+fn map_split<T: Send>(n: usize, split: bool, f: impl Fn(usize) -> Result<T> + Sync) -> Result<Vec<T>> {
+    let part = |parity: usize| -> Result<Vec<T>> { (parity..n).step_by(2).map(&f).collect() };
+    let (even, odd) = both(split, || part(0), || part(1))?;
+    let (mut even, mut odd) = (even?.into_iter(), odd?.into_iter());
+    let mut out = Vec::with_capacity(n);
+    for j in 0..n {
+        let next = if j % 2 == 0 { even.next() } else { odd.next() };
+        out.extend(next);
+    }
+    Ok(out)
+}
 
 /// One gradient step of each critic: `step(j, critic)` builds critic j's
 /// loss and the values it judges, then its backward pass and Adam step run
@@ -856,24 +951,10 @@ const PARALLEL_CRITIC_WEIGHTS: usize = 50_000;
 ///
 /// The critics' steps share no tensor that any of them writes (each loss
 /// reaches only its own critic's weights, and each critic has its own
-/// optimiser), so on a machine with two or more cores the odd-numbered
-/// critics of a network of at least [`PARALLEL_CRITIC_WEIGHTS`] weights
-/// step on a second thread while the even-numbered ones step on this one.
-/// Each critic's arithmetic is the same either way, so the weights are
-/// bit for bit those of the one-thread order; only the wall time changes
-/// (DESIGN §9's update figure).
-fn critic_steps<F>(critics: &[Mlp], opts: &mut [Adam], step: F) -> Result<Vec<(f64, f64)>>
-where
-    F: Fn(usize, &Mlp) -> Result<(Tensor, Tensor)> + Sync,
-{
-    let two_cores = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
-    let weights: usize = critics
-        .first()
-        .map_or(0, |c| c.vars().iter().map(|v| v.elem_count()).sum());
-    critic_steps_split(critics, opts, two_cores && weights >= PARALLEL_CRITIC_WEIGHTS, step)
-}
-
-/// [`critic_steps`] on two threads when `split`, else in index order.
+/// optimiser), so when `split` the odd-numbered critics step on a second
+/// thread while the even-numbered ones step on this one. Each critic's
+/// arithmetic is the same either way, so the weights are bit for bit
+/// those of the one-thread order; only the wall time changes.
 fn critic_steps_split<F>(critics: &[Mlp], opts: &mut [Adam], split: bool, step: F) -> Result<Vec<(f64, f64)>>
 where
     F: Fn(usize, &Mlp) -> Result<(Tensor, Tensor)> + Sync,
@@ -1209,6 +1290,59 @@ mod tests {
         let (start, _) = make();
         for (a, s0) in ca.iter().zip(&start) {
             assert_ne!(bits(a), bits(s0));
+        }
+    }
+
+    /// A whole update with its passes on two threads leaves every weight,
+    /// target, moment and temperature bit for bit where the one-thread
+    /// order leaves it, for each critic kind (twin, ensemble, quantile).
+    #[test]
+    fn updates_on_two_threads_equal_the_one_thread_order() {
+        for kind in [
+            CriticKind::Twin,
+            CriticKind::Ensemble { k: 3 },
+            CriticKind::Quantile { n: 8 },
+        ] {
+            let cfg = SacConfig {
+                hidden: vec![16, 16],
+                batch: 32,
+                ..SacConfig::default()
+            };
+            let make = || Agent::with_critics(cfg.clone(), kind, 4, &mut ChaCha8Rng::seed_from_u64(21)).unwrap();
+            let mut data_rng = ChaCha8Rng::seed_from_u64(22);
+            let mut replay = Replay::new(4, 500);
+            for _ in 0..300 {
+                let mut o = [0f32; 4];
+                o.iter_mut().for_each(|v| *v = data_rng.random_range(-1.0..1.0));
+                let a = [data_rng.random_range(-1.0..1.0f32), data_rng.random_range(-1.0..1.0f32)];
+                let exact = data_rng.random::<bool>();
+                replay.push(
+                    &o,
+                    a,
+                    exact,
+                    data_rng.random_range(-1.0..1.0),
+                    &o,
+                    data_rng.random::<f32>() < 0.1,
+                );
+            }
+            let (mut one, mut two) = (make(), make());
+            let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(23), ChaCha8Rng::seed_from_u64(23));
+            for _ in 0..4 {
+                let b = replay.sample(32, &mut data_rng).unwrap();
+                let l1 = one.update_split(&b, &mut r1, false).unwrap();
+                let l2 = two.update_split(&b, &mut r2, true).unwrap();
+                assert_eq!(format!("{l1:?}"), format!("{l2:?}"), "{kind:?}");
+            }
+            let state = |a: &Agent| -> Vec<(String, Vec<u32>)> {
+                a.named()
+                    .iter()
+                    .map(|(k, t)| (k.clone(), crate::policy::nn::bits(t)))
+                    .collect()
+            };
+            assert_eq!(state(&one), state(&two), "{kind:?}");
+            assert_eq!(one.log_alpha_c.value.to_bits(), two.log_alpha_c.value.to_bits());
+            // and the update did something
+            assert_ne!(state(&one), state(&make()), "{kind:?}");
         }
     }
 
