@@ -4,7 +4,7 @@
 
     pip install stable-baselines3 gymnasium torch   # CPU torch is large
     cargo build --release
-    python3 bench/sb3_sac.py [--steps 3000] [--warmup 1000] [--threads K] [--marginal]
+    python3 bench/sb3_sac.py [--steps 3000] [--warmup 1000] [--threads K] [--marginal] [--repeat N]
 
 Both learners use the same settings: two hidden layers of 256 units, batch
 256, one gradient update per environment step after `--warmup` steps of
@@ -15,6 +15,9 @@ least three times as many steps per second as SB3). A third of the default
 run is warm-up, which costs each learner little, so these figures are above
 either's rate while it learns; `--marginal` runs both again for twice the
 steps and reports the rate over the extra steps, all of them update steps.
+`--repeat N` makes the whole measurement N times, the two learners taking
+turns, and reports each round and the medians: on a shared 2-core machine
+either learner's rate can move by a quarter between back-to-back runs.
 
 guidec runs `guidec train --algo g-sac` with evaluation, checkpoints and the
 final Table I evaluation turned off. Its figure is wall time around the
@@ -44,6 +47,7 @@ import argparse
 import math
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -242,17 +246,51 @@ def main():
     ap.add_argument("--marginal", action="store_true",
                     help="also run each learner for twice --steps and report the rate over the extra steps, "
                          "every one of them an update step (no warm-up, no start-up)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="make the whole measurement this many times, the learners taking turns, "
+                         "and report the medians (default 1)")
     args = ap.parse_args()
     if args.steps < 1 or args.warmup < 0:
         ap.error("--steps must be >= 1 and --warmup >= 0")
+    if args.repeat < 1:
+        ap.error("--repeat must be >= 1")
 
-    print(f"machine: {os.cpu_count()} CPUs; {args.steps} steps, {args.warmup} warm-up, hidden 256,256, batch 256")
+    print(f"machine: {os.cpu_count()} CPUs; {args.steps} steps, {args.warmup} warm-up, hidden 256,256, batch 256"
+          + (f"; {args.repeat} rounds" if args.repeat > 1 else ""))
+    rounds = []
+    for r in range(args.repeat):
+        if args.repeat > 1:
+            print(f"round {r + 1} of {args.repeat}:")
+        rounds.append(measure(args))
+    if args.repeat > 1:
+        med = statistics.median
+        print(f"medians over {args.repeat} rounds:")
+        if not args.skip_guidec:
+            print(f"  default run: guidec {med(x['g'] for x in rounds):.1f}, SB3 {med(x['s'] for x in rounds):.1f} "
+                  f"env steps/s; ratio {med(x['g'] / x['s'] for x in rounds):.2f}x")
+        else:
+            print(f"  default run: SB3 {med(x['s'] for x in rounds):.1f} env steps/s")
+        if args.marginal:
+            if not args.skip_guidec:
+                print(f"  marginal: guidec {med(x['gm'] for x in rounds):.1f}, SB3 {med(x['sm'] for x in rounds):.1f} "
+                      f"env steps/s; ratio {med(x['gm'] / x['sm'] for x in rounds):.2f}x")
+            else:
+                print(f"  marginal: SB3 {med(x['sm'] for x in rounds):.1f} env steps/s")
+    print("differences: guidec steps its full simulator/estimator/observation pipeline and trains an extra "
+          "discrete fix head; SB3 steps a numpy point-mass env with a 2-D Box action only")
+
+
+def measure(args):
+    """One round: each learner for --steps (and, with --marginal, twice
+    that); prints the round's figures and returns its rates."""
+    out = {}
     g = None
     if not args.skip_guidec:
         g = run_guidec(args)
     s = run_sb3(args)
-
+    out["s"] = s["sps"]
     if g:
+        out["g"] = g["sps"]
         printed = f", guidec's own figure {g['printed_sps']:.1f}" if g["printed_sps"] is not None else ""
         print(f"guidec g-sac:   {g['sps']:8.1f} env steps/s  ({g['wall']:.1f} s wall incl. start-up{printed}; "
               f"compute threads: {g['threads']})")
@@ -272,15 +310,16 @@ def main():
         g2 = run_guidec(long_args) if g else None
         s2 = run_sb3(long_args)
         s_m = args.steps / (s2["wall"] - s["wall"])
+        out["sm"] = s_m
         print(f"marginal, steps {args.steps} to {2 * args.steps} (each one an update step):")
         print(f"  SB3 SAC:      {s_m:8.1f} env steps/s ({1e3 / s_m:.2f} ms a step)")
         if g2:
             g_m = args.steps / (g2["wall"] - g["wall"])
+            out["gm"] = g_m
             print(f"  guidec g-sac: {g_m:8.1f} env steps/s ({1e3 / g_m:.2f} ms a step)")
             print(f"  ratio guidec / SB3: {g_m / s_m:.2f}x; 3x SB3 leaves {1e3 / (3 * s_m):.2f} ms a step "
                   "(set it against `cargo bench --bench sac`'s printed peak)")
-    print("differences: guidec steps its full simulator/estimator/observation pipeline and trains an extra "
-          "discrete fix head; SB3 steps a numpy point-mass env with a 2-D Box action only")
+    return out
 
 
 if __name__ == "__main__":
