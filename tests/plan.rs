@@ -40,6 +40,22 @@ fn paper_missions_compile_and_round_trip() {
     insta::assert_snapshot!("tsum_stats", stats.join("\n"));
 }
 
+/// Regression (session 35): the plan's metadata came out of a `HashMap`,
+/// so two compiles of one mission wrote the same plan in different bytes.
+#[test]
+fn one_plan_is_the_same_bytes_every_time() {
+    let plan = compile_text("Start at the dock and go around the left fountain.");
+    let first = plan.to_bytes().unwrap();
+    for _ in 0..8 {
+        assert!(plan.to_bytes().unwrap() == first);
+    }
+    // a safetensors file still: the header's length is a multiple of 8
+    // and the plan reads back
+    let n = u64::from_le_bytes(first[..8].try_into().unwrap());
+    assert_eq!(n % 8, 0);
+    assert!(Plan::from_bytes("p.guide", &first).unwrap() == plan);
+}
+
 #[test]
 fn damaged_plans_are_refused_with_a_reason() {
     let plan = compile_text("Start at the dock and go around the left fountain.");

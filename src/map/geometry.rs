@@ -28,6 +28,26 @@ impl Vec2 {
     pub fn dist(self, o: Vec2) -> f64 {
         (self - o).norm()
     }
+    /// `self.dist(o) <= r`, exactly, with `hypot` (the simulator's and
+    /// the judge's hottest call) only where the squared distance cannot
+    /// decide: it is within a few ulps of the square of `hypot`'s value,
+    /// so outside a relative band of 1e-9 around r² the comparison of the
+    /// squares gives the same answer.
+    pub fn within(self, o: Vec2, r: f64) -> bool {
+        let d = self - o;
+        let sq = d.dot(d);
+        let r2 = r * r;
+        // r² far inside the normal range (no underflow), r not negative
+        if r >= 0.0 && r2 >= 1e-200 {
+            if sq > r2 * (1.0 + 1e-9) {
+                return false;
+            }
+            if sq < r2 * (1.0 - 1e-9) {
+                return true;
+            }
+        }
+        d.norm() <= r
+    }
     /// Unit vector at angle `a` (radians, counter-clockwise from east).
     pub fn from_angle(a: f64) -> Vec2 {
         Vec2::new(a.cos(), a.sin())
@@ -66,8 +86,31 @@ pub fn segment_closest(p: Vec2, a: Vec2, b: Vec2) -> (f64, Vec2) {
     (p.dist(c), c)
 }
 
+/// The first of `n` points (`point(i)`, in index order) strictly nearest
+/// to `p`: its distance and index, `(∞, None)` when no distance is below
+/// infinity (none, or all NaN). Exactly what comparing `p.dist(point(i))`
+/// in order with `<` finds; `hypot` is computed only for a point whose
+/// squared distance does not already rule it out (see
+/// [`Polygon::boundary_closest`] for the margin).
+pub fn nearest_index(p: Vec2, n: usize, point: impl Fn(usize) -> Vec2) -> (f64, Option<usize>) {
+    let mut best = (f64::INFINITY, None);
+    let mut bound = f64::INFINITY;
+    for i in 0..n {
+        let d = p - point(i);
+        if d.dot(d) > bound {
+            continue;
+        }
+        let dist = d.norm();
+        if dist < best.0 {
+            best = (dist, Some(i));
+            bound = dist * dist * (1.0 + 1e-9);
+        }
+    }
+    best
+}
+
 /// The point of the segment `a`–`b` closest to `p`.
-fn segment_closest_point(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
+pub fn segment_closest_point(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
     let ab = b - a;
     let len2 = ab.dot(ab);
     let t = if len2 > 0.0 {
@@ -76,6 +119,45 @@ fn segment_closest_point(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
         0.0
     };
     a + ab * t
+}
+
+/// The edges of the closed polygon through `points`.
+fn edges_of(points: &[Vec2]) -> impl Iterator<Item = (Vec2, Vec2)> + '_ {
+    let n = points.len();
+    (0..n).map(move |i| (points[i], points[(i + 1) % n]))
+}
+
+/// [`Polygon::contains`] on the polygon through `points` (no copy).
+fn contains_of(points: &[Vec2], p: Vec2) -> bool {
+    let mut inside = false;
+    for (a, b) in edges_of(points) {
+        if (a.y > p.y) != (b.y > p.y) {
+            let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);
+            if p.x < x {
+                inside = !inside;
+            }
+        }
+    }
+    inside
+}
+
+/// [`Polygon::boundary_closest`] on the polygon through `points` (no copy).
+fn boundary_closest_of(points: &[Vec2], p: Vec2) -> (f64, Vec2) {
+    let mut best = (f64::INFINITY, p);
+    let mut bound = f64::INFINITY;
+    for (a, b) in edges_of(points) {
+        let c = segment_closest_point(p, a, b);
+        let d = p - c;
+        if d.dot(d) > bound {
+            continue;
+        }
+        let dist = d.norm();
+        if dist < best.0 {
+            best = (dist, c);
+            bound = dist * dist * (1.0 + 1e-9);
+        }
+    }
+    best
 }
 
 /// An axis-aligned box.
@@ -114,22 +196,12 @@ impl Polygon {
     }
 
     pub fn edges(&self) -> impl Iterator<Item = (Vec2, Vec2)> + '_ {
-        let n = self.points.len();
-        (0..n).map(move |i| (self.points[i], self.points[(i + 1) % n]))
+        edges_of(&self.points)
     }
 
     /// Even-odd point-in-polygon test.
     pub fn contains(&self, p: Vec2) -> bool {
-        let mut inside = false;
-        for (a, b) in self.edges() {
-            if (a.y > p.y) != (b.y > p.y) {
-                let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);
-                if p.x < x {
-                    inside = !inside;
-                }
-            }
-        }
-        inside
+        contains_of(&self.points, p)
     }
 
     /// Distance from `p` to the boundary and the closest boundary point.
@@ -142,21 +214,7 @@ impl Polygon {
     /// value, so with the margin of 1e-9 a skipped edge could never have
     /// been strictly nearer.
     pub fn boundary_closest(&self, p: Vec2) -> (f64, Vec2) {
-        let mut best = (f64::INFINITY, p);
-        let mut bound = f64::INFINITY;
-        for (a, b) in self.edges() {
-            let c = segment_closest_point(p, a, b);
-            let d = p - c;
-            if d.dot(d) > bound {
-                continue;
-            }
-            let dist = d.norm();
-            if dist < best.0 {
-                best = (dist, c);
-                bound = dist * dist * (1.0 + 1e-9);
-            }
-        }
-        best
+        boundary_closest_of(&self.points, p)
     }
 
     /// Signed area (positive when counter-clockwise).
@@ -237,9 +295,8 @@ impl Shape {
             Shape::Point { at } => p.dist(*at),
             Shape::Circle { center, radius } => p.dist(*center) - radius,
             Shape::Polygon { points } => {
-                let poly = Polygon::new(points.clone());
-                let d = poly.boundary_closest(p).0;
-                if poly.contains(p) { -d } else { d }
+                let d = boundary_closest_of(points, p).0;
+                if contains_of(points, p) { -d } else { d }
             }
         }
     }
@@ -334,6 +391,67 @@ mod tests {
             for p in probes {
                 assert_eq!(key(poly.boundary_closest(p)), key(plain(&poly, p)), "{p:?}");
             }
+        }
+    }
+
+    /// `within` and `nearest_index` answer exactly what `dist` answers:
+    /// at random, on the boundary itself (3-4-5), and at zero, negative,
+    /// infinite and NaN radii and points.
+    #[test]
+    fn the_squared_shortcuts_equal_hypot() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let o = Vec2::new(1.0, 2.0);
+        let mut cases: Vec<(Vec2, f64)> = vec![
+            (Vec2::new(4.0, 6.0), 5.0),
+            (Vec2::new(4.0, 6.0), 5.0 - 1e-15),
+            (Vec2::new(4.0, 6.0), 5.0 + 1e-15),
+            (o, 0.0),
+            (o, -1.0),
+            (Vec2::new(4.0, 6.0), -5.0),
+            (Vec2::new(4.0, 6.0), f64::INFINITY),
+            (Vec2::new(4.0, 6.0), f64::NAN),
+            (Vec2::new(f64::NAN, 6.0), 5.0),
+            (Vec2::new(1e300, 6.0), 1e300),
+            (Vec2::new(1.0 + 1e-160, 2.0), 1e-160),
+        ];
+        for _ in 0..20_000 {
+            let p = Vec2::new(rng.random_range(-10.0..10.0), rng.random_range(-10.0..10.0));
+            let d = p.dist(o);
+            // radii at and about the distance itself, where the squares cannot decide
+            let r = match rng.random_range(0..3) {
+                0 => d,
+                1 => d * (1.0 + rng.random_range(-1e-12..1e-12)),
+                _ => rng.random_range(0.0..15.0),
+            };
+            cases.push((p, r));
+        }
+        for (p, r) in &cases {
+            assert_eq!(p.within(o, *r), p.dist(o) <= *r, "{p:?} {r}");
+        }
+        let plain = |p: Vec2, pts: &[Vec2]| {
+            let mut best = (f64::INFINITY, None);
+            for (i, q) in pts.iter().enumerate() {
+                let d = p.dist(*q);
+                if d < best.0 {
+                    best = (d, Some(i));
+                }
+            }
+            best
+        };
+        for _ in 0..500 {
+            let n = rng.random_range(0..40);
+            let mut pts: Vec<Vec2> = (0..n)
+                .map(|_| Vec2::new(rng.random_range(0.0..20.0), rng.random_range(0.0..20.0)))
+                .collect();
+            if n > 3 {
+                // exact ties, and a NaN
+                pts[1] = pts[0];
+                pts[2] = Vec2::new(f64::NAN, 1.0);
+            }
+            let p = Vec2::new(rng.random_range(0.0..20.0), rng.random_range(0.0..20.0));
+            let (a, b) = (nearest_index(p, n, |i| pts[i]), plain(p, &pts));
+            assert_eq!((a.0.to_bits(), a.1), (b.0.to_bits(), b.1));
         }
     }
 

@@ -180,7 +180,8 @@ impl Plan {
             &data,
         )
         .map_err(|e| e.to_string())?;
-        safetensors::serialize([("tsum", view)], Some(meta)).map_err(|e| e.to_string())
+        let bytes = safetensors::serialize([("tsum", view)], Some(meta)).map_err(|e| e.to_string())?;
+        canonical_header(bytes)
     }
 
     pub fn save(&self, path: &Path) -> Result<(), PlanError> {
@@ -281,4 +282,27 @@ pub fn open_water(map: &Map) -> Option<Vec2> {
         .filter(|(c, _)| *c > 0.0)
         .max_by(|a, b| a.0.total_cmp(&b.0))
         .map(|(_, p)| p)
+}
+/// A safetensors file with its JSON header's keys in sorted order, so the
+/// same plan is the same bytes on every run: safetensors writes the
+/// metadata from a `HashMap`, whose order changes from process to process,
+/// which made two compiles of one mission differ (session 35). The header
+/// is re-padded with spaces to a multiple of 8 bytes, as safetensors pads
+/// it; the tensor data, whose offsets count from the header's end, is
+/// untouched.
+fn canonical_header(bytes: Vec<u8>) -> Result<Vec<u8>, String> {
+    let bad = || "safetensors wrote an unreadable header".to_string();
+    let len: [u8; 8] = bytes.get(..8).and_then(|b| b.try_into().ok()).ok_or_else(bad)?;
+    let n = usize::try_from(u64::from_le_bytes(len)).map_err(|_| bad())?;
+    let header = bytes.get(8..8usize.saturating_add(n)).ok_or_else(bad)?;
+    // serde_json's map is a BTreeMap (no `preserve_order`): keys sorted
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| e.to_string())?;
+    let mut text = serde_json::to_string(&value).map_err(|e| e.to_string())?.into_bytes();
+    text.resize(text.len().div_ceil(8) * 8, b' ');
+    let data = bytes.get(8 + n..).ok_or_else(bad)?;
+    let mut out = Vec::with_capacity(8 + text.len() + data.len());
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(data);
+    Ok(out)
 }

@@ -12,7 +12,7 @@
 //!   acceptable.
 
 use crate::map::Map;
-use crate::map::geometry::{Vec2, segment_closest};
+use crate::map::geometry::{Vec2, nearest_index, segment_closest_point};
 use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind, Mission};
 use crate::plan::legs::{Leg, LegKind};
 use serde::{Deserialize, Serialize};
@@ -160,10 +160,10 @@ fn polyline_distance(p: Vec2, path: &[Vec2], closed: bool) -> f64 {
         0 => f64::INFINITY,
         1 => p.dist(path[0]),
         n => {
+            // the least distance over the segments (NaNs ignored, as
+            // `f64::min` ignores them)
             let segs = if closed { n } else { n - 1 };
-            (0..segs)
-                .map(|i| segment_closest(p, path[i], path[(i + 1) % n]).0)
-                .fold(f64::INFINITY, f64::min)
+            nearest_index(p, segs, |i| segment_closest_point(p, path[i], path[(i + 1) % n])).0
         }
     }
 }
@@ -203,7 +203,8 @@ pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
             u = u.min(d + RELAX_PER_M * band);
         }
         if map.water.contains(p) {
-            u = u.min(map.clearance(p).max(U_MIN_M) + 0.5 * RELAX_PER_M * map.clearance(p));
+            let clearance = map.clearance(p);
+            u = u.min(clearance.max(U_MIN_M) + 0.5 * RELAX_PER_M * clearance);
         } else {
             u = U_MIN_M;
         }

@@ -12,7 +12,7 @@
 //! met.
 
 use crate::map::Map;
-use crate::map::geometry::Vec2;
+use crate::map::geometry::{Vec2, nearest_index, segment_closest_point};
 use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind, GOAL_TOLERANCE_M, Mission, ObjectiveKind};
 use crate::source::Span;
 use serde::Serialize;
@@ -139,28 +139,15 @@ fn follow(
         return (false, from, format!("{label}: no reference path"), None);
     }
     let dist_to_path = |p: Vec2| -> (f64, usize) {
-        let mut best = (f64::INFINITY, 0);
-        for (i, q) in path.iter().enumerate() {
-            let d = p.dist(*q);
-            if d < best.0 {
-                best = (d, i);
-            }
-        }
-        best
+        let (d, i) = nearest_index(p, path.len(), |i| path[i]);
+        (d, i.unwrap_or(0))
     };
     // the nearest segment of the closed polyline, finer than the samples:
     // (distance, its direction)
     let nearest = |p: Vec2| -> (f64, Vec2) {
         let n = path.len();
-        let mut best = (f64::INFINITY, Vec2::default());
-        for i in 0..n {
-            let (a, b) = (path[i], path[(i + 1) % n]);
-            let d = crate::map::geometry::segment_closest(p, a, b).0;
-            if d < best.0 {
-                best = (d, b - a);
-            }
-        }
-        best
+        let (d, i) = nearest_index(p, n, |i| segment_closest_point(p, path[i], path[(i + 1) % n]));
+        (d, i.map_or(Vec2::default(), |i| path[(i + 1) % n] - path[i]))
     };
     let seg = |p: Vec2| nearest(p).0;
     let begun_inside = samples.get(from).is_some_and(|s| seg(s.pos) <= CORRIDOR_HALF_WIDTH_M);
@@ -219,7 +206,7 @@ fn follow(
             );
         }
         for (k, q) in path.iter().enumerate() {
-            if !covered[k] && q.dist(s.pos) <= CORRIDOR_HALF_WIDTH_M {
+            if !covered[k] && q.within(s.pos, CORRIDOR_HALF_WIDTH_M) {
                 covered[k] = true;
             }
         }
@@ -376,7 +363,7 @@ pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], 
                     let mut done_at = None;
                     for (i, s) in samples.iter().enumerate().skip(cursor) {
                         for (k, c) in cells.iter().enumerate() {
-                            if !covered[k] && c.dist(s.pos) <= CORRIDOR_HALF_WIDTH_M {
+                            if !covered[k] && c.within(s.pos, CORRIDOR_HALF_WIDTH_M) {
                                 covered[k] = true;
                             }
                         }
