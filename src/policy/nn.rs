@@ -10,37 +10,146 @@
 //! per-operation overhead of a tensor library dominates the arithmetic.
 //! A test holds it equal to the candle forward pass.
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Device, InplaceOp2, Layout, Result, Shape, Tensor, Var};
+use candle_core::{
+    CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Device, InplaceOp2, Layout, Result, Shape, Tensor, Var,
+};
 use rand::Rng;
 use std::cell::RefCell;
 use std::collections::HashMap;
 
-/// `x · wt` with `wt` a constant: forward as candle's `matmul`, backward
-/// to `x` only, as candle's own rule computes it (`grad · wtᵀ`), without
-/// the product for `wt`'s gradient that the rule also computes and this
-/// use throws away ([`Mlp::forward_frozen`]).
-struct FrozenMatmul {
-    wt: Tensor,
+/// One layer's `x · wᵀ + b` (`x` `[batch, in]`, `w` `[out, in]`, `b`
+/// `[out]`) as one node of candle's graph instead of three (a transpose, a
+/// product, a bias add), with candle's arithmetic bit for bit: the product
+/// is the `gemm` call candle's CPU `matmul` makes for these layouts, the
+/// bias added as [`add_bias`] adds it, and the backward pass computes the
+/// gradients candle's rules compute, in the same products, for the
+/// operands that track a gradient only. Each node of candle's graph costs
+/// a tensor of zeros and an addition per operand in the backward pass
+/// (how it accumulates gradients), and a detached weight still got its
+/// product (what `FrozenMatmul` saved in session 34); a test holds value
+/// and all three gradients equal to the three-node form.
+fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let fits = x.rank() == 2
+        && w.rank() == 2
+        && b.rank() == 1
+        && x.dim(1)? == w.dim(1)?
+        && w.dim(0)? == b.dim(0)?
+        && x.elem_count() > 0
+        && w.elem_count() > 0
+        && [x, w, b].iter().all(|t| t.is_contiguous() && t.dtype() == DType::F32);
+    if fits {
+        x.apply_op3(w, b, Linear)
+    } else {
+        add_bias(&x.matmul(&w.t()?)?, b)
+    }
 }
 
-impl CustomOp1 for FrozenMatmul {
+/// `x · wᵀ` by the `gemm` call candle's CPU `matmul` makes for a
+/// contiguous `x` `[m, k]` and the transposed view of a contiguous `w`
+/// `[n, k]` (the same strides, thread count and flags, so the same bits).
+fn product_wt(x: &[f32], w: &[f32], m: usize, n: usize, k: usize) -> Vec<f32> {
+    let mut dst = vec![0f32; m * n];
+    let threads = candle_core::utils::get_num_threads();
+    let parallelism = if threads > 1 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: dst holds m × n elements written at row stride n, x holds
+    // m × k read at row stride k, w holds n × k read as its transpose
+    // (row stride 1, column stride k); all three outlive the call.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            x.as_ptr(),
+            1,
+            k as isize,
+            w.as_ptr(),
+            k as isize,
+            1,
+            0f32,
+            1f32,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+    dst
+}
+
+struct Linear;
+
+impl CustomOp3 for Linear {
     fn name(&self) -> &'static str {
-        "frozen-matmul"
+        "linear"
     }
 
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (CpuStorage::F32(data), Some((start, end))) = (storage, layout.contiguous_offsets()) else {
-            candle_core::bail!("frozen-matmul takes a contiguous f32 input");
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (Some(x), Some(w), Some(b)) = (f32_slice(s1, l1), f32_slice(s2, l2), f32_slice(s3, l3)) else {
+            candle_core::bail!("linear takes contiguous f32 tensors");
         };
-        let x = Tensor::from_slice(&data[start..end], layout.shape(), &Device::Cpu)?;
-        let y = x.matmul(&self.wt)?;
-        let shape = y.shape().clone();
-        Ok((CpuStorage::F32(y.flatten_all()?.to_vec1::<f32>()?), shape))
+        let ((m, k), (n, kw)) = (l1.shape().dims2()?, l2.shape().dims2()?);
+        if k != kw || b.len() != n || x.len() != m * k || w.len() != n * k {
+            candle_core::bail!("linear: shapes {:?}, {:?}, {:?}", l1.dims(), l2.dims(), l3.dims());
+        }
+        let mut y = product_wt(x, w, m, n, k);
+        // as `add_bias`: each row plus the bias
+        for row in y.chunks_exact_mut(n) {
+            for (v, c) in row.iter_mut().zip(b) {
+                *v += c;
+            }
+        }
+        Ok((CpuStorage::F32(y), Shape::from((m, n))))
     }
 
-    fn bwd(&self, _x: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(grad.matmul(&self.wt.t()?)?))
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        b: &Tensor,
+        _y: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        // candle's rules: the product's `grad · (wᵀ)ᵀ` and `xᵀ · grad`
+        // (then transposed back to w's shape), the bias's row sums
+        let gx = if x.track_op() { Some(grad.matmul(w)?) } else { None };
+        let gw = if w.track_op() {
+            Some(x.t()?.matmul(grad)?.t()?)
+        } else {
+            None
+        };
+        let gb = if b.track_op() { Some(row_sums(grad)?) } else { None };
+        Ok((gx, gw, gb))
     }
+}
+
+/// The sum of a `[rows, cols]` gradient's rows, added row by row (every
+/// column in the same order), as [`BiasAdd`]'s backward pass sums them.
+fn row_sums(grad: &Tensor) -> Result<Tensor> {
+    let cols = grad.dim(1)?;
+    let g = grad.flatten_all()?.to_vec1::<f32>()?;
+    let mut sum = vec![0f32; cols];
+    for row in g.chunks_exact(cols.max(1)) {
+        for (acc, v) in sum.iter_mut().zip(row) {
+            *acc += v;
+        }
+    }
+    Tensor::from_vec(sum, cols, grad.device())
 }
 
 /// `h + b` for `h` `[batch, out]` and a bias `b` `[out]`: candle's
@@ -91,15 +200,7 @@ impl CustomOp2 for BiasAdd {
         if !b.track_op() {
             return Ok((Some(grad.clone()), None));
         }
-        let cols = b.dim(0)?;
-        let g = grad.flatten_all()?.to_vec1::<f32>()?;
-        let mut sum = vec![0f32; cols];
-        for row in g.chunks_exact(cols) {
-            for (acc, v) in sum.iter_mut().zip(row) {
-                *acc += v;
-            }
-        }
-        Ok((Some(grad.clone()), Some(Tensor::from_vec(sum, cols, grad.device())?)))
+        Ok((Some(grad.clone()), Some(row_sums(grad)?)))
     }
 }
 
@@ -214,7 +315,7 @@ impl Mlp {
             } else {
                 (l.w.as_tensor().clone(), l.b.as_tensor().clone())
             };
-            h = add_bias(&h.matmul(&w.t()?)?, &b)?;
+            h = linear(&h, &w, &b)?;
             if k + 1 < n {
                 h = relu(&h)?;
             }
@@ -235,28 +336,13 @@ impl Mlp {
 
     /// The forward pass with the weights as constants, for a loss whose
     /// gradient flows to `x` only (the actor's loss through the critics,
-    /// eq. (9)). The same arithmetic as [`Mlp::forward_detached`], value
-    /// and gradient bit for bit, but without the weights' gradients:
-    /// candle's backward pass of a matrix product computes both operands'
-    /// gradients even when one is detached, and for the actor's loss those
-    /// were a third of the products through the critics. Each product whose
-    /// input is contiguous (all of them here) goes through [`FrozenMatmul`].
+    /// eq. (9)): [`Mlp::forward_detached`], whose layers ([`linear`])
+    /// compute no gradient for a detached weight. candle's own product
+    /// computed both operands' gradients even for a detached weight; for
+    /// the actor's loss those were a third of the products through the
+    /// critics (session 34).
     pub fn forward_frozen(&self, x: &Tensor) -> Result<Tensor> {
-        let mut h = x.clone();
-        let n = self.layers.len();
-        for (k, l) in self.layers.iter().enumerate() {
-            let wt = l.w.as_tensor().detach().t()?;
-            h = if h.is_contiguous() {
-                h.apply_op1(FrozenMatmul { wt })?
-            } else {
-                h.matmul(&wt)?
-            };
-            h = add_bias(&h, &l.b.as_tensor().detach())?;
-            if k + 1 < n {
-                h = relu(&h)?;
-            }
-        }
-        Ok(h)
+        self.run(x, true)
     }
 
     /// Every trainable variable.
@@ -668,6 +754,65 @@ mod tests {
         let col = Tensor::from_vec(draw(7), (7, 1), &Device::Cpu).unwrap();
         let y = add_bias(h.as_tensor(), &col).unwrap();
         assert_eq!(bits(&y), bits(&h.as_tensor().broadcast_add(&col).unwrap()));
+    }
+
+    /// The one-node layer is candle's three-node `x · wᵀ + b` bit for bit:
+    /// value and the gradients of x, w and b, at the shapes the learners
+    /// use and at odd ones; with detached weights only x gets a gradient.
+    #[test]
+    fn the_linear_op_is_the_three_node_layer_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for (m, k, n) in [(7, 5, 3), (256, 41, 256), (256, 256, 6), (1, 13, 32), (33, 256, 17)] {
+            let mut draw = |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect() };
+            let x = Var::from_vec(draw(m * k), (m, k), &Device::Cpu).unwrap();
+            let w = Var::from_vec(draw(n * k), (n, k), &Device::Cpu).unwrap();
+            let b = Var::from_vec(draw(n), n, &Device::Cpu).unwrap();
+            let c = Tensor::from_vec(draw(m * n), (m, n), &Device::Cpu).unwrap();
+            let three = |x: &Tensor, w: &Tensor, b: &Tensor| add_bias(&x.matmul(&w.t().unwrap()).unwrap(), b).unwrap();
+            let ours = linear(x.as_tensor(), w.as_tensor(), b.as_tensor()).unwrap();
+            let theirs = three(x.as_tensor(), w.as_tensor(), b.as_tensor());
+            assert_eq!(bits(&ours), bits(&theirs), "{m}x{k}x{n}");
+            let loss = |y: &Tensor| (relu(y).unwrap() * &c).unwrap().sqr().unwrap().sum_all().unwrap();
+            let go = loss(&ours).backward().unwrap();
+            let gt = loss(&theirs).backward().unwrap();
+            for v in [&x, &w, &b] {
+                assert_eq!(bits(go.get(v).unwrap()), bits(gt.get(v).unwrap()), "{m}x{k}x{n}");
+            }
+            // detached weights: the input's gradient only
+            let (wd, bd) = (w.as_tensor().detach(), b.as_tensor().detach());
+            let gd = loss(&linear(x.as_tensor(), &wd, &bd).unwrap()).backward().unwrap();
+            assert_eq!(bits(gd.get(&x).unwrap()), bits(gt.get(&x).unwrap()));
+            assert!(gd.get(&wd).is_none() && gd.get(&bd).is_none() && gd.get(&w).is_none());
+        }
+        // a non-contiguous input takes the three-node form (gemm's result
+        // depends on the operands' strides, so it is compared with that
+        // form on the same view, and with the contiguous input's values)
+        let x = Tensor::from_vec((0..12).map(|i| i as f32 * 0.1).collect(), (4, 3), &Device::Cpu).unwrap();
+        let w = Tensor::from_vec((0..12).map(|i| i as f32 * -0.2).collect(), (4, 3), &Device::Cpu).unwrap();
+        let b = Tensor::from_vec(vec![0.5f32, -1.0, 2.0, 0.0], 4, &Device::Cpu).unwrap();
+        let xt = x.t().unwrap().contiguous().unwrap().t().unwrap();
+        assert!(!xt.is_contiguous());
+        let strided = linear(&xt, &w, &b).unwrap();
+        assert_eq!(
+            bits(&strided),
+            bits(&add_bias(&xt.matmul(&w.t().unwrap()).unwrap(), &b).unwrap())
+        );
+        let dense = linear(&x, &w, &b)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        for (a, b) in strided
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()
+            .iter()
+            .zip(&dense)
+        {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
     }
 
     /// The relu op is candle's relu bit for bit, value and gradient, at
