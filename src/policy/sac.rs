@@ -906,7 +906,11 @@ const PARALLEL_CRITIC_WEIGHTS: usize = 10_000;
 /// threads: a machine with two or more cores, and critics of at least
 /// [`PARALLEL_CRITIC_WEIGHTS`] weights.
 fn parallel_update(critics: &[Mlp]) -> bool {
-    let two_cores = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
+    // asked once: `available_parallelism` reads the cgroup quota files on
+    // every call, which was 1.7 % of a training run's time when asked per
+    // update (perf, session 35)
+    static TWO_CORES: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let two_cores = *TWO_CORES.get_or_init(|| std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2));
     let weights: usize = critics
         .first()
         .map_or(0, |c| c.vars().iter().map(|v| v.elem_count()).sum());
