@@ -28,8 +28,12 @@ use std::collections::HashMap;
 /// (how it accumulates gradients), and a detached weight still got its
 /// product (what `FrozenMatmul` saved in session 34); a test holds value
 /// and all three gradients equal to the three-node form.
+///
+/// With the `mkl` feature the layer stays three nodes, so its product is
+/// MKL's as candle's `matmul` makes it there.
 fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
-    let fits = x.rank() == 2
+    let fits = !cfg!(feature = "mkl")
+        && x.rank() == 2
         && w.rank() == 2
         && b.rank() == 1
         && x.dim(1)? == w.dim(1)?
