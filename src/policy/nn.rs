@@ -231,6 +231,14 @@ fn f32_slice<'a>(storage: &'a CpuStorage, layout: &Layout) -> Option<&'a [f32]> 
     }
 }
 
+/// [`f32_slice`], writable (for the in-place steps).
+fn f32_slice_mut<'a>(storage: &'a mut CpuStorage, layout: &Layout) -> Option<&'a mut [f32]> {
+    match (storage, layout.contiguous_offsets()) {
+        (CpuStorage::F32(data), Some((start, end))) => data.get_mut(start..end),
+        _ => None,
+    }
+}
+
 impl CustomOp1 for Relu {
     fn name(&self) -> &'static str {
         "relu"
@@ -656,11 +664,8 @@ impl InplaceOp2 for AdamStep<'_> {
     }
 
     fn cpu_fwd(&self, s1: &mut CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<()> {
-        let (CpuStorage::F32(w), Some((w0, w1))) = (s1, l1.contiguous_offsets()) else {
-            candle_core::bail!("adam-step takes contiguous f32 weights");
-        };
-        let (Some(w), Some(g)) = (w.get_mut(w0..w1), f32_slice(s2, l2)) else {
-            candle_core::bail!("adam-step takes a contiguous f32 gradient");
+        let (Some(w), Some(g)) = (f32_slice_mut(s1, l1), f32_slice(s2, l2)) else {
+            candle_core::bail!("adam-step takes contiguous f32 weights and gradient");
         };
         let (mut m, mut v) = (self.m.borrow_mut(), self.v.borrow_mut());
         if g.len() != w.len() || m.len() != w.len() || v.len() != w.len() {
@@ -696,11 +701,8 @@ impl InplaceOp2 for Polyak {
     }
 
     fn cpu_fwd(&self, s1: &mut CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<()> {
-        let (CpuStorage::F32(t), Some((t0, t1))) = (s1, l1.contiguous_offsets()) else {
-            candle_core::bail!("polyak takes contiguous f32 targets");
-        };
-        let (Some(t), Some(s)) = (t.get_mut(t0..t1), f32_slice(s2, l2)) else {
-            candle_core::bail!("polyak takes a contiguous f32 source");
+        let (Some(t), Some(s)) = (f32_slice_mut(s1, l1), f32_slice(s2, l2)) else {
+            candle_core::bail!("polyak takes contiguous f32 targets and source");
         };
         if t.len() != s.len() {
             candle_core::bail!("polyak: {} targets, {} sources", t.len(), s.len());
