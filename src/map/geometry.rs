@@ -143,21 +143,12 @@ fn contains_of(points: &[Vec2], p: Vec2) -> bool {
 
 /// [`Polygon::boundary_closest`] on the polygon through `points` (no copy).
 fn boundary_closest_of(points: &[Vec2], p: Vec2) -> (f64, Vec2) {
-    let mut best = (f64::INFINITY, p);
-    let mut bound = f64::INFINITY;
-    for (a, b) in edges_of(points) {
-        let c = segment_closest_point(p, a, b);
-        let d = p - c;
-        if d.dot(d) > bound {
-            continue;
-        }
-        let dist = d.norm();
-        if dist < best.0 {
-            best = (dist, c);
-            bound = dist * dist * (1.0 + 1e-9);
-        }
+    let n = points.len();
+    let edge_point = |i: usize| segment_closest_point(p, points[i], points[(i + 1) % n]);
+    match nearest_index(p, n, edge_point) {
+        (d, Some(i)) => (d, edge_point(i)),
+        (d, None) => (d, p),
     }
-    best
 }
 
 /// An axis-aligned box.
