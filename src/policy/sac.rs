@@ -979,12 +979,7 @@ where
     let run = |part: &mut Vec<(usize, &mut Adam)>| -> Result<Vec<(usize, (f64, f64))>> {
         part.iter_mut().map(|(j, o)| Ok((*j, one(*j, o)?))).collect()
     };
-    let (a, b) = std::thread::scope(|scope| {
-        let other = scope.spawn(|| run(&mut odd));
-        let mine = run(&mut even);
-        (mine, other.join())
-    });
-    let b = b.map_err(|_| candle_core::Error::Msg("a critic's update thread panicked".into()))?;
+    let (a, b) = both(true, || run(&mut even), || run(&mut odd))?;
     let mut all = a?;
     all.extend(b?);
     all.sort_by_key(|(j, _)| *j);
