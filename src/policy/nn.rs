@@ -16,6 +16,7 @@ use candle_core::{
 use rand::Rng;
 use std::cell::RefCell;
 use std::collections::HashMap;
+use std::sync::{Arc, Mutex, MutexGuard};
 
 /// One layer's `x · wᵀ + b` (`x` `[batch, in]`, `w` `[out, in]`, `b`
 /// `[out]`) as one node of candle's graph instead of three (a transpose, a
@@ -273,6 +274,205 @@ impl CustomOp1 for Relu {
     }
 }
 
+/// Where a tracked pass of an [`Mlp`] ([`MlpPass`]) leaves its weights'
+/// gradients during `backward`, in [`Mlp::vars`] order, for the network's
+/// [`Adam`] to take. A second tracked pass through the same network in one
+/// loss adds its gradients to the first's.
+#[derive(Clone, Debug, Default)]
+struct GradSink(Arc<Mutex<Vec<Option<Tensor>>>>);
+
+impl GradSink {
+    fn held(&self) -> MutexGuard<'_, Vec<Option<Tensor>>> {
+        // a panic elsewhere cannot leave the gradients half-written: each
+        // deposit replaces whole entries
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn clear(&self) {
+        self.held().clear();
+    }
+
+    fn deposit(&self, grads: Vec<Option<Tensor>>) -> Result<()> {
+        let mut held = self.held();
+        if held.is_empty() {
+            *held = grads;
+            return Ok(());
+        }
+        for (h, g) in held.iter_mut().zip(grads) {
+            *h = match (h.take(), g) {
+                (Some(a), Some(b)) => Some(a.add(&b)?),
+                (a, b) => a.or(b),
+            };
+        }
+        Ok(())
+    }
+
+    fn take(&self, i: usize) -> Option<Tensor> {
+        self.held().get_mut(i)?.take()
+    }
+}
+
+/// A whole [`Mlp`] pass, `x` `[batch, inputs]` → `[batch, outputs]`, as
+/// one node of candle's graph instead of two per layer ([`linear`],
+/// [`relu`]), with their arithmetic bit for bit: each layer's product is
+/// the same `gemm` call, the bias added row by row, `max(z, 0)` between
+/// layers; backward, the same gradient products (candle's `matmul`, the
+/// same [`row_sums`]) and the ReLU mask `z >= 0`. What it saves is candle's
+/// accumulation: for every operand of every node, backward made a tensor
+/// of zeros and added the operand's gradient to it, a tenth of a 256-256
+/// update (`perf`, session 36). Here the `0 + g` is done in the mask's
+/// pass, and the weights' gradients, which Adam reads once, go to the
+/// network's [`GradSink`] as computed (Adam's arithmetic cannot tell the
+/// `−0` that `0 + g` turns into `+0` from `+0`). A test holds value and
+/// every gradient equal to the per-layer form.
+///
+/// The node's operands are `x` and layer 0's weight: the weight is there
+/// so that candle's backward visits the node when only the weights track
+/// a gradient (the critics' loss, whose input is data), and gets its
+/// gradient through the sink like the others. A frozen pass has the
+/// detached weight, and computes the input's gradient only.
+struct MlpPass {
+    /// Every layer's `(w, b)`, detached handles on the variables' storage.
+    layers: Vec<(Tensor, Tensor)>,
+    /// A tracked pass's sink; `None` for a frozen one.
+    sink: Option<GradSink>,
+    saved: Mutex<Saved>,
+}
+
+/// What the forward pass keeps for the backward pass.
+#[derive(Default)]
+struct Saved {
+    /// Whether anything will backpropagate through the pass.
+    keep: bool,
+    /// Layer k's input for k ≥ 1 (the ReLU of layer k − 1's output).
+    hidden: Vec<Tensor>,
+    /// Layer k's output before the ReLU, for k below the last.
+    pre: Vec<Vec<f32>>,
+}
+
+/// A tensor's contiguous `f32` elements, read inside `f`.
+fn with_f32<T>(t: &Tensor, f: impl FnOnce(&[f32]) -> T) -> Result<T> {
+    let (storage, layout) = t.storage_and_layout();
+    let candle_core::Storage::Cpu(cpu) = &*storage else {
+        candle_core::bail!("mlp-pass runs on the CPU");
+    };
+    let Some(v) = f32_slice(cpu, layout) else {
+        candle_core::bail!("mlp-pass takes contiguous f32 weights");
+    };
+    Ok(f(v))
+}
+
+impl CustomOp2 for MlpPass {
+    fn name(&self) -> &'static str {
+        "mlp-pass"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        // layer 0's weight is read through the operand candle holds locked
+        let (Some(x), Some(w0)) = (f32_slice(s1, l1), f32_slice(s2, l2)) else {
+            candle_core::bail!("mlp-pass takes contiguous f32 tensors");
+        };
+        let (m, _) = l1.shape().dims2()?;
+        let mut saved = self.saved.lock().unwrap_or_else(|e| e.into_inner());
+        let mut h: Vec<f32> = Vec::new();
+        let last = self.layers.len().saturating_sub(1);
+        for (i, (w, b)) in self.layers.iter().enumerate() {
+            let (n, k) = w.dims2()?;
+            let input: &[f32] = if i == 0 { x } else { &h };
+            if input.len() != m * k || (i == 0 && (w0.len() != n * k || l2.dims() != w.dims())) {
+                candle_core::bail!(
+                    "mlp-pass: layer {i} is {:?}, its input {} values",
+                    w.dims(),
+                    input.len()
+                );
+            }
+            let mut z = if i == 0 {
+                product_wt(input, w0, m, n, k)
+            } else {
+                with_f32(w, |wv| product_wt(input, wv, m, n, k))?
+            };
+            with_f32(b, |bv| -> Result<()> {
+                if bv.len() != n {
+                    candle_core::bail!("mlp-pass: layer {i} has {} biases for {n} outputs", bv.len());
+                }
+                // as [`linear`]: each row plus the bias
+                for row in z.chunks_exact_mut(n) {
+                    for (v, c) in row.iter_mut().zip(bv) {
+                        *v += c;
+                    }
+                }
+                Ok(())
+            })??;
+            let input_done = std::mem::take(&mut h);
+            if i > 0 && saved.keep {
+                saved.hidden.push(Tensor::from_vec(input_done, (m, k), &Device::Cpu)?);
+            }
+            if i == last {
+                return Ok((CpuStorage::F32(z), Shape::from((m, n))));
+            }
+            // candle's relu, `v.max(0)` (a NaN gives 0)
+            h = z.iter().map(|v| v.max(0f32)).collect();
+            if saved.keep {
+                saved.pre.push(z);
+            }
+        }
+        candle_core::bail!("mlp-pass: a network without layers")
+    }
+
+    fn bwd(&self, x: &Tensor, _w0: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let saved = self.saved.lock().unwrap_or_else(|e| e.into_inner());
+        let count = self.layers.len();
+        if !saved.keep || saved.hidden.len() + 1 != count || saved.pre.len() + 1 != count {
+            candle_core::bail!("mlp-pass: backward without the forward pass's activations");
+        }
+        let mut weight_grads: Vec<Option<Tensor>> = vec![None; 2 * count];
+        let mut g = grad.clone();
+        let mut gx = None;
+        for i in (0..count).rev() {
+            let (w, _) = &self.layers[i];
+            let input = if i == 0 { x } else { &saved.hidden[i - 1] };
+            if self.sink.is_some() {
+                // the weight's gradient `gradᵀ · x`, in w's layout: gemm
+                // sums each element over the rows in the order it sums
+                // [`Linear`]'s `(xᵀ · grad)ᵀ` (the test holds them equal),
+                // and Adam makes no copy of a transposed view; the bias's
+                // the rows' sums
+                weight_grads[2 * i] = Some(g.t()?.matmul(input)?);
+                weight_grads[2 * i + 1] = Some(row_sums(&g)?);
+            }
+            if i == 0 {
+                if x.track_op() {
+                    gx = Some(g.matmul(w)?);
+                }
+            } else {
+                g = relu_back(&g.matmul(w)?, &saved.pre[i - 1])?;
+            }
+        }
+        if let Some(sink) = &self.sink {
+            sink.deposit(weight_grads)?;
+        }
+        Ok((gx, None))
+    }
+}
+
+/// The gradient at a ReLU's input from the one at its output, `h`, and its
+/// input `z`, as candle's backward makes it between two layers: the
+/// output's gradient accumulated onto zeros, times the mask `z >= 0` (a
+/// NaN masked to 0), accumulated onto zeros again.
+fn relu_back(h: &Tensor, z: &[f32]) -> Result<Tensor> {
+    let out = with_f32(h, |hv| -> Result<Vec<f32>> {
+        if hv.len() != z.len() {
+            candle_core::bail!("mlp-pass: {} gradients for {} activations", hv.len(), z.len());
+        }
+        Ok(hv
+            .iter()
+            .zip(z)
+            .map(|(g, v)| 0.0 + (0.0 + g) * if *v >= 0.0 { 1.0 } else { 0.0 })
+            .collect())
+    })??;
+    Tensor::from_vec(out, h.shape(), h.device())
+}
+
 /// One fully connected layer; `w` is `[out, in]` as in PyTorch.
 #[derive(Clone, Debug)]
 pub struct Dense {
@@ -281,9 +481,13 @@ pub struct Dense {
 }
 
 /// A ReLU MLP: `sizes[0]` inputs, `sizes.last()` linear outputs.
+///
+/// A clone shares the variables and the gradient sink; [`Mlp::deep_clone`]
+/// makes new ones.
 #[derive(Clone, Debug)]
 pub struct Mlp {
     pub layers: Vec<Dense>,
+    sink: GradSink,
 }
 
 impl Mlp {
@@ -301,7 +505,10 @@ impl Mlp {
                 b: Var::from_tensor(&Tensor::from_vec(bv, o, &Device::Cpu)?)?,
             });
         }
-        Ok(Mlp { layers })
+        Ok(Mlp {
+            layers,
+            sink: GradSink::default(),
+        })
     }
 
     /// Input width.
@@ -319,6 +526,51 @@ impl Mlp {
     }
 
     fn run(&self, x: &Tensor, detached: bool) -> Result<Tensor> {
+        if let Some(w0) = self.fused_operand(x)? {
+            let track = !detached || x.track_op();
+            let op = MlpPass {
+                layers: self
+                    .layers
+                    .iter()
+                    .map(|l| (l.w.as_tensor().detach(), l.b.as_tensor().detach()))
+                    .collect(),
+                sink: (!detached).then(|| self.sink.clone()),
+                saved: Mutex::new(Saved {
+                    keep: track,
+                    ..Saved::default()
+                }),
+            };
+            let marker = if detached { w0.detach() } else { w0.clone() };
+            return x.apply_op2(&marker, op);
+        }
+        self.run_layers(x, detached)
+    }
+
+    /// Layer 0's weight when `x` can take the one-node pass ([`MlpPass`]):
+    /// a contiguous `f32` `[batch, inputs]` input, contiguous `f32`
+    /// weights, and no `mkl` feature (with it each layer stays candle's
+    /// three nodes, its products MKL's).
+    fn fused_operand(&self, x: &Tensor) -> Result<Option<&Tensor>> {
+        let Some(first) = self.layers.first() else {
+            return Ok(None);
+        };
+        let fits = !cfg!(feature = "mkl")
+            && x.rank() == 2
+            && x.dim(1)? == self.inputs()
+            && x.elem_count() > 0
+            && x.is_contiguous()
+            && x.dtype() == DType::F32
+            && self.layers.iter().all(|l| {
+                let (w, b) = (l.w.as_tensor(), l.b.as_tensor());
+                w.is_contiguous() && b.is_contiguous() && w.dtype() == DType::F32 && b.dtype() == DType::F32
+            });
+        Ok(fits.then(|| first.w.as_tensor()))
+    }
+
+    /// The pass as one graph node per layer operation ([`linear`],
+    /// [`relu`]): the form [`MlpPass`] replaces, kept for the inputs it
+    /// does not take and as the reference its test holds it to.
+    fn run_layers(&self, x: &Tensor, detached: bool) -> Result<Tensor> {
         let mut h = x.clone();
         let n = self.layers.len();
         for (k, l) in self.layers.iter().enumerate() {
@@ -397,7 +649,10 @@ impl Mlp {
         if layers.is_empty() {
             candle_core::bail!("no `{prefix}.l0.weight` / `{prefix}.l0.bias` tensors");
         }
-        Ok(Mlp { layers })
+        Ok(Mlp {
+            layers,
+            sink: GradSink::default(),
+        })
     }
 
     /// An independent copy (new variables with the same values).
@@ -409,7 +664,10 @@ impl Mlp {
                 b: Var::from_tensor(&l.b.as_tensor().copy()?)?,
             });
         }
-        Ok(Mlp { layers })
+        Ok(Mlp {
+            layers,
+            sink: GradSink::default(),
+        })
     }
 
     /// Sets every weight to `other`'s (same architecture).
@@ -530,6 +788,8 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// two equal. The expression made eleven tensors per variable and step.
 pub struct Adam {
     vars: Vec<Var>,
+    /// The network's sink, when the variables are an [`Mlp`]'s.
+    sink: Option<GradSink>,
     m: Vec<Vec<f32>>,
     v: Vec<Vec<f32>>,
     pub step: u64,
@@ -540,6 +800,9 @@ pub struct Adam {
 }
 
 impl Adam {
+    /// An optimiser over `vars`, which reads their gradients from candle's
+    /// gradient store. For an [`Mlp`]'s weights use [`Adam::for_mlp`]: its
+    /// passes leave their gradients in the network's sink instead.
     pub fn new(vars: Vec<Var>, lr: f64) -> Result<Adam> {
         for v in &vars {
             if v.dtype() != DType::F32 {
@@ -550,6 +813,7 @@ impl Adam {
         let v = vars.iter().map(|v| vec![0f32; v.elem_count()]).collect();
         Ok(Adam {
             vars,
+            sink: None,
             m,
             v,
             step: 0,
@@ -560,8 +824,20 @@ impl Adam {
         })
     }
 
+    /// An optimiser for every weight of `mlp`, which takes the gradients
+    /// its passes leave in its sink ([`MlpPass`]).
+    pub fn for_mlp(mlp: &Mlp, lr: f64) -> Result<Adam> {
+        let mut opt = Adam::new(mlp.vars(), lr)?;
+        opt.sink = Some(mlp.sink.clone());
+        Ok(opt)
+    }
+
     /// One step down the gradient of `loss`.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
+        // only this backward pass's gradients count
+        if let Some(sink) = &self.sink {
+            sink.clear();
+        }
         let grads = loss.backward()?;
         self.step += 1;
         let t = self.step as i32;
@@ -578,7 +854,10 @@ impl Adam {
             lr: self.lr as f32,
         };
         for (i, var) in self.vars.iter().enumerate() {
-            let Some(g) = grads.get(var.as_tensor()) else { continue };
+            let sunk = self.sink.as_ref().and_then(|s| s.take(i));
+            let Some(g) = grads.get(var.as_tensor()).or(sunk.as_ref()) else {
+                continue;
+            };
             let (Some(m), Some(v)) = (self.m.get_mut(i), self.v.get_mut(i)) else {
                 continue;
             };
@@ -818,6 +1097,148 @@ mod tests {
             .zip(&dense)
         {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    /// The one-node pass is the per-layer graph bit for bit: output, the
+    /// input's gradient and every weight's (from the sink against candle's
+    /// gradient store), tracked and frozen, at the learners' shapes and at
+    /// odd ones, with exact zeros (both signs) before a ReLU.
+    #[test]
+    fn the_one_node_pass_is_the_layer_graph_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for (batch, sizes) in [
+            (7usize, vec![5usize, 9, 4]),
+            (256, vec![41, 256, 256, 2]),
+            (256, vec![39, 128, 128, 6]),
+            (1, vec![13, 32, 32, 6]),
+            (33, vec![3, 17, 1]),
+            // more rows than gemm's depth block: the weight products'
+            // sums run over several blocks
+            (1500, vec![7, 40, 3]),
+        ] {
+            let net = Mlp::new(&sizes, &mut rng).unwrap();
+            // a unit whose pre-activation is exactly 0 (+0 and −0) on
+            // every row: zero weights, then a bias of ±0
+            let (o, i) = net.layers[0].w.dims2().unwrap();
+            let mut w0 = net.layers[0]
+                .w
+                .as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let mut b0 = net.layers[0].b.as_tensor().to_vec1::<f32>().unwrap();
+            w0[..2 * i].iter_mut().for_each(|v| *v = 0.0);
+            (b0[0], b0[1.min(o - 1)]) = (0.0, -0.0);
+            net.layers[0]
+                .w
+                .set(&Tensor::from_vec(w0, (o, i), &Device::Cpu).unwrap())
+                .unwrap();
+            net.layers[0]
+                .b
+                .set(&Tensor::from_vec(b0, o, &Device::Cpu).unwrap())
+                .unwrap();
+            let n_out = *sizes.last().unwrap();
+            let mut draw = |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect() };
+            let x = Var::from_vec(draw(batch * sizes[0]), (batch, sizes[0]), &Device::Cpu).unwrap();
+            let c = Tensor::from_vec(draw(batch * n_out), (batch, n_out), &Device::Cpu).unwrap();
+            let loss = |y: &Tensor| (y * &c).unwrap().sqr().unwrap().sum_all().unwrap();
+            let tag = format!("{batch} x {sizes:?}");
+            // tracked, the input data (the critics' loss) and tracked
+            for input in [x.as_tensor().detach(), x.as_tensor().clone()] {
+                let ours = net.forward(&input).unwrap();
+                let theirs = net.run_layers(&input, false).unwrap();
+                assert_eq!(bits(&ours), bits(&theirs), "{tag}");
+                net.sink.clear();
+                let go = loss(&ours).backward().unwrap();
+                let gt = loss(&theirs).backward().unwrap();
+                for (k, v) in net.vars().iter().enumerate() {
+                    assert!(go.get(v).is_none(), "{tag}: a weight gradient in the store");
+                    // candle's store holds `0 + g`, which turns a −0 of
+                    // a one-row product into +0; Adam cannot tell them
+                    // apart (see the next test), so compare `g + 0`
+                    let sunk = (net.sink.take(k).unwrap() + 0.0).unwrap();
+                    assert_eq!(bits(&sunk), bits(gt.get(v).unwrap()), "{tag} var {k}");
+                }
+                match (go.get(&x), gt.get(&x)) {
+                    (Some(a), Some(b)) => assert_eq!(bits(a), bits(b), "{tag}"),
+                    (None, None) => assert!(!input.track_op()),
+                    _ => panic!("{tag}: one form has an input gradient"),
+                }
+            }
+            // frozen: the input's gradient, nothing for the weights
+            net.sink.clear();
+            let ours = net.forward_frozen(x.as_tensor()).unwrap();
+            let theirs = net.run_layers(x.as_tensor(), true).unwrap();
+            assert_eq!(bits(&ours), bits(&theirs), "{tag}");
+            let go = loss(&ours).backward().unwrap();
+            let gt = loss(&theirs).backward().unwrap();
+            assert_eq!(bits(go.get(&x).unwrap()), bits(gt.get(&x).unwrap()), "{tag}");
+            assert!(net.vars().iter().all(|v| go.get(v).is_none()));
+            assert!((0..net.vars().len()).all(|k| net.sink.take(k).is_none()));
+            // nothing tracks: no node, nothing kept
+            let y = net.forward_detached(&x.as_tensor().detach()).unwrap();
+            assert!(!y.track_op());
+            assert_eq!(bits(&y), bits(&theirs));
+        }
+    }
+
+    /// Adam on a network takes its gradients from the sink: a step is the
+    /// per-layer graph's step, two passes in one loss add up, and only the
+    /// last backward pass's gradients count.
+    #[test]
+    fn adam_on_a_network_steps_as_on_the_layer_graph() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let ours = Mlp::new(&[6, 16, 16, 3], &mut rng).unwrap();
+        let theirs = ours.deep_clone().unwrap();
+        let mut opt_ours = Adam::for_mlp(&ours, 1e-2).unwrap();
+        let mut opt_theirs = Adam::new(theirs.vars(), 1e-2).unwrap();
+        let x0: Vec<f32> = (0..8 * 6).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+        let x = Tensor::from_vec(x0, (8, 6), &Device::Cpu).unwrap();
+        for step in 0..6 {
+            // one row every other step: its weight gradients hold −0s
+            let x = if step % 2 == 0 {
+                x.clone()
+            } else {
+                x.narrow(0, step, 1).unwrap()
+            };
+            // an unused pass's backward must not leak into the step
+            ours.forward(&x).unwrap().sum_all().unwrap().backward().unwrap();
+            opt_ours
+                .backward_step(&ours.forward(&x).unwrap().sqr().unwrap().mean_all().unwrap())
+                .unwrap();
+            opt_theirs
+                .backward_step(&theirs.run_layers(&x, false).unwrap().sqr().unwrap().mean_all().unwrap())
+                .unwrap();
+            for (a, b) in ours.vars().iter().zip(theirs.vars()) {
+                assert_eq!(bits(a.as_tensor()), bits(b.as_tensor()), "step {step}");
+            }
+        }
+        // two tracked passes in one loss: the gradients of both
+        let x2 = (&x * 0.5).unwrap();
+        let two = |net: &Mlp, one: bool| {
+            let pass = |x: &Tensor| if one { net.forward(x) } else { net.run_layers(x, false) };
+            (pass(&x).unwrap().sum_all().unwrap() + pass(&x2).unwrap().sqr().unwrap().sum_all().unwrap()).unwrap()
+        };
+        ours.sink.clear();
+        two(&ours, true).backward().unwrap();
+        let gt = two(&theirs, false).backward().unwrap();
+        for (k, v) in theirs.vars().iter().enumerate() {
+            let a = ours
+                .sink
+                .take(k)
+                .unwrap()
+                .contiguous()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let b = gt.get(v).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            for (p, q) in a.iter().zip(&b) {
+                assert!((p - q).abs() <= 1e-5 * (1.0 + q.abs()), "var {k}: {p} vs {q}");
+            }
         }
     }
 

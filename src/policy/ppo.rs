@@ -141,8 +141,8 @@ impl Ppo {
         let actor = Mlp::new(&sa, rng)?;
         let critic = Mlp::new(&sv, rng)?;
         Ok(Ppo {
-            opt_actor: Adam::new(actor.vars(), config.lr)?,
-            opt_critic: Adam::new(critic.vars(), config.lr)?,
+            opt_actor: Adam::for_mlp(&actor, config.lr)?,
+            opt_critic: Adam::for_mlp(&critic, config.lr)?,
             actor,
             critic,
             config,

@@ -497,10 +497,10 @@ impl Agent {
             t.copy_from(c)?;
         }
         Ok(Agent {
-            opt_actor: Adam::new(actor.vars(), config.lr_actor)?,
+            opt_actor: Adam::for_mlp(&actor, config.lr_actor)?,
             opt_critics: critics
                 .iter()
-                .map(|c| Adam::new(c.vars(), config.lr_critic))
+                .map(|c| Adam::for_mlp(c, config.lr_critic))
                 .collect::<Result<Vec<_>>>()?,
             log_alpha_c: ScalarAdam::new(config.init_alpha_c.ln(), config.lr_alpha),
             log_alpha_d: ScalarAdam::new(config.init_alpha_d.ln(), config.lr_alpha),
@@ -1261,7 +1261,7 @@ mod tests {
         let make = || {
             let mut rng = ChaCha8Rng::seed_from_u64(7);
             let critics: Vec<Mlp> = (0..4).map(|_| Mlp::new(&[5, 16, 16, 2], &mut rng).unwrap()).collect();
-            let opts: Vec<Adam> = critics.iter().map(|c| Adam::new(c.vars(), 1e-2).unwrap()).collect();
+            let opts: Vec<Adam> = critics.iter().map(|c| Adam::for_mlp(c, 1e-2).unwrap()).collect();
             (critics, opts)
         };
         let mut rng = ChaCha8Rng::seed_from_u64(8);
