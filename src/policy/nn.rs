@@ -331,11 +331,18 @@ impl GradSink {
 /// a gradient (the critics' loss, whose input is data), and gets its
 /// gradient through the sink like the others. A frozen pass has the
 /// detached weight, and computes the input's gradient only.
-struct MlpPass {
+struct MlpPass(NetPass);
+
+/// One network's pass inside a graph node ([`MlpPass`], [`PairPass`]).
+struct NetPass {
     /// Every layer's `(w, b)`, detached handles on the variables' storage.
     layers: Vec<(Tensor, Tensor)>,
     /// A tracked pass's sink; `None` for a frozen one.
     sink: Option<GradSink>,
+    /// Whether the backward pass computes each layer's weight gradient on
+    /// a second thread beside the gradient it passes down (they read the
+    /// same operands and write nothing shared).
+    split: bool,
     saved: Mutex<Saved>,
 }
 
@@ -362,34 +369,51 @@ fn with_f32<T>(t: &Tensor, f: impl FnOnce(&[f32]) -> T) -> Result<T> {
     Ok(f(v))
 }
 
-impl CustomOp2 for MlpPass {
-    fn name(&self) -> &'static str {
-        "mlp-pass"
+impl NetPass {
+    /// `sink` for a tracked pass; `keep` when anything will backpropagate.
+    fn new(mlp: &Mlp, sink: Option<GradSink>, keep: bool, split: bool) -> NetPass {
+        NetPass {
+            layers: mlp
+                .layers
+                .iter()
+                .map(|l| (l.w.as_tensor().detach(), l.b.as_tensor().detach()))
+                .collect(),
+            sink,
+            split,
+            saved: Mutex::new(Saved {
+                keep,
+                ..Saved::default()
+            }),
+        }
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        // layer 0's weight is read through the operand candle holds locked
-        let (Some(x), Some(w0)) = (f32_slice(s1, l1), f32_slice(s2, l2)) else {
-            candle_core::bail!("mlp-pass takes contiguous f32 tensors");
-        };
-        let (m, _) = l1.shape().dims2()?;
+    fn outputs(&self) -> usize {
+        self.layers
+            .last()
+            .map_or(0, |(w, _)| w.dims().first().copied().unwrap_or(0))
+    }
+
+    /// The outputs `[m, outputs]` for the `m` rows of `x`; `w0` is layer
+    /// 0's weight when the caller holds its storage locked (the node's
+    /// operand), so it is not locked twice.
+    fn forward(&self, x: &[f32], m: usize, w0: Option<&[f32]>) -> Result<Vec<f32>> {
         let mut saved = self.saved.lock().unwrap_or_else(|e| e.into_inner());
         let mut h: Vec<f32> = Vec::new();
         let last = self.layers.len().saturating_sub(1);
         for (i, (w, b)) in self.layers.iter().enumerate() {
             let (n, k) = w.dims2()?;
             let input: &[f32] = if i == 0 { x } else { &h };
-            if input.len() != m * k || (i == 0 && (w0.len() != n * k || l2.dims() != w.dims())) {
+            if input.len() != m * k {
                 candle_core::bail!(
                     "mlp-pass: layer {i} is {:?}, its input {} values",
                     w.dims(),
                     input.len()
                 );
             }
-            let mut z = if i == 0 {
-                product_wt(input, w0, m, n, k)
-            } else {
-                with_f32(w, |wv| product_wt(input, wv, m, n, k))?
+            let mut z = match w0.filter(|_| i == 0) {
+                Some(w0) if w0.len() == n * k => product_wt(input, w0, m, n, k),
+                Some(w0) => candle_core::bail!("mlp-pass: {} weights for layer 0's {:?}", w0.len(), w.dims()),
+                None => with_f32(w, |wv| product_wt(input, wv, m, n, k))?,
             };
             with_f32(b, |bv| -> Result<()> {
                 if bv.len() != n {
@@ -408,7 +432,7 @@ impl CustomOp2 for MlpPass {
                 saved.hidden.push(Tensor::from_vec(input_done, (m, k), &Device::Cpu)?);
             }
             if i == last {
-                return Ok((CpuStorage::F32(z), Shape::from((m, n))));
+                return Ok(z);
             }
             // candle's relu, `v.max(0)` (a NaN gives 0)
             h = z.iter().map(|v| v.max(0f32)).collect();
@@ -419,40 +443,146 @@ impl CustomOp2 for MlpPass {
         candle_core::bail!("mlp-pass: a network without layers")
     }
 
-    fn bwd(&self, x: &Tensor, _w0: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    /// Backward from the output's gradient `grad`: the weights' gradients
+    /// into the sink of a tracked pass, and the input `x`'s gradient when
+    /// `input_grad`.
+    fn backward(&self, x: &Tensor, grad: &Tensor, input_grad: bool) -> Result<Option<Tensor>> {
         let saved = self.saved.lock().unwrap_or_else(|e| e.into_inner());
         let count = self.layers.len();
         if !saved.keep || saved.hidden.len() + 1 != count || saved.pre.len() + 1 != count {
             candle_core::bail!("mlp-pass: backward without the forward pass's activations");
         }
+        let tracked = self.sink.is_some();
         let mut weight_grads: Vec<Option<Tensor>> = vec![None; 2 * count];
         let mut g = grad.clone();
         let mut gx = None;
         for i in (0..count).rev() {
             let (w, _) = &self.layers[i];
             let input = if i == 0 { x } else { &saved.hidden[i - 1] };
-            if self.sink.is_some() {
-                // the weight's gradient `gradᵀ · x`, in w's layout: gemm
-                // sums each element over the rows in the order it sums
-                // [`Linear`]'s `(xᵀ · grad)ᵀ` (the test holds them equal),
-                // and Adam makes no copy of a transposed view; the bias's
-                // the rows' sums
-                weight_grads[2 * i] = Some(g.t()?.matmul(input)?);
-                weight_grads[2 * i + 1] = Some(row_sums(&g)?);
-            }
-            if i == 0 {
-                if x.track_op() {
-                    gx = Some(g.matmul(w)?);
+            let g_now = &g;
+            // the weight's gradient `gradᵀ · x`, in w's layout: gemm sums
+            // each element over the rows in the order it sums [`Linear`]'s
+            // `(xᵀ · grad)ᵀ` (the test holds them equal), and Adam makes
+            // no copy of a transposed view; the bias's, the rows' sums
+            let weights = || -> Result<Option<(Tensor, Tensor)>> {
+                if !tracked {
+                    return Ok(None);
                 }
-            } else {
-                g = relu_back(&g.matmul(w)?, &saved.pre[i - 1])?;
+                Ok(Some((g_now.t()?.matmul(input)?, row_sums(g_now)?)))
+            };
+            let down = || -> Result<Option<Tensor>> {
+                if i == 0 {
+                    return if input_grad {
+                        Ok(Some(g_now.matmul(w)?))
+                    } else {
+                        Ok(None)
+                    };
+                }
+                Ok(Some(relu_back(&g_now.matmul(w)?, &saved.pre[i - 1])?))
+            };
+            let wants_down = i > 0 || input_grad;
+            let (wg, next) = both(self.split && tracked && wants_down, weights, down)?;
+            if let Some((gw, gb)) = wg? {
+                weight_grads[2 * i] = Some(gw);
+                weight_grads[2 * i + 1] = Some(gb);
+            }
+            match (i, next?) {
+                (0, next) => gx = next,
+                (_, Some(next)) => g = next,
+                (_, None) => candle_core::bail!("mlp-pass: no gradient below layer {i}"),
             }
         }
         if let Some(sink) = &self.sink {
             sink.deposit(weight_grads)?;
         }
-        Ok((gx, None))
+        Ok(gx)
     }
+}
+
+impl CustomOp2 for MlpPass {
+    fn name(&self) -> &'static str {
+        "mlp-pass"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        // layer 0's weight is read through the operand candle holds locked
+        let (Some(x), Some(w0)) = (f32_slice(s1, l1), f32_slice(s2, l2)) else {
+            candle_core::bail!("mlp-pass takes contiguous f32 tensors");
+        };
+        let (m, _) = l1.shape().dims2()?;
+        let y = self.0.forward(x, m, Some(w0))?;
+        Ok((CpuStorage::F32(y), Shape::from((m, self.0.outputs()))))
+    }
+
+    fn bwd(&self, x: &Tensor, _w0: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        Ok((self.0.backward(x, grad, x.track_op())?, None))
+    }
+}
+
+/// Two networks' frozen passes on one input (the twin critics in the
+/// actor's loss) as one node, output `[2, batch, outputs]`, so that the
+/// backward pass runs the two networks' gradients on two threads when
+/// `split` (candle's backward visits its nodes one at a time). Each
+/// network's arithmetic is [`MlpPass`]'s. The input's gradient is the two
+/// networks' sum, the value candle's accumulation of the two separate
+/// nodes' gradients gives (`(0 + a) + b`, the same as `0 + (a + b)`); a
+/// test holds it equal.
+struct PairPass {
+    nets: [NetPass; 2],
+    split: bool,
+}
+
+impl CustomOp1 for PairPass {
+    fn name(&self) -> &'static str {
+        "mlp-pair-pass"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let Some(x) = f32_slice(storage, layout) else {
+            candle_core::bail!("mlp-pair-pass takes a contiguous f32 input");
+        };
+        let (m, _) = layout.shape().dims2()?;
+        let [a, b] = &self.nets;
+        let (ya, yb) = both(self.split, || a.forward(x, m, None), || b.forward(x, m, None))?;
+        let (mut y, yb) = (ya?, yb?);
+        if a.outputs() != b.outputs() || y.len() != yb.len() {
+            candle_core::bail!("mlp-pair-pass: networks of {} and {} outputs", a.outputs(), b.outputs());
+        }
+        y.extend(yb);
+        Ok((CpuStorage::F32(y), Shape::from((2, m, a.outputs()))))
+    }
+
+    fn bwd(&self, x: &Tensor, _y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let [a, b] = &self.nets;
+        let (ga, gb) = (grad.get(0)?, grad.get(1)?);
+        let (da, db) = both(self.split, || a.backward(x, &ga, true), || b.backward(x, &gb, true))?;
+        match (da?, db?) {
+            (Some(da), Some(db)) => Ok(Some(da.add(&db)?)),
+            _ => candle_core::bail!("mlp-pair-pass: a network gave no input gradient"),
+        }
+    }
+}
+
+/// `a()` and `b()`, which share nothing either writes: `b` on a second
+/// thread while `a` runs here when `split`, else `a` and then `b`. Each
+/// computes what it computes alone, so the results are the same either way.
+pub(crate) fn both<A: Send, B: Send>(
+    split: bool,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> Result<(A, B)> {
+    if !split {
+        let ra = a();
+        return Ok((ra, b()));
+    }
+    std::thread::scope(|scope| {
+        let other = scope.spawn(b);
+        let ra = a();
+        let rb = other
+            .join()
+            .map_err(|_| candle_core::Error::Msg("an update thread panicked".into()))?;
+        Ok((ra, rb))
+    })
 }
 
 /// The gradient at a ReLU's input from the one at its output, `h`, and its
@@ -526,20 +656,15 @@ impl Mlp {
     }
 
     fn run(&self, x: &Tensor, detached: bool) -> Result<Tensor> {
+        self.run_split(x, detached, false)
+    }
+
+    /// [`Mlp::run`]; with `split` the backward pass of a tracked pass
+    /// computes each layer's two gradient products on two threads.
+    fn run_split(&self, x: &Tensor, detached: bool, split: bool) -> Result<Tensor> {
         if let Some(w0) = self.fused_operand(x)? {
-            let track = !detached || x.track_op();
-            let op = MlpPass {
-                layers: self
-                    .layers
-                    .iter()
-                    .map(|l| (l.w.as_tensor().detach(), l.b.as_tensor().detach()))
-                    .collect(),
-                sink: (!detached).then(|| self.sink.clone()),
-                saved: Mutex::new(Saved {
-                    keep: track,
-                    ..Saved::default()
-                }),
-            };
+            let keep = !detached || x.track_op();
+            let op = MlpPass(NetPass::new(self, (!detached).then(|| self.sink.clone()), keep, split));
             let marker = if detached { w0.detach() } else { w0.clone() };
             return x.apply_op2(&marker, op);
         }
@@ -590,6 +715,36 @@ impl Mlp {
     /// `x`: `[batch, inputs]` → `[batch, outputs]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.run(x, false)
+    }
+
+    /// [`Mlp::forward`], whose backward pass computes each layer's weight
+    /// gradient on a second thread beside the gradient it passes down when
+    /// `split` (for a backward pass nothing else runs beside: the actor's
+    /// loss). The arithmetic is the same either way.
+    pub fn forward_split(&self, x: &Tensor, split: bool) -> Result<Tensor> {
+        self.run_split(x, false, split)
+    }
+
+    /// The frozen passes ([`Mlp::forward_frozen`]) of two networks of one
+    /// shape on one input, as one graph node whose backward pass runs the
+    /// two networks on two threads when `split` ([`PairPass`]); the same
+    /// values and input gradient as the two passes.
+    pub fn frozen_pair(a: &Mlp, b: &Mlp, x: &Tensor, split: bool) -> Result<(Tensor, Tensor)> {
+        let same = a
+            .vars()
+            .iter()
+            .map(|v| v.dims().to_vec())
+            .eq(b.vars().iter().map(|v| v.dims().to_vec()));
+        if same && a.fused_operand(x)?.is_some() && b.fused_operand(x)?.is_some() {
+            let keep = x.track_op();
+            let op = PairPass {
+                nets: [NetPass::new(a, None, keep, false), NetPass::new(b, None, keep, false)],
+                split,
+            };
+            let out = x.apply_op1(op)?;
+            return Ok((out.get(0)?, out.get(1)?));
+        }
+        Ok((a.forward_frozen(x)?, b.forward_frozen(x)?))
     }
 
     /// The forward pass with the weights treated as constants: gradients
@@ -1182,6 +1337,63 @@ mod tests {
             assert!(!y.track_op());
             assert_eq!(bits(&y), bits(&theirs));
         }
+    }
+
+    /// The split backward pass and the frozen pair are the one-thread
+    /// passes bit for bit: weight gradients, the input's gradient through
+    /// the twin minimum of the actor's loss, and the pair's values.
+    #[test]
+    fn split_and_paired_passes_equal_the_one_thread_passes() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        for (batch, sizes) in [(256usize, vec![41usize, 256, 256, 2]), (9, vec![5, 12, 12, 3])] {
+            let actor = Mlp::new(&sizes, &mut rng).unwrap();
+            let (q1, q2) = (Mlp::new(&sizes, &mut rng).unwrap(), Mlp::new(&sizes, &mut rng).unwrap());
+            let mut draw = |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect() };
+            let x = Var::from_vec(draw(batch * sizes[0]), (batch, sizes[0]), &Device::Cpu).unwrap();
+            let c = Tensor::from_vec(draw(batch * sizes[3]), (batch, sizes[3]), &Device::Cpu).unwrap();
+            // tracked: the sink's gradients are the same, split or not
+            let mut want = Vec::new();
+            for split in [false, true] {
+                actor.sink.clear();
+                let y = actor.forward_split(x.as_tensor(), split).unwrap();
+                let g = (&y * &c).unwrap().sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                let got: Vec<Vec<u32>> = (0..actor.vars().len())
+                    .map(|k| bits(&actor.sink.take(k).unwrap()))
+                    .chain([bits(g.get(&x).unwrap())])
+                    .collect();
+                if split {
+                    assert_eq!(got, want, "{batch} x {sizes:?}");
+                }
+                want = got;
+            }
+            // the pair: values, and the gradient at x through their minimum
+            let loss = |v1: &Tensor, v2: &Tensor| (v1.minimum(v2).unwrap() * &c).unwrap().sum_all().unwrap();
+            let (a1, a2) = (
+                q1.forward_frozen(x.as_tensor()).unwrap(),
+                q2.forward_frozen(x.as_tensor()).unwrap(),
+            );
+            let ga = loss(&a1, &a2).backward().unwrap();
+            for split in [false, true] {
+                let (p1, p2) = Mlp::frozen_pair(&q1, &q2, x.as_tensor(), split).unwrap();
+                assert_eq!((bits(&p1), bits(&p2)), (bits(&a1), bits(&a2)), "{batch} x {sizes:?}");
+                let gp = loss(&p1, &p2).backward().unwrap();
+                assert_eq!(
+                    bits(gp.get(&x).unwrap()),
+                    bits(ga.get(&x).unwrap()),
+                    "{batch} x {sizes:?}"
+                );
+                assert!(q1.vars().iter().chain(&q2.vars()).all(|v| gp.get(v).is_none()));
+            }
+        }
+        // networks of different shapes take the two separate passes
+        let (a, b) = (
+            Mlp::new(&[4, 8, 2], &mut rng).unwrap(),
+            Mlp::new(&[4, 6, 2], &mut rng).unwrap(),
+        );
+        let x = Tensor::ones((3, 4), DType::F32, &Device::Cpu).unwrap();
+        let (p1, p2) = Mlp::frozen_pair(&a, &b, &x, true).unwrap();
+        assert_eq!(bits(&p1), bits(&a.forward_frozen(&x).unwrap()));
+        assert_eq!(bits(&p2), bits(&b.forward_frozen(&x).unwrap()));
     }
 
     /// Adam on a network takes its gradients from the sink: a step is the

@@ -22,7 +22,7 @@
 //!   in log α — [`temperature_grad`];
 //! - target networks by Polyak averaging θ̄ ← τθ + (1 − τ)θ̄.
 
-use super::nn::{Adam, Mlp};
+use super::nn::{Adam, Mlp, both};
 use super::observation::ObsVariant;
 use super::replay::Batch;
 use crate::world::{Action, THROTTLE_MAX, wrap_2pi};
@@ -522,11 +522,14 @@ impl Agent {
         self.log_alpha_d.value.exp()
     }
 
-    fn head(&self, obs: &Tensor, detached: bool) -> Result<Head> {
+    /// The actor's outputs at `obs`; a tracked pass unless `detached`,
+    /// whose backward pass splits its products over two threads when
+    /// `split` ([`Mlp::forward_split`]).
+    fn head(&self, obs: &Tensor, detached: bool, split: bool) -> Result<Head> {
         let out = if detached {
             self.actor.forward_detached(obs)?
         } else {
-            self.actor.forward(obs)?
+            self.actor.forward_split(obs, split)?
         };
         let mu = out.narrow(1, 0, 2)?;
         let raw = out.narrow(1, 2, 2)?;
@@ -540,8 +543,14 @@ impl Agent {
 
     /// Samples a_c = tanh(μ + σε) with ε from `noise` (`[batch, 2]`);
     /// returns (a_c, log π_c(a_c), log π_d, π_d).
-    fn sample(&self, obs: &Tensor, noise: &Tensor, detached: bool) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
-        let h = self.head(obs, detached)?;
+    fn sample(
+        &self,
+        obs: &Tensor,
+        noise: &Tensor,
+        detached: bool,
+        split: bool,
+    ) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
+        let h = self.head(obs, detached, split)?;
         let z = (&h.mu + (h.log_std.exp()? * noise)?)?;
         let logp_c = squashed_log_prob(&h.mu, &h.log_std, &z)?;
         let p_d = h.logp_d.exp()?;
@@ -603,8 +612,8 @@ impl Agent {
         let this = &*self;
         let (next, new) = both(
             split,
-            || this.sample(&batch.next_obs, &noise_next, true),
-            || this.sample(&batch.obs, &noise_actor, false),
+            || this.sample(&batch.next_obs, &noise_next, true, false),
+            || this.sample(&batch.obs, &noise_actor, false, split),
         )?;
         let (a_next, logp_c_next, logp_d_next, p_next) = next?;
         let (a_new, logp_c, logp_d, p_d) = new?;
@@ -714,12 +723,8 @@ impl Agent {
         let critics = &self.critics;
         let value = match self.kind {
             CriticKind::Twin => {
-                let (v1, v2) = both(
-                    split,
-                    || critics[0].forward_frozen(&sa_new),
-                    || critics[1].forward_frozen(&sa_new),
-                )?;
-                v1?.minimum(&v2?)?
+                let (v1, v2) = Mlp::frozen_pair(&critics[0], &critics[1], &sa_new, split)?;
+                v1.minimum(&v2)?
             }
             CriticKind::Ensemble { .. } => {
                 let heads = map_split(critics.len(), split, |j| critics[j].forward_frozen(&sa_new))?;
@@ -729,12 +734,9 @@ impl Agent {
                 // CVaR_α: the mean of the lowest ⌈αn⌉ quantiles (output i
                 // is trained to be the τ_i quantile), of the two critics' mean
                 let k = cvar_count(nq, self.config.cvar_alpha);
-                let (z1, z2) = both(
-                    split,
-                    || Agent::quantiles(&critics[0], &sa_new, nq, Mlp::forward_frozen),
-                    || Agent::quantiles(&critics[1], &sa_new, nq, Mlp::forward_frozen),
-                )?;
-                let z = ((z1? + z2?)? * 0.5)?;
+                let (z1, z2) = Mlp::frozen_pair(&critics[0], &critics[1], &sa_new, split)?;
+                let b = z1.dim(0)?;
+                let z = ((z1.reshape((b, 2, nq))? + z2.reshape((b, 2, nq))?)? * 0.5)?;
                 z.narrow(2, 0, k)?.mean(2)?
             }
         };
@@ -832,7 +834,7 @@ impl Agent {
     /// UCB exploration: the heads' disagreement guides exploration).
     pub fn explore(&self, obs: &[f32], rng: &mut impl Rng) -> Result<([f32; 2], bool)> {
         let x = Tensor::from_slice(obs, (1, obs.len()), &Device::Cpu)?;
-        let h = self.head(&x, true)?;
+        let h = self.head(&x, true, false)?;
         let mu = h.mu.flatten_all()?.to_vec1::<f32>()?;
         let ls = h.log_std.flatten_all()?.to_vec1::<f32>()?;
         let pd = h.logp_d.exp()?.flatten_all()?.to_vec1::<f32>()?;
@@ -915,24 +917,6 @@ fn parallel_update(critics: &[Mlp]) -> bool {
         .first()
         .map_or(0, |c| c.vars().iter().map(|v| v.elem_count()).sum());
     two_cores && weights >= PARALLEL_CRITIC_WEIGHTS
-}
-
-/// `a()` and `b()`, which share nothing either writes: `b` on a second
-/// thread while `a` runs here when `split`, else `a` and then `b`. Each
-/// computes what it computes alone, so the results are the same either way.
-fn both<A: Send, B: Send>(split: bool, a: impl FnOnce() -> A + Send, b: impl FnOnce() -> B + Send) -> Result<(A, B)> {
-    if !split {
-        let ra = a();
-        return Ok((ra, b()));
-    }
-    std::thread::scope(|scope| {
-        let other = scope.spawn(b);
-        let ra = a();
-        let rb = other
-            .join()
-            .map_err(|_| candle_core::Error::Msg("an update thread panicked".into()))?;
-        Ok((ra, rb))
-    })
 }
 
 /// `f(0), …, f(n − 1)` in index order, the odd indices on a second thread
