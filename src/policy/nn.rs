@@ -319,8 +319,8 @@ impl GradSink {
 /// layers; backward, the same gradient products (candle's `matmul`, the
 /// same [`row_sums`]) and the ReLU mask `z >= 0`. What it saves is candle's
 /// accumulation: for every operand of every node, backward made a tensor
-/// of zeros and added the operand's gradient to it, a tenth of a 256-256
-/// update (`perf`, session 36). Here the `0 + g` is done in the mask's
+/// of zeros and added the operand's gradient to it, 14 % of a 256-256
+/// training run (`perf`, session 36). Here the `0 + g` is done in the mask's
 /// pass, and the weights' gradients, which Adam reads once, go to the
 /// network's [`GradSink`] as computed (Adam's arithmetic cannot tell the
 /// `−0` that `0 + g` turns into `+0` from `+0`). A test holds value and

@@ -559,8 +559,8 @@ impl Agent {
 
     /// Quantiles `[b, 2, n]` of critic `net` at (s, a).
     /// `pass` is the forward pass: [`Mlp::forward`] to train `net`,
-    /// [`Mlp::forward_detached`] for a target, [`Mlp::forward_frozen`]
-    /// for the actor's loss through it.
+    /// [`Mlp::forward_detached`] for a target (the actor's loss takes both
+    /// critics' frozen passes at once, [`Mlp::frozen_pair`]).
     fn quantiles(net: &Mlp, sa: &Tensor, n: usize, pass: fn(&Mlp, &Tensor) -> Result<Tensor>) -> Result<Tensor> {
         let out = pass(net, sa)?;
         let b = out.dim(0)?;
