@@ -655,13 +655,10 @@ impl Mlp {
             .map_or(0, |l| l.w.dims().first().copied().unwrap_or(0))
     }
 
-    fn run(&self, x: &Tensor, detached: bool) -> Result<Tensor> {
-        self.run_split(x, detached, false)
-    }
-
-    /// [`Mlp::run`]; with `split` the backward pass of a tracked pass
-    /// computes each layer's two gradient products on two threads.
-    fn run_split(&self, x: &Tensor, detached: bool, split: bool) -> Result<Tensor> {
+    /// The pass, its weights constants when `detached`; with `split` the
+    /// backward pass of a tracked pass computes each layer's two gradient
+    /// products on two threads.
+    fn run(&self, x: &Tensor, detached: bool, split: bool) -> Result<Tensor> {
         if let Some(w0) = self.fused_operand(x)? {
             let keep = !detached || x.track_op();
             let op = MlpPass(NetPass::new(self, (!detached).then(|| self.sink.clone()), keep, split));
@@ -714,7 +711,7 @@ impl Mlp {
 
     /// `x`: `[batch, inputs]` → `[batch, outputs]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.run(x, false)
+        self.run(x, false, false)
     }
 
     /// [`Mlp::forward`], whose backward pass computes each layer's weight
@@ -722,7 +719,7 @@ impl Mlp {
     /// `split` (for a backward pass nothing else runs beside: the actor's
     /// loss). The arithmetic is the same either way.
     pub fn forward_split(&self, x: &Tensor, split: bool) -> Result<Tensor> {
-        self.run_split(x, false, split)
+        self.run(x, false, split)
     }
 
     /// The frozen passes ([`Mlp::forward_frozen`]) of two networks of one
@@ -750,7 +747,7 @@ impl Mlp {
     /// The forward pass with the weights treated as constants: gradients
     /// flow to `x` only (the actor's loss through the critics).
     pub fn forward_detached(&self, x: &Tensor) -> Result<Tensor> {
-        self.run(x, true)
+        self.run(x, true, false)
     }
 
     /// The forward pass with the weights as constants, for a loss whose
@@ -761,7 +758,7 @@ impl Mlp {
     /// the actor's loss those were a third of the products through the
     /// critics (session 34).
     pub fn forward_frozen(&self, x: &Tensor) -> Result<Tensor> {
-        self.run(x, true)
+        self.run(x, true, false)
     }
 
     /// Every trainable variable.
