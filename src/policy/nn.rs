@@ -890,16 +890,17 @@ impl FastMlp {
 
     /// The outputs for one input (`x.len()` must be [`FastMlp::inputs`];
     /// missing inputs read as 0, extra ones are ignored).
+    ///
+    /// Each output is its bias plus [`dot`] of its weight row with the
+    /// layer's input ([`layer_rows`]: on AVX2 four rows at a time, with
+    /// the one-row form's bits; a test holds them equal).
     pub fn forward(&self, x: &[f32]) -> Vec<f32> {
         let mut h: Vec<f32> = x.to_vec();
         let n = self.layers.len();
         for (k, l) in self.layers.iter().enumerate() {
             h.resize(l.inputs, 0.0);
             let mut out = l.b.clone();
-            for (o, acc) in out.iter_mut().enumerate() {
-                let row = &l.w[o * l.inputs..(o + 1) * l.inputs];
-                *acc += dot(row, &h);
-            }
+            layer_rows(&l.w, &h, &mut out);
             if k + 1 < n {
                 for v in out.iter_mut() {
                     *v = v.max(0.0);
@@ -908,6 +909,68 @@ impl FastMlp {
             h = out;
         }
         h
+    }
+}
+
+/// `out[o] += dot(w row o, h)` for every row of `w` (`out.len()` rows of
+/// `h.len()` weights): on a CPU with AVX2, four rows at a time in 8-lane
+/// registers, each lane the same multiply and add, in the same order, as
+/// [`dot`]'s (Rust never fuses a multiply and an add); elsewhere row by
+/// row.
+fn layer_rows(w: &[f32], h: &[f32], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { layer_rows_avx2(w, h, out) };
+            return;
+        }
+    }
+    layer_rows_portable(w, h, out);
+}
+
+fn layer_rows_portable(w: &[f32], h: &[f32], out: &mut [f32]) {
+    let inputs = h.len();
+    for (o, acc) in out.iter_mut().enumerate() {
+        *acc += dot(&w[o * inputs..(o + 1) * inputs], h);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn layer_rows_avx2(w: &[f32], h: &[f32], out: &mut [f32]) {
+    use std::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+    };
+    let inputs = h.len();
+    let chunks = inputs / 8;
+    let lanes = |v: __m256| -> [f32; 8] {
+        let mut a = [0f32; 8];
+        // SAFETY: `a` holds 8 floats.
+        unsafe { _mm256_storeu_ps(a.as_mut_ptr(), v) };
+        a
+    };
+    let mut o = 0;
+    while o + 4 <= out.len() {
+        let r: [&[f32]; 4] = std::array::from_fn(|j| &w[(o + j) * inputs..(o + j + 1) * inputs]);
+        let mut acc = [_mm256_setzero_ps(); 4];
+        for c in 0..chunks {
+            // SAFETY: c * 8 + 8 <= inputs, the length of h and of each row.
+            unsafe {
+                let y = _mm256_loadu_ps(h.as_ptr().add(c * 8));
+                for j in 0..4 {
+                    let x = _mm256_loadu_ps(r[j].as_ptr().add(c * 8));
+                    acc[j] = _mm256_add_ps(acc[j], _mm256_mul_ps(x, y));
+                }
+            }
+        }
+        for j in 0..4 {
+            out[o + j] += dot_finish(&lanes(acc[j]), r[j], h, chunks * 8);
+        }
+        o += 4;
+    }
+    for (k, acc) in out.iter_mut().enumerate().skip(o) {
+        *acc += dot(&w[k * inputs..(k + 1) * inputs], h);
     }
 }
 
@@ -921,8 +984,15 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
             acc[k] += x[k] * y[k];
         }
     }
+    dot_finish(&acc, a, b, chunks * 8)
+}
+
+/// [`dot`]'s end: the eight lanes summed in order, then the products past
+/// the last whole chunk (from `from`) one by one.
+#[inline(always)]
+fn dot_finish(acc: &[f32; 8], a: &[f32], b: &[f32], from: usize) -> f32 {
     let mut s: f32 = acc.iter().sum();
-    for k in chunks * 8..a.len().min(b.len()) {
+    for k in from..a.len().min(b.len()) {
         s += a[k] * b[k];
     }
     s
@@ -1594,6 +1664,37 @@ mod tests {
         assert_eq!(want.len(), got.len());
         for (a, b) in want.iter().zip(&got) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    /// The four-row AVX2 layer loop gives every output the bits of the
+    /// one-row form it replaced (bias plus [`dot`] of the row), on widths
+    /// with and without a whole chunk of 8 inputs or a whole quad of rows;
+    /// so `guidec run` and `guidec eval` decide exactly as before.
+    #[test]
+    fn the_four_row_layer_loop_is_the_one_row_loop_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for (inputs, outputs) in [
+            (39, 128),
+            (42, 256),
+            (256, 6),
+            (7, 3),
+            (8, 4),
+            (17, 9),
+            (1, 1),
+            (256, 258),
+        ] {
+            let w: Vec<f32> = (0..inputs * outputs).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+            let h: Vec<f32> = (0..inputs).map(|_| rng.random::<f32>() * 4.0 - 2.0).collect();
+            let b: Vec<f32> = (0..outputs).map(|_| rng.random::<f32>() - 0.5).collect();
+            let mut want = b.clone();
+            for (o, acc) in want.iter_mut().enumerate() {
+                *acc += dot(&w[o * inputs..(o + 1) * inputs], &h);
+            }
+            let mut got = b.clone();
+            layer_rows(&w, &h, &mut got);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "{inputs} → {outputs}");
         }
     }
 
