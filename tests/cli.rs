@@ -39,6 +39,38 @@ fn usage_and_io_failures_exit_2() {
     assert_eq!(guidec(&["explain", "no-such-code"]).0, 2);
 }
 
+/// Regression: a path that is neither a file nor a folder (a pipe) was
+/// taken for a folder, and `check` failed with "Not a directory" instead
+/// of reading it.
+#[cfg(unix)]
+#[test]
+fn a_mission_piped_to_dev_stdin_is_checked() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let check = |text: &str| {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_guidec"))
+            .args(["check", "/dev/stdin"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("binary runs");
+        child.stdin.take().unwrap().write_all(text.as_bytes()).unwrap();
+        let out = child.wait_with_output().unwrap();
+        (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr),
+        )
+    };
+    // a path without an extension reads as YAML
+    let (code, out) = check("mission: piped\nmap: lake\ntask: Start at the dock, then go around the left fountain.\n");
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("checked 1 file(s): 0 error(s)"), "{out}");
+    let (code, out) = check("mission: piped\nmap: lake\ntask: Start at the dock, then go around the lfet fountain.\n");
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("unknown-landmark"), "{out}");
+}
+
 #[test]
 fn github_format_prints_workflow_commands() {
     let (code, out, _) = guidec(&["check", "--format", "github", "missions/invalid/unknown-landmark.yaml"]);

@@ -392,11 +392,13 @@ pub fn check_file(path: &Path, opts: &CheckOptions, maps: &mut MapCache) -> std:
     Ok(check_source(&display, &bytes, path.parent(), opts, maps))
 }
 
-/// Mission files under `path` (itself if a file): `.yaml`, `.yml`,
-/// `.mission`, sorted.
+/// Mission files under `path` (itself if it is not a folder: a file, or
+/// a stream such as `/dev/stdin` or a shell's `<(…)`, whatever its name):
+/// `.yaml`, `.yml`, `.mission`, sorted. A path that does not exist is
+/// returned as it is, so reading it reports that.
 pub fn collect_files(path: &Path) -> std::io::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
-    if path.is_file() {
+    if !path.is_dir() {
         out.push(path.to_path_buf());
         return Ok(out);
     }
