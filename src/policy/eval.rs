@@ -252,10 +252,16 @@ pub fn evaluate_trials(
     for m in &cfg.methods {
         make(m)?;
     }
-    let jobs: Vec<(usize, usize, usize)> = (0..cfg.methods.len())
-        .flat_map(|m| (0..TaskType::ALL.len()).flat_map(move |t| (0..cfg.trials).map(move |k| (m, t, k))))
+    // one job per episode, which every method then runs: an episode (its
+    // mission, plan, legs and TSUM) is built once, not once per method;
+    // each trial depends only on its episode and its method, so the
+    // results are the same in any order
+    let (n_methods, n_tasks) = (cfg.methods.len(), TaskType::ALL.len());
+    let jobs: Vec<(usize, usize)> = (0..n_tasks)
+        .flat_map(|t| (0..cfg.trials).map(move |k| (t, k)))
         .collect();
-    let results: Mutex<Vec<Option<Result<Trial, EvalError>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
+    let total = n_methods * jobs.len();
+    let results: Mutex<Vec<Option<Result<Trial, EvalError>>>> = Mutex::new((0..total).map(|_| None).collect());
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     std::thread::scope(|s| {
@@ -263,22 +269,33 @@ pub fn evaluate_trials(
             s.spawn(|| {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(m, t, k)) = jobs.get(i) else { break };
+                    let Some(&(t, k)) = jobs.get(i) else { break };
                     let task = TaskType::ALL[t].as_str();
-                    let r = trial_episode(cfg, t, k).and_then(|ep| {
-                        let mut p = make(&cfg.methods[m])?;
-                        run_trial(&ep, p.as_mut(), cfg.goal_aim)
-                            .map(|t| Trial {
-                                method: cfg.methods[m].clone(),
-                                trial: k,
-                                ..t
+                    let mut ep = Some(trial_episode(cfg, t, k));
+                    for m in 0..n_methods {
+                        let r = if let Some(Ok(ep)) = &ep {
+                            make(&cfg.methods[m]).map_err(EvalError::from).and_then(|mut p| {
+                                run_trial(ep, p.as_mut(), cfg.goal_aim)
+                                    .map(|t| Trial {
+                                        method: cfg.methods[m].clone(),
+                                        trial: k,
+                                        ..t
+                                    })
+                                    .map_err(|why| EvalError::Run { task, trial: k, why })
                             })
-                            .map_err(|why| EvalError::Run { task, trial: k, why })
-                    });
-                    if let Ok(mut v) = results.lock() {
-                        v[i] = Some(r);
+                        } else {
+                            // the episode's own error for the first method,
+                            // the same one (no mission) for the others
+                            Err(match ep.take() {
+                                Some(Err(e)) => e,
+                                _ => EvalError::NoEpisode { task, trial: k },
+                            })
+                        };
+                        if let Ok(mut v) = results.lock() {
+                            v[(m * n_tasks + t) * cfg.trials + k] = Some(r);
+                        }
+                        progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
                     }
-                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, jobs.len());
                 }
             });
         }
@@ -574,6 +591,40 @@ impl Table {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every method runs on one shared build of each episode: the table's
+    /// trials are, one by one, what each (method, task, trial) gives on an
+    /// episode built for it alone, in the table's order.
+    #[test]
+    fn a_shared_episode_gives_each_method_the_trial_it_gives_alone() {
+        let p = crate::map::locate("lake", None, &crate::map::default_search_path()).unwrap();
+        let cfg = EvalConfig {
+            methods: vec!["tracker".into(), "raa".into()],
+            trials: 2,
+            seed: 5,
+            maps: EvalMaps::Lake(Arc::new(Map::load(&p).unwrap())),
+            threads: 2,
+            goal_aim: crate::policy::observation::GOAL_AIM,
+        };
+        let (table, trials) = evaluate_trials(&cfg, &|m| crate::policy::by_name(m), &|_, _| {}).unwrap();
+        assert_eq!(table.rows.len(), 2 * TaskType::ALL.len());
+        let mut alone = Vec::new();
+        for m in &cfg.methods {
+            for t in 0..TaskType::ALL.len() {
+                for k in 0..cfg.trials {
+                    let ep = trial_episode(&cfg, t, k).unwrap();
+                    let mut policy = crate::policy::by_name(m).unwrap();
+                    let r = run_trial(&ep, policy.as_mut(), cfg.goal_aim).unwrap();
+                    alone.push(Trial {
+                        method: m.clone(),
+                        trial: k,
+                        ..r
+                    });
+                }
+            }
+        }
+        assert_eq!(trials, alone);
+    }
 
     /// A decision's log line: the estimate at (`ex`, 5) with r95 `u`, the
     /// truth at (`tx`, 5) when given.
