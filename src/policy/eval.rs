@@ -249,6 +249,36 @@ pub fn evaluate_trials(
     make: &MakePolicy<'_>,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(Table, Vec<Trial>), EvalError> {
+    evaluate_with(cfg, None, make, progress)
+}
+
+/// The episodes [`evaluate`] runs for `cfg` (task type by task type, trial
+/// by trial), built once for [`evaluate_on`], which a training run calls
+/// on the same episodes at every quick evaluation.
+pub fn episodes(cfg: &EvalConfig) -> Result<Vec<Episode>, EvalError> {
+    (0..TaskType::ALL.len())
+        .flat_map(|t| (0..cfg.trials).map(move |k| (t, k)))
+        .map(|(t, k)| trial_episode(cfg, t, k))
+        .collect()
+}
+
+/// [`evaluate`] on `episodes`, made by [`episodes`] for the same `cfg`:
+/// the same table, without building them again.
+pub fn evaluate_on(
+    cfg: &EvalConfig,
+    episodes: &[Episode],
+    make: &MakePolicy<'_>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Table, EvalError> {
+    evaluate_with(cfg, Some(episodes), make, progress).map(|(t, _)| t)
+}
+
+fn evaluate_with(
+    cfg: &EvalConfig,
+    built: Option<&[Episode]>,
+    make: &MakePolicy<'_>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<(Table, Vec<Trial>), EvalError> {
     for m in &cfg.methods {
         make(m)?;
     }
@@ -271,7 +301,13 @@ pub fn evaluate_trials(
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&(t, k)) = jobs.get(i) else { break };
                     let task = TaskType::ALL[t].as_str();
-                    let mut ep = Some(trial_episode(cfg, t, k));
+                    let mut ep = Some(match built {
+                        Some(v) => v
+                            .get(t * cfg.trials + k)
+                            .map(std::borrow::Cow::Borrowed)
+                            .ok_or(EvalError::NoEpisode { task, trial: k }),
+                        None => trial_episode(cfg, t, k).map(std::borrow::Cow::Owned),
+                    });
                     for m in 0..n_methods {
                         let r = if let Some(Ok(ep)) = &ep {
                             make(&cfg.methods[m]).map_err(EvalError::from).and_then(|mut p| {

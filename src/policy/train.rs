@@ -23,7 +23,7 @@
 //! on 10 episodes per task type.
 
 use super::episode::Episode;
-use super::eval::{EvalConfig, EvalMaps, evaluate, mix};
+use super::eval::{EvalConfig, EvalMaps, episodes, evaluate, evaluate_on, mix};
 use super::learned::{FixMask, LearnedPolicy};
 use super::nn::FastMlp;
 use super::replay::{NStep, Replay};
@@ -272,9 +272,13 @@ fn curve_point(
     returns: &[f64],
     (alpha_c, alpha_d, loss): (f64, f64, f64),
     best: &mut Best,
+    quick: &mut Option<Vec<Episode>>,
 ) -> Result<CurvePoint, TrainError> {
     let train_return = recent_return(returns);
     let (eval_tcr, eval_return, eval_fixes) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
+        if quick.is_none() {
+            *quick = Some(quick_episodes(lake, cfg.eval_trials)?);
+        }
         let q = quick_eval(
             cfg.algo,
             &actor.to_fast()?,
@@ -283,6 +287,7 @@ fn curve_point(
             2,
             cfg.goal_aim,
             cfg.select_floor(),
+            quick.as_deref(),
         )?;
         if q.tcr > best.tcr {
             best.tcr = q.tcr;
@@ -381,9 +386,33 @@ pub struct QuickEval {
     pub fixes: f64,
 }
 
+/// The quick evaluation's episodes: `trials` per task type of the lake,
+/// episode seed 1000.
+pub fn quick_episodes(lake: &Arc<Map>, trials: usize) -> Result<Vec<Episode>, TrainError> {
+    // the episodes depend on neither the method nor the goal aim
+    let cfg = quick_config(Algo::GSac, lake, trials, 1, super::observation::GOAL_AIM);
+    episodes(&cfg).map_err(|e| TrainError::Episode(e.to_string()))
+}
+
+fn quick_config(algo: Algo, lake: &Arc<Map>, trials: usize, threads: usize, goal_aim: f64) -> EvalConfig {
+    EvalConfig {
+        methods: vec![algo.as_str().to_string()],
+        trials,
+        seed: 1000,
+        maps: EvalMaps::Lake(lake.clone()),
+        threads,
+        goal_aim,
+    }
+}
+
 /// The actor's mean TCR, return and fixes on `trials` episodes per task
 /// type of the lake (episode seed 1000), acting as it will ship (greedy
 /// a_c, η by the algorithm's [`Algo::eta_mode`]).
+///
+/// `episodes`, when given, are [`quick_episodes`] for the same lake and
+/// `trials`, built once for a whole training run (each quick evaluation
+/// used to compile the same missions again: most of its time).
+#[allow(clippy::too_many_arguments)]
 pub fn quick_eval(
     algo: Algo,
     net: &FastMlp,
@@ -392,15 +421,9 @@ pub fn quick_eval(
     threads: usize,
     goal_aim: f64,
     fix_floor: Option<f64>,
+    episodes: Option<&[Episode]>,
 ) -> Result<QuickEval, TrainError> {
-    let cfg = EvalConfig {
-        methods: vec![algo.as_str().to_string()],
-        trials,
-        seed: 1000,
-        maps: EvalMaps::Lake(lake.clone()),
-        threads,
-        goal_aim,
-    };
+    let cfg = quick_config(algo, lake, trials, threads, goal_aim);
     let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> {
         Ok(Box::new(
             LearnedPolicy::from_fast(algo.as_str(), algo.variant(), net.clone())
@@ -408,7 +431,11 @@ pub fn quick_eval(
                 .with_fix_floor(fix_floor),
         ))
     };
-    let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| TrainError::Episode(e.to_string()))?;
+    let table = match episodes {
+        Some(eps) => evaluate_on(&cfg, eps, &make, &|_, _| {}),
+        None => evaluate(&cfg, &make, &|_, _| {}),
+    }
+    .map_err(|e| TrainError::Episode(e.to_string()))?;
     let n = table.rows.len().max(1) as f64;
     let mean = |f: fn(&super::eval::Row) -> f64| table.rows.iter().map(f).sum::<f64>() / n;
     Ok(QuickEval {
@@ -472,6 +499,8 @@ pub fn train(
         segments.push(cfg.steps);
     }
     let mut next_eval = next_multiple(step, cfg.eval_every);
+    // the quick evaluations' episodes, built at the first
+    let mut quick = None;
     let mut next_ck = next_multiple(step, cfg.checkpoint_every);
     while step < cfg.steps {
         let (ep, mut target, budget, opts) = start_episode(cfg, lake, episodes)?;
@@ -574,6 +603,7 @@ pub fn train(
                 &returns,
                 stats,
                 &mut best,
+                &mut quick,
             )?);
         }
         if step >= next_ck || step >= cfg.steps {
@@ -691,6 +721,8 @@ fn train_ppo(
         segments.push(cfg.steps);
     }
     let mut next_eval = next_multiple(step, cfg.eval_every);
+    // the quick evaluations' episodes, built at the first
+    let mut quick = None;
     let mut next_ck = next_multiple(step, cfg.checkpoint_every);
     let mut last = super::ppo::PpoLosses::default();
     while step < cfg.steps {
@@ -768,6 +800,7 @@ fn train_ppo(
                 &returns,
                 stats,
                 &mut best,
+                &mut quick,
             )?);
         }
         if step >= next_ck || step >= cfg.steps {
@@ -1378,7 +1411,17 @@ mod tests {
         let mlp = super::super::nn::Mlp::new(&[Algo::Sac.variant().len(), 16, 6], &mut rng).unwrap();
         let net = mlp.to_fast().unwrap();
         let quick = |algo: Algo, net: &FastMlp, threads: usize| {
-            quick_eval(algo, net, &lake, 1, threads, crate::policy::observation::GOAL_AIM, None).unwrap()
+            quick_eval(
+                algo,
+                net,
+                &lake,
+                1,
+                threads,
+                crate::policy::observation::GOAL_AIM,
+                None,
+                None,
+            )
+            .unwrap()
         };
         assert_eq!(quick(Algo::Sac, &net, 2), quick(Algo::Sac, &net, 1));
         // G-PPO draws η: still the same for a seed, whatever the threads
@@ -1386,5 +1429,18 @@ mod tests {
         let net = mlp.to_fast().unwrap();
         let (a, b) = (quick(Algo::GPpo, &net, 2), quick(Algo::GPpo, &net, 1));
         assert_eq!(a, b);
+        // on episodes built once for the run: the same figures
+        let eps = quick_episodes(&lake, 1).unwrap();
+        let on = quick_eval(
+            Algo::GPpo,
+            &net,
+            &lake,
+            1,
+            2,
+            crate::policy::observation::GOAL_AIM,
+            None,
+            Some(&eps),
+        );
+        assert_eq!(on.unwrap(), a);
     }
 }
