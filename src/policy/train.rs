@@ -251,13 +251,16 @@ fn recent_return(returns: &[f64]) -> f64 {
     recent.iter().sum::<f64>() / recent.len().max(1) as f64
 }
 
-/// The best actor so far, by the periodic quick evaluation, and the folder
-/// every scored actor is written to ([`SNAPSHOT_DIR`] of the run).
+/// The best actor so far, by the periodic quick evaluation, the folder
+/// every scored actor is written to ([`SNAPSHOT_DIR`] of the run), and the
+/// episodes the evaluations score on (built at the first, kept for the
+/// run: [`quick_episodes`]).
 struct Best {
     step: u64,
     tcr: f64,
     actor: Option<super::nn::Mlp>,
     snapshots: PathBuf,
+    episodes: Option<Vec<Episode>>,
 }
 
 /// One point of the training curve: the mean return of the last 20
@@ -272,12 +275,11 @@ fn curve_point(
     returns: &[f64],
     (alpha_c, alpha_d, loss): (f64, f64, f64),
     best: &mut Best,
-    quick: &mut Option<Vec<Episode>>,
 ) -> Result<CurvePoint, TrainError> {
     let train_return = recent_return(returns);
     let (eval_tcr, eval_return, eval_fixes) = if cfg.eval_every > 0 && cfg.eval_trials > 0 {
-        if quick.is_none() {
-            *quick = Some(quick_episodes(lake, cfg.eval_trials)?);
+        if best.episodes.is_none() {
+            best.episodes = Some(quick_episodes(lake, cfg.eval_trials)?);
         }
         let q = quick_eval(
             cfg.algo,
@@ -287,7 +289,7 @@ fn curve_point(
             2,
             cfg.goal_aim,
             cfg.select_floor(),
-            quick.as_deref(),
+            best.episodes.as_deref(),
         )?;
         if q.tcr > best.tcr {
             best.tcr = q.tcr;
@@ -473,6 +475,7 @@ pub fn train(
         tcr: f64::NEG_INFINITY,
         actor: None,
         snapshots: out.join(SNAPSHOT_DIR),
+        episodes: None,
     };
     let mut previous_wall = 0.0;
     let mut segments: Vec<u64> = Vec::new();
@@ -499,8 +502,6 @@ pub fn train(
         segments.push(cfg.steps);
     }
     let mut next_eval = next_multiple(step, cfg.eval_every);
-    // the quick evaluations' episodes, built at the first
-    let mut quick = None;
     let mut next_ck = next_multiple(step, cfg.checkpoint_every);
     while step < cfg.steps {
         let (ep, mut target, budget, opts) = start_episode(cfg, lake, episodes)?;
@@ -603,7 +604,6 @@ pub fn train(
                 &returns,
                 stats,
                 &mut best,
-                &mut quick,
             )?);
         }
         if step >= next_ck || step >= cfg.steps {
@@ -697,6 +697,7 @@ fn train_ppo(
         tcr: f64::NEG_INFINITY,
         actor: None,
         snapshots: out.join(SNAPSHOT_DIR),
+        episodes: None,
     };
     let mut previous_wall = 0.0;
     let mut segments: Vec<u64> = Vec::new();
@@ -721,8 +722,6 @@ fn train_ppo(
         segments.push(cfg.steps);
     }
     let mut next_eval = next_multiple(step, cfg.eval_every);
-    // the quick evaluations' episodes, built at the first
-    let mut quick = None;
     let mut next_ck = next_multiple(step, cfg.checkpoint_every);
     let mut last = super::ppo::PpoLosses::default();
     while step < cfg.steps {
@@ -800,7 +799,6 @@ fn train_ppo(
                 &returns,
                 stats,
                 &mut best,
-                &mut quick,
             )?);
         }
         if step >= next_ck || step >= cfg.steps {
