@@ -135,6 +135,14 @@ pub enum EvalError {
     Policy(#[from] PolicyError),
     #[error("no valid {task} mission could be generated for trial {trial}")]
     NoEpisode { task: &'static str, trial: usize },
+    #[error("{got} episodes given for {expected} trials ({trials} per task type)")]
+    Episodes { expected: usize, got: usize, trials: usize },
+    #[error("episode {index} is of task type {got}, where the evaluation's order puts {expected}")]
+    EpisodeOrder {
+        index: usize,
+        expected: &'static str,
+        got: &'static str,
+    },
     #[error("trial {trial} of {task} could not run: {why}")]
     Run {
         task: &'static str,
@@ -281,6 +289,26 @@ fn evaluate_with(
 ) -> Result<(Table, Vec<Trial>), EvalError> {
     for m in &cfg.methods {
         make(m)?;
+    }
+    // episodes built for another trial count or in another order would
+    // score trials on the wrong missions; refuse them
+    if let Some(v) = built {
+        let expected = TaskType::ALL.len() * cfg.trials;
+        if v.len() != expected {
+            return Err(EvalError::Episodes {
+                expected,
+                got: v.len(),
+                trials: cfg.trials,
+            });
+        }
+        let order = TaskType::ALL.iter().flat_map(|t| std::iter::repeat_n(*t, cfg.trials));
+        if let Some((index, (ep, want))) = v.iter().zip(order).enumerate().find(|(_, (ep, want))| ep.task != *want) {
+            return Err(EvalError::EpisodeOrder {
+                index,
+                expected: want.as_str(),
+                got: ep.task.as_str(),
+            });
+        }
     }
     // one job per episode, which every method then runs: an episode (its
     // mission, plan, legs and TSUM) is built once, not once per method;
@@ -660,6 +688,44 @@ mod tests {
             }
         }
         assert_eq!(trials, alone);
+    }
+
+    /// Episodes built for another trial count, or out of the table's
+    /// order, are refused rather than scored as the wrong trials.
+    #[test]
+    fn episodes_of_another_evaluation_are_refused() {
+        let p = crate::map::locate("lake", None, &crate::map::default_search_path()).unwrap();
+        let cfg = EvalConfig {
+            methods: vec!["tracker".into()],
+            trials: 1,
+            seed: 5,
+            maps: EvalMaps::Lake(Arc::new(Map::load(&p).unwrap())),
+            threads: 2,
+            goal_aim: crate::policy::observation::GOAL_AIM,
+        };
+        let make = |m: &str| crate::policy::by_name(m);
+        let built = episodes(&cfg).unwrap();
+        let table = evaluate_on(&cfg, &built, &make, &|_, _| {}).unwrap();
+        assert_eq!(table, evaluate(&cfg, &make, &|_, _| {}).unwrap());
+        let two = EvalConfig {
+            trials: 2,
+            ..cfg.clone()
+        };
+        match evaluate_on(&two, &built, &make, &|_, _| {}) {
+            Err(EvalError::Episodes {
+                expected: 14,
+                got: 7,
+                trials: 2,
+            }) => {}
+            other => panic!("{other:?}"),
+        }
+        let mut swapped = built.clone();
+        swapped.swap(1, 2);
+        let err = evaluate_on(&cfg, &swapped, &make, &|_, _| {}).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "episode 1 is of task type avoid, where the evaluation's order puts context"
+        );
     }
 
     /// A decision's log line: the estimate at (`ex`, 5) with r95 `u`, the
