@@ -7,7 +7,7 @@ use guidec::mission::generate::{self, TaskType};
 use guidec::mission::ir::Mission;
 use guidec::mission::{self, CheckOptions, MapCache};
 use guidec::plan::legs::{LegKind, plan, references};
-use guidec::world::completion::{Completion, Sample, evaluate};
+use guidec::world::completion::{Completion, Judge, Sample, evaluate};
 use proptest::prelude::*;
 use rand::SeedableRng;
 use std::path::Path;
@@ -433,5 +433,63 @@ proptest! {
         let r = judge(&m, &map, &samples);
         prop_assert!((0.0..=1.0).contains(&r.tcr), "{}", r.tcr);
         prop_assert_eq!(r.verdicts.len(), m.objectives.len() + m.constraints.len());
+    }
+
+    /// Judging a growing track again and again with one cache, as the
+    /// monitor does, gives what judging each prefix afresh gives, to the
+    /// bit; so does a judge handed a track that is not the last one grown
+    /// (shorter, or another).
+    #[test]
+    fn a_cached_judge_of_a_growing_track_is_the_fresh_judge(
+        seed in any::<u64>(),
+        t in 0usize..7,
+        start in (10.0f64..100.0, 10.0f64..100.0),
+        steps in proptest::collection::vec(
+            (
+                prop_oneof![20 => (-1.5f64..1.5).prop_map(Some), 1 => Just(None)],
+                -1.5f64..1.5,
+                proptest::option::of(0usize..6),
+            ),
+            1..160,
+        ),
+        cut in 1usize..12,
+    ) {
+        let lake = Map::load(Path::new("maps/lake")).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let g = generate::generate_task(&lake, &mut rng, TaskType::ALL[t]).expect("a valid mission");
+        let (m, map) = mission(&g.text);
+        let refs = references(&plan(&m, &map), m.objectives.len());
+        // a random walk, now and then a NaN position
+        let mut pos = Vec2::new(start.0, start.1);
+        let samples: Vec<Sample> = steps
+            .iter()
+            .enumerate()
+            .map(|(i, &(dx, dy, objective))| {
+                let at = match dx {
+                    Some(dx) => {
+                        pos = pos + Vec2::new(dx, dy);
+                        pos
+                    }
+                    None => Vec2::new(f64::NAN, pos.y),
+                };
+                Sample { t: i as f64, pos: at, speed: 1.0, fix: i % 5 == 0, objective }
+            })
+            .collect();
+        let bits = |c: &Completion| format!("{c:?}");
+        let mut judge = Judge::new(&m, &map, std::borrow::Cow::Borrowed(&refs));
+        let mut n = 0;
+        while n < samples.len() {
+            n = (n + cut).min(samples.len());
+            let fresh = evaluate(&m, &map, &refs, &samples[..n]);
+            let cached = judge.judge(&samples[..n]);
+            prop_assert_eq!(bits(&fresh), bits(&cached), "prefix {}", n);
+        }
+        // shorter again, then another track
+        let half = &samples[..samples.len() / 2];
+        prop_assert_eq!(bits(&evaluate(&m, &map, &refs, half)), bits(&judge.judge(half)));
+        let moved: Vec<Sample> = samples.iter().map(|s| Sample { pos: s.pos + Vec2::new(0.7, -0.4), ..*s }).collect();
+        prop_assert_eq!(bits(&evaluate(&m, &map, &refs, &moved)), bits(&judge.judge(&moved)));
+        // and the first track again, whole
+        prop_assert_eq!(bits(&evaluate(&m, &map, &refs, &samples)), bits(&judge.judge(&samples)));
     }
 }

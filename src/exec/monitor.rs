@@ -10,11 +10,10 @@
 //! is no truth, the estimated one (the log says which).
 
 use crate::map::Map;
-use crate::map::geometry::Vec2;
 use crate::mission::ir::Mission;
 use crate::plan::legs::{Leg, references};
 use crate::report::log::{Event, EventKind};
-use crate::world::completion::{Completion, Sample, Verdict, evaluate};
+use crate::world::completion::{Completion, Judge, Sample, Verdict};
 
 /// Re-judging after every decision is O(n²) over a run (explore coverage
 /// is the costly part), so the monitor re-judges every [`MIN_STRIDE`]
@@ -25,10 +24,10 @@ const REJUDGE_COUNT: usize = 80;
 
 /// The monitor of one run.
 pub struct Monitor<'a> {
-    mission: &'a Mission,
-    map: &'a Map,
-    /// The reference path of each objective to follow (the plan's legs).
-    references: Vec<Option<Vec<Vec2>>>,
+    /// The mission's judge, against the plan's reference path of each
+    /// objective to follow (the plan's legs); it keeps what it measured
+    /// for the next re-judging, since the trajectory only grows.
+    judge: Judge<'a>,
     samples: Vec<Sample>,
     /// Reported already (met objective / broken constraint), per verdict.
     reported: Vec<bool>,
@@ -39,10 +38,9 @@ impl<'a> Monitor<'a> {
     /// The monitor of `mission`, judging paths against the plan's `legs`.
     pub fn new(mission: &'a Mission, map: &'a Map, legs: &[Leg]) -> Monitor<'a> {
         let n = mission.objectives.len() + mission.constraints.len();
+        let paths = references(legs, mission.objectives.len());
         Monitor {
-            mission,
-            map,
-            references: references(legs, mission.objectives.len()),
+            judge: Judge::new(mission, map, std::borrow::Cow::Owned(paths)),
             samples: Vec::new(),
             reported: vec![false; n],
             since: 0,
@@ -74,7 +72,7 @@ impl<'a> Monitor<'a> {
     /// re-judged: verdicts of its last few decisions are the report's.
     pub fn rejudge(&mut self, last: bool) -> Vec<Event> {
         self.since = 0;
-        let c = evaluate(self.mission, self.map, &self.references, &self.samples);
+        let c = self.judge.judge(&self.samples);
         let mut events = Vec::new();
         for (i, v) in c.verdicts.iter().enumerate() {
             let Some(done) = self.reported.get_mut(i) else { continue };
@@ -87,7 +85,7 @@ impl<'a> Monitor<'a> {
             };
             if news {
                 *done = true;
-                events.push(verdict_event(self.mission, v, false));
+                events.push(verdict_event(self.judge.mission(), v, false));
             }
         }
         events
@@ -95,8 +93,8 @@ impl<'a> Monitor<'a> {
 
     /// The final verdicts, and events for objectives still unmet and
     /// constraints broken but not yet reported.
-    pub fn finish(&self) -> (Completion, Vec<Event>) {
-        let c = evaluate(self.mission, self.map, &self.references, &self.samples);
+    pub fn finish(&mut self) -> (Completion, Vec<Event>) {
+        let c = self.judge.judge(&self.samples);
         let mut events = Vec::new();
         for (i, v) in c.verdicts.iter().enumerate() {
             let reported = self.reported.get(i).copied().unwrap_or(false);
@@ -105,7 +103,7 @@ impl<'a> Monitor<'a> {
                 _ => !v.met && !reported,
             };
             if report {
-                events.push(verdict_event(self.mission, v, true));
+                events.push(verdict_event(self.judge.mission(), v, true));
             }
         }
         (c, events)

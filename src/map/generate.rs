@@ -198,6 +198,7 @@ pub fn lake(seed: u64) -> Map {
         features,
         depth: None,
         nav: Default::default(),
+        grids: Default::default(),
     };
     map.depth = Some(bathymetry(&map, seed));
     map

@@ -92,7 +92,55 @@ pub fn segment_closest(p: Vec2, a: Vec2, b: Vec2) -> (f64, Vec2) {
 /// in order with `<` finds; `hypot` is computed only for a point whose
 /// squared distance does not already rule it out (see
 /// [`Polygon::boundary_closest`] for the margin).
+///
+/// A first pass finds the least squared distance, so `hypot` runs only on
+/// the points within the margin of it (one or two, where a run of points
+/// closing in on `p` in order used to take `hypot` at every step: the
+/// judge's and the shore's hottest call). Where the least square is not
+/// far inside the normal range (zero, tiny, or no finite point) the
+/// margin's argument does not hold and the running search decides.
 pub fn nearest_index(p: Vec2, n: usize, point: impl Fn(usize) -> Vec2) -> (f64, Option<usize>) {
+    // the squares of the first pass, kept for the second: on the stack for
+    // a polygon's few edges, on the heap for a long path
+    const LOCAL: usize = 64;
+    if n <= LOCAL {
+        let mut sq = [0.0f64; LOCAL];
+        nearest_with(p, &point, &mut sq[..n])
+    } else {
+        nearest_with(p, &point, &mut vec![0.0f64; n])
+    }
+}
+
+/// [`nearest_index`] over `sq.len()` points, `sq` its scratch.
+fn nearest_with(p: Vec2, point: &impl Fn(usize) -> Vec2, sq: &mut [f64]) -> (f64, Option<usize>) {
+    let mut least = f64::INFINITY;
+    for (i, s) in sq.iter_mut().enumerate() {
+        let d = p - point(i);
+        *s = d.dot(d);
+        if *s < least {
+            least = *s;
+        }
+    }
+    if !(1e-200..=1e300).contains(&least) {
+        return nearest_index_running(p, sq.len(), point);
+    }
+    let bound = least * (1.0 + 1e-9);
+    let mut best = (f64::INFINITY, None);
+    for (i, s) in sq.iter().enumerate() {
+        if *s > bound {
+            continue;
+        }
+        let dist = (p - point(i)).norm();
+        if dist < best.0 {
+            best = (dist, Some(i));
+        }
+    }
+    best
+}
+
+/// [`nearest_index`] in one pass: `hypot` for every point not ruled out
+/// by the best found so far.
+fn nearest_index_running(p: Vec2, n: usize, point: &impl Fn(usize) -> Vec2) -> (f64, Option<usize>) {
     let mut best = (f64::INFINITY, None);
     let mut bound = f64::INFINITY;
     for i in 0..n {
@@ -442,6 +490,18 @@ mod tests {
             }
             let p = Vec2::new(rng.random_range(0.0..20.0), rng.random_range(0.0..20.0));
             let (a, b) = (nearest_index(p, n, |i| pts[i]), plain(p, &pts));
+            assert_eq!((a.0.to_bits(), a.1), (b.0.to_bits(), b.1));
+            // the same points at scales where the squares underflow or
+            // overflow, and around p at distances a few ulps apart
+            for scale in [1e-170, 1e-120, 1e150, 1e160] {
+                let far: Vec<Vec2> = pts.iter().map(|q| *q * scale).collect();
+                let (a, b) = (nearest_index(p * scale, n, |i| far[i]), plain(p * scale, &far));
+                assert_eq!((a.0.to_bits(), a.1), (b.0.to_bits(), b.1), "scale {scale}");
+            }
+            let ring: Vec<Vec2> = (0..n)
+                .map(|i| p + Vec2::from_angle(i as f64) * (3.0 * (1.0 + (i % 3) as f64 * f64::EPSILON)))
+                .collect();
+            let (a, b) = (nearest_index(p, n, |i| ring[i]), plain(p, &ring));
             assert_eq!((a.0.to_bits(), a.1), (b.0.to_bits(), b.1));
         }
     }

@@ -114,6 +114,25 @@ pub struct Map {
     pub depth: Option<DepthGrid>,
     /// The navigable-water grid, built on first use.
     pub nav: std::sync::OnceLock<nav::NavGrid>,
+    /// Clearances on the map's fixed grids, built on first use
+    /// ([`Map::cell_clearance`], [`Map::pixel_clearance`]).
+    pub grids: Grids,
+}
+
+/// [`Map::clearance`] sampled where the planner and the reference TSUM
+/// sample it, on every plan, the same for every mission on the map. A map
+/// is not changed once loaded or generated (as for [`Map::nav`]).
+#[derive(Clone, Debug, Default)]
+pub struct Grids {
+    cells: std::sync::OnceLock<Vec<f64>>,
+    pixels: std::sync::OnceLock<Vec<(bool, f64)>>,
+}
+
+/// The centre of pixel (`col`, `row`) of a `height`-row grid of `cell_m`
+/// cells over a map: row 0 north, x east, metres from the south-west
+/// corner. The reference TSUM's cells are these.
+pub fn pixel_centre(col: u32, row: u32, height: u32, cell_m: f64) -> Vec2 {
+    Vec2::new((col as f64 + 0.5) * cell_m, (height as f64 - row as f64 - 0.5) * cell_m)
 }
 
 /// A depth grid in metres, one value per overhead pixel (row 0 = north).
@@ -199,6 +218,40 @@ impl Map {
             .filter(|f| f.kind.is_obstacle())
             .map(|f| f.shape.signed_distance(p).max(0.0))
             .fold(shore, f64::min)
+    }
+
+    /// [`Map::clearance`] at the centre of every 1 m cell, (i + 0.5,
+    /// j + 0.5), row j from the south, ⌈extent.x⌉ cells a row and
+    /// ⌈extent.y⌉ rows; built once.
+    pub fn cell_clearance(&self) -> &[f64] {
+        self.grids.cells.get_or_init(|| {
+            let e = self.extent();
+            let (w, h) = (e.x.ceil() as usize, e.y.ceil() as usize);
+            let mut v = Vec::with_capacity(w * h);
+            for j in 0..h {
+                for i in 0..w {
+                    v.push(self.clearance(Vec2::new(i as f64 + 0.5, j as f64 + 0.5)));
+                }
+            }
+            v
+        })
+    }
+
+    /// At the centre of every overhead pixel ([`pixel_centre`], row-major,
+    /// row 0 north): whether it lies in the water polygon, and
+    /// [`Map::clearance`] there; built once.
+    pub fn pixel_clearance(&self) -> &[(bool, f64)] {
+        self.grids.pixels.get_or_init(|| {
+            let (w, h) = self.size_px;
+            let mut v = Vec::with_capacity(w as usize * h as usize);
+            for row in 0..h {
+                for col in 0..w {
+                    let p = pixel_centre(col, row, h, self.resolution);
+                    v.push((self.water.contains(p), self.clearance(p)));
+                }
+            }
+            v
+        })
     }
 
     /// The navigable-water grid (1 m cells), built once.
@@ -700,6 +753,7 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>) -> Option<Map> {
         features,
         depth,
         nav: Default::default(),
+        grids: Default::default(),
     })
 }
 

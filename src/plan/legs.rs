@@ -158,10 +158,12 @@ impl FreeGrid {
         let mut free = vec![false; w * h];
         let mut clearance = vec![0.0f32; w * h];
         let mut slack = vec![f32::INFINITY; w * h];
+        // the map's clearances at these very cells, computed once per map
+        let cells = map.cell_clearance();
         for j in 0..h {
             for i in 0..w {
                 let p = Vec2::new(i as f64 + 0.5, j as f64 + 0.5);
-                let c = map.clearance(p);
+                let c = cells.get(j * w + i).copied().unwrap_or_else(|| map.clearance(p));
                 let room = keep
                     .iter()
                     .map(|(a, d)| a.signed_distance(p) - *d)

@@ -42,11 +42,16 @@ pub struct TsumGrid {
 impl TsumGrid {
     /// A grid filled by `f` at each cell centre.
     pub fn from_fn(width: u32, height: u32, cell_m: f64, mut f: impl FnMut(Vec2) -> f64) -> TsumGrid {
+        Self::from_fn_indexed(width, height, cell_m, |_, p| f(p))
+    }
+
+    /// [`TsumGrid::from_fn`], `f` also given the cell's row-major index.
+    pub fn from_fn_indexed(width: u32, height: u32, cell_m: f64, mut f: impl FnMut(usize, Vec2) -> f64) -> TsumGrid {
         let mut values = Vec::with_capacity((width * height) as usize);
         for row in 0..height {
             for col in 0..width {
-                let p = Vec2::new((col as f64 + 0.5) * cell_m, (height as f64 - row as f64 - 0.5) * cell_m);
-                values.push(f(p).clamp(U_MIN_M, U_MAX_M) as f32);
+                let p = crate::map::pixel_centre(col, row, height, cell_m);
+                values.push(f(values.len(), p).clamp(U_MIN_M, U_MAX_M) as f32);
             }
         }
         TsumGrid {
@@ -188,7 +193,9 @@ pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
             _ => None,
         })
         .collect();
-    TsumGrid::from_fn(map.size_px.0, map.size_px.1, map.resolution, |p| {
+    // the shore's term from the map's own pixel grid, which these cells are
+    let shore = map.pixel_clearance();
+    TsumGrid::from_fn_indexed(map.size_px.0, map.size_px.1, map.resolution, |i, p| {
         let mut u = U_MAX_M;
         for leg in legs {
             match &leg.kind {
@@ -202,8 +209,11 @@ pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
             let band = (s - d).max(0.0);
             u = u.min(d + RELAX_PER_M * band);
         }
-        if map.water.contains(p) {
-            let clearance = map.clearance(p);
+        let (wet, clearance) = shore
+            .get(i)
+            .copied()
+            .unwrap_or_else(|| (map.water.contains(p), map.clearance(p)));
+        if wet {
             u = u.min(clearance.max(U_MIN_M) + 0.5 * RELAX_PER_M * clearance);
         } else {
             u = U_MIN_M;

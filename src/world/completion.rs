@@ -106,6 +106,56 @@ pub fn moving_along(step: Vec2, dir: Vec2, either_way: bool) -> bool {
     if either_way { c.abs() >= cos_min } else { c >= cos_min }
 }
 
+/// What [`follow`] measures of each sample against one path, kept so
+/// that judging a trajectory again after it grew measures only the new
+/// samples: the nearest segment of the closed polyline (finer than the
+/// samples: distance and direction), and the path's samples the sample
+/// covers (those within the corridor's half-width, in order, then the
+/// nearest one). Each is what the plain computation gives; the memo only
+/// saves computing it twice.
+#[derive(Clone, Debug, Default)]
+struct PathMemo {
+    near: Vec<Option<(f64, Vec2)>>,
+    reach: Vec<Option<Vec<u32>>>,
+}
+
+impl PathMemo {
+    fn grow(&mut self, n: usize) {
+        if self.near.len() < n {
+            self.near.resize(n, None);
+            self.reach.resize(n, None);
+        }
+    }
+
+    fn near(&mut self, i: usize, p: Vec2, path: &[Vec2]) -> (f64, Vec2) {
+        let nearest = || {
+            let n = path.len();
+            let (d, k) = nearest_index(p, n, |k| segment_closest_point(p, path[k], path[(k + 1) % n]));
+            (d, k.map_or(Vec2::default(), |k| path[(k + 1) % n] - path[k]))
+        };
+        match self.near.get_mut(i) {
+            Some(Some(v)) => *v,
+            Some(slot) => *slot.insert(nearest()),
+            None => nearest(),
+        }
+    }
+
+    fn reach(&mut self, i: usize, p: Vec2, path: &[Vec2]) -> &[u32] {
+        if self.reach.len() <= i {
+            self.grow(i + 1);
+        }
+        let slot = &mut self.reach[i];
+        slot.get_or_insert_with(|| {
+            let mut v: Vec<u32> = (0..path.len())
+                .filter(|&k| path[k].within(p, CORRIDOR_HALF_WIDTH_M))
+                .map(|k| k as u32)
+                .collect();
+            v.push(nearest_index(p, path.len(), |k| path[k]).1.unwrap_or(0) as u32);
+            v
+        })
+    }
+}
+
 /// Follows a closed path given by `path` samples from time index `from`:
 /// the run reaches the path, then must stay inside the corridor until it
 /// has covered the path. Returns (met, index where it ended, detail, at).
@@ -134,32 +184,29 @@ fn follow(
     path: &[Vec2],
     either_way: bool,
     label: &str,
+    memo: &mut PathMemo,
 ) -> (bool, usize, String, Option<(f64, Vec2)>) {
     if path.is_empty() {
         return (false, from, format!("{label}: no reference path"), None);
     }
-    let dist_to_path = |p: Vec2| -> (f64, usize) {
-        let (d, i) = nearest_index(p, path.len(), |i| path[i]);
-        (d, i.unwrap_or(0))
-    };
-    // the nearest segment of the closed polyline, finer than the samples:
-    // (distance, its direction)
-    let nearest = |p: Vec2| -> (f64, Vec2) {
-        let n = path.len();
-        let (d, i) = nearest_index(p, n, |i| segment_closest_point(p, path[i], path[(i + 1) % n]));
-        (d, i.map_or(Vec2::default(), |i| path[(i + 1) % n] - path[i]))
-    };
-    let seg = |p: Vec2| nearest(p).0;
-    let begun_inside = samples.get(from).is_some_and(|s| seg(s.pos) <= CORRIDOR_HALF_WIDTH_M);
-    let joins = |i: usize| -> bool {
+    memo.grow(samples.len());
+    let begun_inside = samples
+        .get(from)
+        .is_some_and(|s| memo.near(from, s.pos, path).0 <= CORRIDOR_HALF_WIDTH_M);
+    let mut joins = |i: usize| -> bool {
         let p = samples[i].pos;
-        let (d, dir) = nearest(p);
+        let (d, dir) = memo.near(i, p, path);
         d <= CORRIDOR_HALF_WIDTH_M
             && (!begun_inside || (i > 0 && moving_along(p - samples[i - 1].pos, dir, either_way)))
     };
     let Some(entry) = (from..samples.len()).find(|&i| joins(i)) else {
-        let tail = &samples[from.min(samples.len().saturating_sub(1))..];
-        let closest = tail.iter().map(|s| (seg(s.pos), s)).min_by(|a, b| a.0.total_cmp(&b.0));
+        let first = from.min(samples.len().saturating_sub(1));
+        let closest = samples
+            .iter()
+            .enumerate()
+            .skip(first)
+            .map(|(i, s)| (memo.near(i, s.pos, path).0, s))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
         return match closest {
             Some((d, s)) if d <= CORRIDOR_HALF_WIDTH_M => (
                 false,
@@ -184,15 +231,18 @@ fn follow(
             None => (false, from, format!("{label}: no trajectory"), None),
         };
     };
+    // `covered` and how many of it are true (kept as it changes: counting
+    // it at every sample made the judge quadratic in the path's length)
     let mut covered = vec![false; path.len()];
+    let mut count = 0usize;
     let mut worst = (0.0f64, samples[entry]);
     for (i, s) in samples.iter().enumerate().skip(entry) {
-        let d = seg(s.pos);
+        let d = memo.near(i, s.pos, path).0;
         if d > worst.0 {
             worst = (d, *s);
         }
         if d > CORRIDOR_HALF_WIDTH_M {
-            let frac = covered.iter().filter(|c| **c).count() as f64 / path.len() as f64;
+            let frac = count as f64 / path.len() as f64;
             return (
                 false,
                 i,
@@ -205,15 +255,17 @@ fn follow(
                 Some((s.t, s.pos)),
             );
         }
-        for (k, q) in path.iter().enumerate() {
-            if !covered[k] && q.within(s.pos, CORRIDOR_HALF_WIDTH_M) {
-                covered[k] = true;
+        // the reference samples within the corridor's half-width, and the
+        // nearest one, so sparse trajectories still count
+        for &k in memo.reach(i, s.pos, path) {
+            if let Some(c) = covered.get_mut(k as usize)
+                && !*c
+            {
+                *c = true;
+                count += 1;
             }
         }
-        // mark the nearest reference sample, so sparse trajectories still count
-        let (_, k) = dist_to_path(s.pos);
-        covered[k] = true;
-        let frac = covered.iter().filter(|c| **c).count() as f64 / path.len() as f64;
+        let frac = count as f64 / path.len() as f64;
         if frac >= COVERAGE_REQUIRED {
             return (
                 true,
@@ -228,7 +280,7 @@ fn follow(
             );
         }
     }
-    let frac = covered.iter().filter(|c| **c).count() as f64 / path.len() as f64;
+    let frac = count as f64 / path.len() as f64;
     let last = samples[samples.len() - 1];
     (
         false,
@@ -261,12 +313,156 @@ fn leg_start(samples: &[Sample], cursor: usize, index: usize) -> usize {
         .unwrap_or(cursor)
 }
 
+/// The cells of an area to explore: the centres of a [`COVER_CELL_M`] grid
+/// over the region's box that lie in the region and more than 1 m from
+/// anything, in row order, and where each sits on the grid, so a sample
+/// looks only at the cells within reach of it.
+#[derive(Debug)]
+struct CoverGrid {
+    cells: Vec<Vec2>,
+    /// The grid's column x and row y coordinates (every row has the same
+    /// columns), increasing.
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    /// `cell[row * xs.len() + col]`: the cell's index in `cells`.
+    cell: Vec<Option<usize>>,
+}
+
+impl CoverGrid {
+    fn new(region: &crate::mission::ir::Region, map: &Map) -> CoverGrid {
+        let b = region.shape.bbox();
+        // the coordinates by the running sums the cells have always had
+        let steps = |from: f64, to: f64| {
+            let mut v = Vec::new();
+            let mut c = from + COVER_CELL_M / 2.0;
+            while c < to {
+                v.push(c);
+                c += COVER_CELL_M;
+            }
+            v
+        };
+        let (xs, ys) = (steps(b.min.x, b.max.x), steps(b.min.y, b.max.y));
+        let mut cells = Vec::new();
+        let mut cell = Vec::with_capacity(xs.len() * ys.len());
+        for &y in &ys {
+            for &x in &xs {
+                let p = Vec2::new(x, y);
+                if region.shape.contains(p) && map.clearance(p) > 1.0 {
+                    cell.push(Some(cells.len()));
+                    cells.push(p);
+                } else {
+                    cell.push(None);
+                }
+            }
+        }
+        CoverGrid { cells, xs, ys, cell }
+    }
+
+    /// Marks every cell within [`CORRIDOR_HALF_WIDTH_M`] of `p` covered,
+    /// counting the newly covered: what testing every cell would mark,
+    /// since a cell outside the columns and rows within the half-width
+    /// (and a hair) of `p` is farther than it.
+    fn mark(&self, p: Vec2, covered: &mut [bool], count: &mut usize) {
+        if !p.is_finite() {
+            // a distance to it is never within reach
+            return;
+        }
+        let r = CORRIDOR_HALF_WIDTH_M;
+        let span = |v: &[f64], c: f64| {
+            let lo = v.partition_point(|&x| x < c - r - 1e-6);
+            let hi = v.partition_point(|&x| x <= c + r + 1e-6);
+            lo..hi
+        };
+        let cols = span(&self.xs, p.x);
+        for row in span(&self.ys, p.y) {
+            for col in cols.clone() {
+                let Some(Some(k)) = self.cell.get(row * self.xs.len() + col) else {
+                    continue;
+                };
+                if let (Some(seen), Some(c)) = (covered.get_mut(*k), self.cells.get(*k))
+                    && !*seen
+                    && c.within(p, r)
+                {
+                    *seen = true;
+                    *count += 1;
+                }
+            }
+        }
+    }
+}
+
 /// Judges `samples` (the true trajectory, in time order) against `mission`.
 /// `references[i]` is the reference path of objective `i` when it is a path
 /// to follow (circumnavigate, perimeter): the plan's leg path, see
 /// [`crate::plan::legs::references`]. A path objective without one is
 /// missed ("no reference path").
 pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], samples: &[Sample]) -> Completion {
+    Judge::new(mission, map, std::borrow::Cow::Borrowed(references)).judge(samples)
+}
+
+/// The judge of one mission on one map, for a trajectory judged again as
+/// it grows (the monitor judges the run so far every few decisions): it
+/// keeps the areas' cover grids and what each sample measured against each
+/// path and each area to keep away from, so each call measures only the
+/// new samples. Its verdicts are those of [`evaluate`] exactly; handed a
+/// trajectory that is not the last one grown, it measures again.
+#[derive(Debug)]
+pub struct Judge<'a> {
+    mission: &'a Mission,
+    map: &'a Map,
+    references: std::borrow::Cow<'a, [Option<Vec<Vec2>>]>,
+    memo: Memo,
+}
+
+/// What a [`Judge`] measured, by objective or constraint index.
+#[derive(Debug, Default)]
+struct Memo {
+    /// The last trajectory's length and last sample.
+    seen: Option<(usize, Sample)>,
+    grids: std::collections::HashMap<usize, CoverGrid>,
+    paths: std::collections::HashMap<usize, PathMemo>,
+    distances: std::collections::HashMap<usize, Vec<f64>>,
+}
+
+impl<'a> Judge<'a> {
+    /// The judge of `mission` on `map`, with the reference paths of
+    /// [`evaluate`].
+    pub fn new(mission: &'a Mission, map: &'a Map, references: std::borrow::Cow<'a, [Option<Vec<Vec2>>]>) -> Self {
+        Judge {
+            mission,
+            map,
+            references,
+            memo: Memo::default(),
+        }
+    }
+
+    /// The mission judged.
+    pub fn mission(&self) -> &'a Mission {
+        self.mission
+    }
+
+    /// [`evaluate`] of `samples`.
+    pub fn judge(&mut self, samples: &[Sample]) -> Completion {
+        let memo = &mut self.memo;
+        let grown = memo
+            .seen
+            .is_none_or(|(n, last)| n == 0 || samples.get(n - 1).is_some_and(|s| *s == last));
+        if !grown {
+            memo.paths.clear();
+            memo.distances.clear();
+        }
+        memo.seen = samples.last().map(|s| (samples.len(), *s));
+        judge_with(self.mission, self.map, &self.references, samples, memo)
+    }
+}
+
+fn judge_with(
+    mission: &Mission,
+    map: &Map,
+    references: &[Option<Vec<Vec2>>],
+    samples: &[Sample],
+    cache: &mut Memo,
+) -> Completion {
     let mut verdicts = Vec::new();
     let mut cursor = 0usize;
     for (index, o) in mission.objectives.iter().enumerate() {
@@ -285,7 +481,7 @@ pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], 
                     )
                 }
                 ObjectiveKind::Visit { target, tolerance_m } => {
-                    match (cursor..samples.len()).find(|&i| samples[i].pos.dist(target.point) <= *tolerance_m) {
+                    match (cursor..samples.len()).find(|&i| samples[i].pos.within(target.point, *tolerance_m)) {
                         Some(i) => {
                             cursor = i;
                             let s = samples[i];
@@ -335,8 +531,15 @@ pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], 
                             | ObjectiveKind::Perimeter { direction: None, .. }
                     );
                     let path = references.get(index).and_then(|r| r.as_deref()).unwrap_or(&[]);
-                    let (met, end, detail, at) =
-                        follow(samples, leg_start(samples, cursor, index), path, either_way, &label);
+                    let memo = cache.paths.entry(index).or_default();
+                    let (met, end, detail, at) = follow(
+                        samples,
+                        leg_start(samples, cursor, index),
+                        path,
+                        either_way,
+                        &label,
+                        memo,
+                    );
                     if met {
                         cursor = end;
                     }
@@ -345,35 +548,20 @@ pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], 
                 ObjectiveKind::Explore { region } => {
                     // the region's open water on a grid, each cell covered when the
                     // trajectory passed within the corridor half-width
-                    let b = region.shape.bbox();
-                    let mut cells = Vec::new();
-                    let mut y = b.min.y + COVER_CELL_M / 2.0;
-                    while y < b.max.y {
-                        let mut x = b.min.x + COVER_CELL_M / 2.0;
-                        while x < b.max.x {
-                            let p = Vec2::new(x, y);
-                            if region.shape.contains(p) && map.clearance(p) > 1.0 {
-                                cells.push(p);
-                            }
-                            x += COVER_CELL_M;
-                        }
-                        y += COVER_CELL_M;
-                    }
-                    let mut covered = vec![false; cells.len()];
+                    let grid = cache.grids.entry(index).or_insert_with(|| CoverGrid::new(region, map));
+                    let n_cells = grid.cells.len();
+                    let mut covered = vec![false; n_cells];
+                    let mut count = 0usize;
                     let mut done_at = None;
                     for (i, s) in samples.iter().enumerate().skip(cursor) {
-                        for (k, c) in cells.iter().enumerate() {
-                            if !covered[k] && c.within(s.pos, CORRIDOR_HALF_WIDTH_M) {
-                                covered[k] = true;
-                            }
-                        }
-                        let frac = covered.iter().filter(|c| **c).count() as f64 / cells.len().max(1) as f64;
+                        grid.mark(s.pos, &mut covered, &mut count);
+                        let frac = count as f64 / n_cells.max(1) as f64;
                         if frac >= COVERAGE_REQUIRED {
                             done_at = Some(i);
                             break;
                         }
                     }
-                    let frac = covered.iter().filter(|c| **c).count() as f64 / cells.len().max(1) as f64;
+                    let frac = count as f64 / n_cells.max(1) as f64;
                     match done_at {
                         Some(i) => {
                             cursor = i;
@@ -414,14 +602,29 @@ pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], 
         let first_bad = |bad: &dyn Fn(&Sample) -> bool| samples.iter().find(|s| bad(s)).copied();
         let (met, detail, at) = match &c.kind {
             ConstraintKind::Avoid { area, distance_m } | ConstraintKind::KeepDistance { from: area, distance_m } => {
-                let closest = samples
-                    .iter()
-                    .map(|s| (area.signed_distance(s.pos), *s))
-                    .min_by(|a, b| a.0.total_cmp(&b.0));
-                match (
-                    first_bad(&|s: &Sample| area.signed_distance(s.pos) < *distance_m),
-                    closest,
-                ) {
+                // each sample's distance once: the closest (the first of
+                // equals, as `min_by` keeps) and the first too close
+                let mut closest: Option<(f64, Sample)> = None;
+                let mut bad = None;
+                let known = cache.distances.entry(index).or_default();
+                known.truncate(samples.len());
+                for (i, s) in samples.iter().enumerate() {
+                    let d = match known.get(i) {
+                        Some(d) => *d,
+                        None => {
+                            let d = area.signed_distance(s.pos);
+                            known.push(d);
+                            d
+                        }
+                    };
+                    if bad.is_none() && d < *distance_m {
+                        bad = Some(*s);
+                    }
+                    if closest.is_none_or(|(c, _)| d.total_cmp(&c).is_lt()) {
+                        closest = Some((d, *s));
+                    }
+                }
+                match (bad, closest) {
                     (Some(s), Some((d, _))) => (
                         false,
                         format!(
