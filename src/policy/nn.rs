@@ -566,6 +566,11 @@ impl CustomOp1 for PairPass {
 /// `a()` and `b()`, which share nothing either writes: `b` on a second
 /// thread while `a` runs here when `split`, else `a` and then `b`. Each
 /// computes what it computes alone, so the results are the same either way.
+///
+/// The second thread is [`worker`]'s, started once and kept: an update
+/// splits about ten times, and spawning a thread for each cost 50 µs here
+/// against 8 µs to hand a job to a waiting one (session 38). Where the
+/// worker cannot be started, a scoped thread is spawned as before.
 pub(crate) fn both<A: Send, B: Send>(
     split: bool,
     a: impl FnOnce() -> A + Send,
@@ -575,14 +580,42 @@ pub(crate) fn both<A: Send, B: Send>(
         let ra = a();
         return Ok((ra, b()));
     }
-    std::thread::scope(|scope| {
-        let other = scope.spawn(b);
-        let ra = a();
-        let rb = other
-            .join()
-            .map_err(|_| candle_core::Error::Msg("an update thread panicked".into()))?;
-        Ok((ra, rb))
+    let Some(pool) = worker() else {
+        return std::thread::scope(|scope| {
+            let other = scope.spawn(b);
+            let ra = a();
+            let rb = other
+                .join()
+                .map_err(|_| candle_core::Error::Msg("an update thread panicked".into()))?;
+            Ok((ra, rb))
+        });
+    };
+    let mut rb = None;
+    let ra = pool.in_place_scope(|scope| {
+        scope.spawn(|_| rb = std::panic::catch_unwind(std::panic::AssertUnwindSafe(b)).ok());
+        a()
+    });
+    match rb {
+        Some(rb) => Ok((ra, rb)),
+        None => candle_core::bail!("an update thread panicked"),
+    }
+}
+
+/// The one worker thread [`both`] hands its second half to (a rayon pool of
+/// one, apart from the pool candle's products use); `None` if the system
+/// refused the thread. A job handed to it while it is busy (a `both`
+/// inside a `both`) waits for it, and one it hands itself runs on it, so
+/// nesting cannot deadlock.
+fn worker() -> Option<&'static rayon::ThreadPool> {
+    static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .thread_name(|_| "guidec-update".into())
+            .build()
+            .ok()
     })
+    .as_ref()
 }
 
 /// The gradient at a ReLU's input from the one at its output, `h`, and its
