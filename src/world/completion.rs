@@ -404,8 +404,11 @@ pub fn evaluate(mission: &Mission, map: &Map, references: &[Option<Vec<Vec2>>], 
 /// it grows (the monitor judges the run so far every few decisions): it
 /// keeps the areas' cover grids and what each sample measured against each
 /// path and each area to keep away from, so each call measures only the
-/// new samples. Its verdicts are those of [`evaluate`] exactly; handed a
-/// trajectory that is not the last one grown, it measures again.
+/// new samples. Its verdicts are those of [`evaluate`] exactly. It tells
+/// a grown trajectory by the last one's length and last sample, and
+/// measures again when those do not match (a shorter or another
+/// trajectory); a caller that changes earlier samples in place needs a new
+/// judge.
 #[derive(Debug)]
 pub struct Judge<'a> {
     mission: &'a Mission,
