@@ -569,8 +569,11 @@ impl CustomOp1 for PairPass {
 ///
 /// The second thread is [`worker`]'s, started once and kept: an update
 /// splits about ten times, and spawning a thread for each cost 50 µs here
-/// against 8 µs to hand a job to a waiting one (session 38). Where the
-/// worker cannot be started, a scoped thread is spawned as before.
+/// against 8 µs to hand a job to a waiting one (session 38). Where candle's
+/// products run on more than one thread (`--threads N`), a scoped thread is
+/// spawned as before: rayon would run the products of a job on the worker
+/// in the worker's pool of one, not in candle's pool. So it is too where
+/// the worker cannot be started.
 pub(crate) fn both<A: Send, B: Send>(
     split: bool,
     a: impl FnOnce() -> A + Send,
@@ -580,7 +583,12 @@ pub(crate) fn both<A: Send, B: Send>(
         let ra = a();
         return Ok((ra, b()));
     }
-    let Some(pool) = worker() else {
+    let pool = if rayon::current_num_threads() == 1 {
+        worker()
+    } else {
+        None
+    };
+    let Some(pool) = pool else {
         return std::thread::scope(|scope| {
             let other = scope.spawn(b);
             let ra = a();
