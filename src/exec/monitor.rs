@@ -15,10 +15,13 @@ use crate::plan::legs::{Leg, references};
 use crate::report::log::{Event, EventKind};
 use crate::world::completion::{Completion, Judge, Sample, Verdict};
 
-/// Re-judging after every decision is O(n²) over a run (explore coverage
-/// is the costly part), so the monitor re-judges every [`MIN_STRIDE`]
-/// decisions, and every n / [`REJUDGE_COUNT`] on long runs. Events are late
-/// by at most the stride but carry the exact time and place of the verdict.
+/// Re-judging after every decision would be O(n²) over a run (each
+/// re-judging scans the run so far, though the judge measures each sample
+/// only once), so the monitor re-judges every [`MIN_STRIDE`] decisions,
+/// and every n / [`REJUDGE_COUNT`] on long runs. The stride is part of the
+/// reward's timing (an event counts on the step it is reported), so it is
+/// kept as the shipped models were trained with. Events are late by at
+/// most the stride but carry the exact time and place of the verdict.
 const MIN_STRIDE: usize = 5;
 const REJUDGE_COUNT: usize = 80;
 
