@@ -12,7 +12,7 @@
 //!   acceptable.
 
 use crate::map::Map;
-use crate::map::geometry::{Vec2, nearest_index, segment_closest_point};
+use crate::map::geometry::{Aabb, Vec2, nearest_index, segment_closest_point};
 use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind, Mission};
 use crate::plan::legs::{Leg, LegKind};
 use serde::{Deserialize, Serialize};
@@ -195,31 +195,71 @@ pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
         .collect();
     // the shore's term from the map's own pixel grid, which these cells are
     let shore = map.pixel_clearance();
-    TsumGrid::from_fn_indexed(map.size_px.0, map.size_px.1, map.resolution, |i, p| {
-        let mut u = U_MAX_M;
-        for leg in legs {
-            match &leg.kind {
-                LegKind::Goal { point, tolerance_m } => u = u.min(tolerance_m + RELAX_PER_M * p.dist(*point)),
-                LegKind::Follow { path, closed } => u = u.min(corridor_margin(polyline_distance(p, path, *closed))),
-                LegKind::Cover { path } => u = u.min(corridor_margin(polyline_distance(p, path, false))),
+    // each path's bounding box: a cell farther from it than the corridor
+    // and what u already is there cannot be lowered by the path's margin
+    let boxes: Vec<Option<Aabb>> = legs
+        .iter()
+        .map(|l| match &l.kind {
+            LegKind::Follow { path, .. } | LegKind::Cover { path } if !path.is_empty() => {
+                Some(crate::map::geometry::Polygon::new(path.clone()).bbox())
             }
+            _ => None,
+        })
+        .collect();
+    TsumGrid::from_fn_indexed(map.size_px.0, map.size_px.1, map.resolution, |i, p| {
+        // U is the least of the terms below (each exact, so in any order),
+        // except off the water, where it is U_MIN whatever they are; the
+        // cheap terms come first so a far path's can be skipped
+        let (wet, clearance) = shore
+            .get(i)
+            .copied()
+            .unwrap_or_else(|| (map.water.contains(p), map.clearance(p)));
+        if !wet {
+            return U_MIN_M;
         }
+        let mut u = U_MAX_M.min(clearance.max(U_MIN_M) + 0.5 * RELAX_PER_M * clearance);
         for (area, d) in &keep_away {
             let s = area.signed_distance(p);
             let band = (s - d).max(0.0);
             u = u.min(d + RELAX_PER_M * band);
         }
-        let (wet, clearance) = shore
-            .get(i)
-            .copied()
-            .unwrap_or_else(|| (map.water.contains(p), map.clearance(p)));
-        if wet {
-            u = u.min(clearance.max(U_MIN_M) + 0.5 * RELAX_PER_M * clearance);
-        } else {
-            u = U_MIN_M;
+        for leg in legs {
+            if let LegKind::Goal { point, tolerance_m } = &leg.kind {
+                u = u.min(tolerance_m + RELAX_PER_M * p.dist(*point));
+            }
+        }
+        for (leg, bb) in legs.iter().zip(&boxes) {
+            let (path, closed) = match &leg.kind {
+                LegKind::Follow { path, closed } => (path, *closed),
+                LegKind::Cover { path } => (path, false),
+                LegKind::Goal { .. } => continue,
+            };
+            if let Some(bb) = bb
+                && corridor_margin_at_least(box_distance(bb, p) - 1e-9) > u
+            {
+                continue;
+            }
+            u = u.min(corridor_margin(polyline_distance(p, path, closed)));
         }
         u
     })
+}
+
+/// Distance from `p` to the box (0 inside): no point of the box is nearer.
+fn box_distance(b: &Aabb, p: Vec2) -> f64 {
+    let dx = (b.min.x - p.x).max(p.x - b.max.x).max(0.0);
+    let dy = (b.min.y - p.y).max(p.y - b.max.y).max(0.0);
+    dx.hypot(dy)
+}
+
+/// The least [`corridor_margin`] at any distance of at least `d`: it falls
+/// to U_MIN at the corridor's edge and rises beyond it.
+fn corridor_margin_at_least(d: f64) -> f64 {
+    if d > CORRIDOR_HALF_WIDTH_M {
+        corridor_margin(d)
+    } else {
+        U_MIN_M
+    }
 }
 
 /// What a path's corridor tolerates at `d` metres from the path: inside
@@ -319,6 +359,68 @@ mod tests {
         assert!((u - (10.0 - 4.0 - 1.0 + 1.0)).abs() < 1e-12);
         assert_eq!(compose(&w, &[1.0], &[1.0], -20.0), U_MIN_M);
         assert_eq!(compose(&Weights { bias: 99.0, ..w }, &[], &[], 0.0), U_MAX_M);
+    }
+
+    /// The reference TSUM as it was written before session 38's reordering
+    /// and pruning: every term at every cell, in the legs' order.
+    fn reference_plain(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
+        let keep_away: Vec<(&crate::mission::ir::Area, f64)> = mission
+            .constraints
+            .iter()
+            .filter_map(|c| match &c.kind {
+                ConstraintKind::Avoid { area, distance_m }
+                | ConstraintKind::KeepDistance { from: area, distance_m } => Some((area, *distance_m)),
+                _ => None,
+            })
+            .collect();
+        TsumGrid::from_fn(map.size_px.0, map.size_px.1, map.resolution, |p| {
+            let mut u = U_MAX_M;
+            for leg in legs {
+                match &leg.kind {
+                    LegKind::Goal { point, tolerance_m } => u = u.min(tolerance_m + RELAX_PER_M * p.dist(*point)),
+                    LegKind::Follow { path, closed } => u = u.min(corridor_margin(polyline_distance(p, path, *closed))),
+                    LegKind::Cover { path } => u = u.min(corridor_margin(polyline_distance(p, path, false))),
+                }
+            }
+            for (area, d) in &keep_away {
+                let band = (area.signed_distance(p) - d).max(0.0);
+                u = u.min(d + RELAX_PER_M * band);
+            }
+            if map.water.contains(p) {
+                let clearance = map.clearance(p);
+                u = u.min(clearance.max(U_MIN_M) + 0.5 * RELAX_PER_M * clearance);
+            } else {
+                u = U_MIN_M;
+            }
+            u
+        })
+    }
+
+    /// The reference TSUM, with its cheap terms first and far paths
+    /// skipped, is the plain one to the bit: generated missions of every
+    /// task type on the lake and on a generated lake.
+    #[test]
+    fn the_pruned_reference_is_the_plain_one() {
+        use crate::mission::generate::TaskType;
+        use std::sync::Arc;
+        let p = crate::map::locate("lake", None, &crate::map::default_search_path()).unwrap();
+        let maps = [
+            Arc::new(Map::load(&p).unwrap()),
+            Arc::new(crate::map::generate::lake(7)),
+        ];
+        for map in &maps {
+            for (k, task) in TaskType::ALL.iter().enumerate() {
+                for seed in 0..2u64 {
+                    let Some(ep) = crate::policy::episode::episode(map, *task, seed * 31 + k as u64) else {
+                        continue;
+                    };
+                    let (m, legs) = (&ep.plan.mission, &ep.plan.legs);
+                    let (a, b) = (reference(m, map, legs), reference_plain(m, map, legs));
+                    let bits = |g: &TsumGrid| g.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&a), bits(&b), "{} on {}", task.as_str(), map.name);
+                }
+            }
+        }
     }
 
     #[test]
