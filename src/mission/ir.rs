@@ -182,6 +182,19 @@ impl Mission {
         &self.source.text[s.start..s.end]
     }
 
+    /// Every area to keep away from (`avoid`, `keep N m from`) with its
+    /// distance, in the mission's order.
+    pub fn keep_aways(&self) -> Vec<(&Area, f64)> {
+        self.constraints
+            .iter()
+            .filter_map(|c| match &c.kind {
+                ConstraintKind::Avoid { area, distance_m }
+                | ConstraintKind::KeepDistance { from: area, distance_m } => Some((area, *distance_m)),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// The tightest GPS budget, if any.
     pub fn max_fixes(&self) -> Option<u32> {
         self.constraints

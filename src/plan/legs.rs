@@ -8,7 +8,7 @@
 
 use crate::map::Map;
 use crate::map::geometry::{Vec2, segment_closest};
-use crate::mission::ir::{ConstraintKind, Direction, GOAL_TOLERANCE_M, Mission, ObjectiveKind};
+use crate::mission::ir::{Direction, GOAL_TOLERANCE_M, Mission, ObjectiveKind};
 use crate::mission::resolve::path_samples;
 use crate::source::Span;
 use serde::{Deserialize, Serialize};
@@ -146,15 +146,7 @@ impl FreeGrid {
     fn new(map: &Map, mission: &Mission) -> FreeGrid {
         let e = map.extent();
         let (w, h) = (e.x.ceil() as usize, e.y.ceil() as usize);
-        let keep: Vec<_> = mission
-            .constraints
-            .iter()
-            .filter_map(|c| match &c.kind {
-                ConstraintKind::Avoid { area, distance_m }
-                | ConstraintKind::KeepDistance { from: area, distance_m } => Some((area, *distance_m)),
-                _ => None,
-            })
-            .collect();
+        let keep = mission.keep_aways();
         let mut free = vec![false; w * h];
         let mut clearance = vec![0.0f32; w * h];
         let mut slack = vec![f32::INFINITY; w * h];

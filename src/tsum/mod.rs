@@ -13,7 +13,7 @@
 
 use crate::map::Map;
 use crate::map::geometry::{Aabb, Vec2, nearest_index, segment_closest_point};
-use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind, Mission};
+use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, Mission};
 use crate::plan::legs::{Leg, LegKind};
 use serde::{Deserialize, Serialize};
 
@@ -183,16 +183,7 @@ fn polyline_distance(p: Vec2, path: &[Vec2], closed: bool) -> f64 {
 /// itself (an r95 larger than the clearance could be a collision);
 /// everything else U_MAX. Computed at the map's pixel resolution.
 pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
-    let keep_away: Vec<(&crate::mission::ir::Area, f64)> = mission
-        .constraints
-        .iter()
-        .filter_map(|c| match &c.kind {
-            ConstraintKind::Avoid { area, distance_m } | ConstraintKind::KeepDistance { from: area, distance_m } => {
-                Some((area, *distance_m))
-            }
-            _ => None,
-        })
-        .collect();
+    let keep_away = mission.keep_aways();
     // the shore's term from the map's own pixel grid, which these cells are
     let shore = map.pixel_clearance();
     // each path's bounding box: a cell farther from it than the corridor
@@ -364,15 +355,7 @@ mod tests {
     /// The reference TSUM as it was written before session 38's reordering
     /// and pruning: every term at every cell, in the legs' order.
     fn reference_plain(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
-        let keep_away: Vec<(&crate::mission::ir::Area, f64)> = mission
-            .constraints
-            .iter()
-            .filter_map(|c| match &c.kind {
-                ConstraintKind::Avoid { area, distance_m }
-                | ConstraintKind::KeepDistance { from: area, distance_m } => Some((area, *distance_m)),
-                _ => None,
-            })
-            .collect();
+        let keep_away = mission.keep_aways();
         TsumGrid::from_fn(map.size_px.0, map.size_px.1, map.resolution, |p| {
             let mut u = U_MAX_M;
             for leg in legs {
