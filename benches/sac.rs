@@ -5,8 +5,12 @@
 //! plain-`f32` actor `guidec run` uses, and candle's forward pass for
 //! comparison.
 //!
-//! `cargo bench --bench sac`. Set `RAYON_NUM_THREADS=1` to see candle
-//! without its thread pool (faster for these small operations on 2 cores).
+//! `cargo bench --bench sac`. Like `guidec train`, it runs candle's matrix
+//! products on one thread unless `RAYON_NUM_THREADS` is set (the binary's
+//! default, the fastest on 2 cores; the update's own second thread does
+//! the rest), so the figures are the trainer's. Without the variable
+//! candle would also read `/proc/cpuinfo` for its thread count on every
+//! product (7 % of a 256-256 update, `perf`, session 39).
 //! Environment steps per second during training are printed by
 //! `guidec train` and compared with Stable-Baselines3 by `bench/sb3_sac.py`.
 //!
@@ -17,7 +21,7 @@
 //! (ARCHITECTURE.md, `bench/sb3_sac.py`).
 
 use candle_core::{Device, Tensor};
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group};
 use guidec::policy::ObsVariant;
 use guidec::policy::replay::Replay;
 use guidec::policy::sac::{Agent, SacConfig};
@@ -180,4 +184,14 @@ fn peak(_: &mut Criterion) {
 }
 
 criterion_group!(benches, bench, peak);
-criterion_main!(benches);
+
+fn main() {
+    if std::env::var_os(guidec::cli::COMPUTE_THREADS_VAR).is_none() {
+        // SAFETY: first thing in main, before criterion or candle starts
+        // a thread, so none can read the environment while it changes;
+        // `guidec train` sets it the same way (src/main.rs).
+        unsafe { std::env::set_var(guidec::cli::COMPUTE_THREADS_VAR, "1") };
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

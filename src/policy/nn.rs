@@ -52,17 +52,58 @@ fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
 /// `x · wᵀ` by the `gemm` call candle's CPU `matmul` makes for a
 /// contiguous `x` `[m, k]` and the transposed view of a contiguous `w`
 /// `[n, k]` (the same strides, thread count and flags, so the same bits).
-fn product_wt(x: &[f32], w: &[f32], m: usize, n: usize, k: usize) -> Vec<f32> {
-    let mut dst = vec![0f32; m * n];
+fn product_wt(x: &[f32], w: &[f32], m: usize, n: usize, k: usize) -> Result<Vec<f32>> {
+    // x read at row stride k, w as its transpose (row stride 1, column
+    // stride k)
+    gemm_fresh((m, n, k), x, (k, 1), w, (1, k))
+}
+
+/// `lhs · rhs` (`[m, k]` · `[k, n]`, each read from its slice at the given
+/// `(row, column)` strides) into a new row-major `[m, n]` buffer, by the
+/// `gemm` call candle's CPU `matmul` makes for operands of those strides:
+/// the same arguments, thread count and flags, so the same bits.
+///
+/// Unlike candle it does not zero the buffer first (3 % of a 256-256
+/// training run went to those zeros, `perf`, session 39): with `read_dst`
+/// false gemm sets its `alpha` to zero, and every one of its paths then
+/// stores `beta · (lhs · rhs)` into each element, or 0 when `k` is 0,
+/// without reading it (gemm-common 0.19's kernels, `gemv` and `gevv`). A
+/// test holds the result equal to candle's `matmul` for plain, transposed
+/// and offset operands.
+fn gemm_fresh(
+    (m, n, k): (usize, usize, usize),
+    lhs: &[f32],
+    (lhs_rs, lhs_cs): (usize, usize),
+    rhs: &[f32],
+    (rhs_rs, rhs_cs): (usize, usize),
+) -> Result<Vec<f32>> {
+    let len = m * n;
+    if len == 0 || k == 0 {
+        return Ok(vec![0f32; len]);
+    }
+    // the last element each operand is read at
+    let lhs_end = (m - 1) * lhs_rs + (k - 1) * lhs_cs;
+    let rhs_end = (k - 1) * rhs_rs + (n - 1) * rhs_cs;
+    if lhs_end >= lhs.len() || rhs_end >= rhs.len() {
+        candle_core::bail!(
+            "gemm: [{m}, {k}] · [{k}, {n}] reads past operands of {} and {} values",
+            lhs.len(),
+            rhs.len()
+        );
+    }
     let threads = candle_core::utils::get_num_threads();
     let parallelism = if threads > 1 {
         gemm::Parallelism::Rayon(threads)
     } else {
         gemm::Parallelism::None
     };
-    // SAFETY: dst holds m × n elements written at row stride n, x holds
-    // m × k read at row stride k, w holds n × k read as its transpose
-    // (row stride 1, column stride k); all three outlive the call.
+    let mut dst: Vec<f32> = Vec::with_capacity(len);
+    // SAFETY: dst has room for m × n elements written at row stride n and
+    // column stride 1; lhs and rhs are read only at offsets up to lhs_end
+    // and rhs_end, checked in bounds above; all three outlive the call.
+    // With `read_dst` false gemm writes every element of dst and reads
+    // none (see above), so all `len` elements are initialised when
+    // `set_len` makes them visible.
     unsafe {
         gemm::gemm(
             m,
@@ -72,12 +113,12 @@ fn product_wt(x: &[f32], w: &[f32], m: usize, n: usize, k: usize) -> Vec<f32> {
             1,
             n as isize,
             false,
-            x.as_ptr(),
-            1,
-            k as isize,
-            w.as_ptr(),
-            k as isize,
-            1,
+            lhs.as_ptr(),
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs.as_ptr(),
+            rhs_cs as isize,
+            rhs_rs as isize,
             0f32,
             1f32,
             false,
@@ -85,8 +126,40 @@ fn product_wt(x: &[f32], w: &[f32], m: usize, n: usize, k: usize) -> Vec<f32> {
             false,
             parallelism,
         );
+        dst.set_len(len);
     }
-    dst
+    Ok(dst)
+}
+
+/// `a · b` for 2-D `f32` tensors on the CPU: candle's `matmul`, value for
+/// value ([`gemm_fresh`] makes its call, from the same storage offsets and
+/// strides), without the zeroing of the result; other tensors go to
+/// candle's own. The result tracks no gradient: it is for products inside
+/// a backward pass, which candle does not differentiate again.
+fn matmul(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let fits = a.rank() == 2 && b.rank() == 2 && a.dtype() == DType::F32 && b.dtype() == DType::F32;
+    if !fits || a.dim(1)? != b.dim(0)? {
+        return a.matmul(b);
+    }
+    let ((m, k), n) = (a.dims2()?, b.dim(1)?);
+    let out = {
+        let (sa, la) = a.storage_and_layout();
+        let (sb, lb) = b.storage_and_layout();
+        match (&*sa, &*sb) {
+            (candle_core::Storage::Cpu(CpuStorage::F32(va)), candle_core::Storage::Cpu(CpuStorage::F32(vb))) => {
+                let (Some(va), Some(vb)) = (va.get(la.start_offset()..), vb.get(lb.start_offset()..)) else {
+                    candle_core::bail!("matmul: an operand's offset is past its storage");
+                };
+                let (ta, tb) = (la.stride(), lb.stride());
+                Some(gemm_fresh((m, n, k), va, (ta[0], ta[1]), vb, (tb[0], tb[1]))?)
+            }
+            _ => None,
+        }
+    };
+    let Some(out) = out else {
+        return a.matmul(b);
+    };
+    Tensor::from_vec(out, (m, n), &Device::Cpu)
 }
 
 struct Linear;
@@ -112,7 +185,7 @@ impl CustomOp3 for Linear {
         if k != kw || b.len() != n || x.len() != m * k || w.len() != n * k {
             candle_core::bail!("linear: shapes {:?}, {:?}, {:?}", l1.dims(), l2.dims(), l3.dims());
         }
-        let mut y = product_wt(x, w, m, n, k);
+        let mut y = product_wt(x, w, m, n, k)?;
         // as `add_bias`: each row plus the bias
         for row in y.chunks_exact_mut(n) {
             for (v, c) in row.iter_mut().zip(b) {
@@ -147,13 +220,21 @@ impl CustomOp3 for Linear {
 /// column in the same order), as [`BiasAdd`]'s backward pass sums them.
 fn row_sums(grad: &Tensor) -> Result<Tensor> {
     let cols = grad.dim(1)?;
-    let g = grad.flatten_all()?.to_vec1::<f32>()?;
-    let mut sum = vec![0f32; cols];
-    for row in g.chunks_exact(cols.max(1)) {
-        for (acc, v) in sum.iter_mut().zip(row) {
-            *acc += v;
+    let add_rows = |g: &[f32]| {
+        let mut sum = vec![0f32; cols];
+        for row in g.chunks_exact(cols.max(1)) {
+            for (acc, v) in sum.iter_mut().zip(row) {
+                *acc += v;
+            }
         }
-    }
+        sum
+    };
+    // a contiguous gradient is read where it lies, not copied out first
+    let sum = if grad.is_contiguous() && grad.dtype() == DType::F32 && grad.device().is_cpu() {
+        with_f32(grad, add_rows)?
+    } else {
+        add_rows(&grad.flatten_all()?.to_vec1::<f32>()?)
+    };
     Tensor::from_vec(sum, cols, grad.device())
 }
 
@@ -411,31 +492,36 @@ impl NetPass {
                 );
             }
             let mut z = match w0.filter(|_| i == 0) {
-                Some(w0) if w0.len() == n * k => product_wt(input, w0, m, n, k),
+                Some(w0) if w0.len() == n * k => product_wt(input, w0, m, n, k)?,
                 Some(w0) => candle_core::bail!("mlp-pass: {} weights for layer 0's {:?}", w0.len(), w.dims()),
-                None => with_f32(w, |wv| product_wt(input, wv, m, n, k))?,
+                None => with_f32(w, |wv| product_wt(input, wv, m, n, k))??,
             };
-            with_f32(b, |bv| -> Result<()> {
+            // as [`linear`]: each row plus the bias; below the last layer
+            // the next layer's input, candle's relu `v.max(0)` (a NaN
+            // gives 0), taken from each row while it is in cache
+            let relu_too = i != last;
+            let next = with_f32(b, |bv| -> Result<Vec<f32>> {
                 if bv.len() != n {
                     candle_core::bail!("mlp-pass: layer {i} has {} biases for {n} outputs", bv.len());
                 }
-                // as [`linear`]: each row plus the bias
+                let mut next = Vec::with_capacity(if relu_too { z.len() } else { 0 });
                 for row in z.chunks_exact_mut(n) {
                     for (v, c) in row.iter_mut().zip(bv) {
                         *v += c;
                     }
+                    if relu_too {
+                        next.extend(row.iter().map(|v| v.max(0f32)));
+                    }
                 }
-                Ok(())
+                Ok(next)
             })??;
-            let input_done = std::mem::take(&mut h);
+            let input_done = std::mem::replace(&mut h, next);
             if i > 0 && saved.keep {
                 saved.hidden.push(Tensor::from_vec(input_done, (m, k), &Device::Cpu)?);
             }
             if i == last {
                 return Ok(z);
             }
-            // candle's relu, `v.max(0)` (a NaN gives 0)
-            h = z.iter().map(|v| v.max(0f32)).collect();
             if saved.keep {
                 saved.pre.push(z);
             }
@@ -468,17 +554,17 @@ impl NetPass {
                 if !tracked {
                     return Ok(None);
                 }
-                Ok(Some((g_now.t()?.matmul(input)?, row_sums(g_now)?)))
+                Ok(Some((matmul(&g_now.t()?, input)?, row_sums(g_now)?)))
             };
             let down = || -> Result<Option<Tensor>> {
                 if i == 0 {
                     return if input_grad {
-                        Ok(Some(g_now.matmul(w)?))
+                        Ok(Some(matmul(g_now, w)?))
                     } else {
                         Ok(None)
                     };
                 }
-                Ok(Some(relu_back(&g_now.matmul(w)?, &saved.pre[i - 1])?))
+                Ok(Some(relu_back(&matmul(g_now, w)?, &saved.pre[i - 1])?))
             };
             let wants_down = i > 0 || input_grad;
             let (wg, next) = both(self.split && tracked && wants_down, weights, down)?;
@@ -1274,6 +1360,82 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    /// The unzeroed product is candle's `matmul` bit for bit: plain and
+    /// transposed operands (the backward pass's `g · w` and `gᵀ · x`), a
+    /// row of a larger tensor (an offset into its storage), the shapes
+    /// that take gemm's matrix-vector and vector paths, k = 0 and an
+    /// empty result; a destination it did not write would show here as
+    /// whatever the allocator left, not candle's values. Operands that
+    /// read past their storage are refused, not read.
+    #[test]
+    fn the_unzeroed_product_is_candles_matmul() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut draw = |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect() };
+        let dev = Device::Cpu;
+        for (m, k, n) in [
+            (256, 256, 256),
+            (256, 41, 256),
+            (7, 5, 3),
+            (1, 13, 32),
+            (33, 1, 17),
+            (9, 16, 1),
+            (1, 1, 1),
+        ] {
+            // drop a few large buffers first so the allocator hands back
+            // used memory, not fresh zeroed pages
+            for _ in 0..3 {
+                drop(std::hint::black_box(vec![f32::NAN; m * n + 64]));
+            }
+            let a = Tensor::from_vec(draw(m * k), (m, k), &dev).unwrap();
+            let b = Tensor::from_vec(draw(k * n), (k, n), &dev).unwrap();
+            assert_eq!(
+                bits(&matmul(&a, &b).unwrap()),
+                bits(&a.matmul(&b).unwrap()),
+                "{m}x{k}x{n}"
+            );
+            // transposed views, as the backward pass takes them
+            let at = Tensor::from_vec(draw(k * m), (k, m), &dev).unwrap().t().unwrap();
+            let bt = Tensor::from_vec(draw(n * k), (n, k), &dev).unwrap().t().unwrap();
+            for (x, y) in [(&at, &b), (&a, &bt), (&at, &bt)] {
+                assert_eq!(bits(&matmul(x, y).unwrap()), bits(&x.matmul(y).unwrap()), "{m}x{k}x{n}");
+            }
+            // one slice of a stacked tensor starts at an offset
+            let stacked = Tensor::from_vec(draw(2 * m * k), (2, m, k), &dev).unwrap();
+            let second = stacked.get(1).unwrap();
+            assert_eq!(bits(&matmul(&second, &b).unwrap()), bits(&second.matmul(&b).unwrap()));
+        }
+        // k = 0 and an empty result: zeros, as candle gives
+        let (e0, e1) = (
+            Tensor::zeros((4, 0), DType::F32, &dev).unwrap(),
+            Tensor::zeros((0, 3), DType::F32, &dev).unwrap(),
+        );
+        assert_eq!(bits(&matmul(&e0, &e1).unwrap()), bits(&e0.matmul(&e1).unwrap()));
+        assert_eq!(matmul(&e0, &e1).unwrap().dims(), &[4, 3]);
+        let (f0, f1) = (
+            Tensor::zeros((0, 2), DType::F32, &dev).unwrap(),
+            Tensor::zeros((2, 5), DType::F32, &dev).unwrap(),
+        );
+        assert_eq!(matmul(&f0, &f1).unwrap().dims(), &[0, 5]);
+        // other dtypes and ranks go to candle's matmul
+        let d = Tensor::from_vec(draw(6), (2, 3), &dev)
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap();
+        let e = Tensor::from_vec(draw(6), (3, 2), &dev)
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap();
+        assert_eq!(
+            matmul(&d, &e).unwrap().to_vec2::<f64>().unwrap(),
+            d.matmul(&e).unwrap().to_vec2::<f64>().unwrap()
+        );
+        // mismatched shapes are candle's error, operands too short refused
+        let bad = Tensor::from_vec(draw(6), (2, 3), &dev).unwrap();
+        assert!(matmul(&bad, &bad).is_err());
+        assert!(gemm_fresh((2, 2, 3), &[0.0; 5], (3, 1), &[0.0; 6], (2, 1)).is_err());
+        assert!(gemm_fresh((2, 2, 3), &[0.0; 6], (3, 1), &[0.0; 5], (2, 1)).is_err());
+    }
 
     /// The bias op is candle's broadcast_add bit for bit, value and both
     /// gradients, and gives a detached bias none.
