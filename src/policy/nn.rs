@@ -137,29 +137,37 @@ fn gemm_fresh(
 /// candle's own. The result tracks no gradient: it is for products inside
 /// a backward pass, which candle does not differentiate again.
 fn matmul(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    match product_values(a, b)? {
+        Some((out, m, n)) => Tensor::from_vec(out, (m, n), &Device::Cpu),
+        None => a.matmul(b),
+    }
+}
+
+/// [`matmul`]'s values `[m, n]` row-major with `m` and `n`, for a caller
+/// that goes on to change them in place; `None` where the operands are not
+/// 2-D `f32` CPU tensors of matching widths (candle's `matmul` then).
+fn product_values(a: &Tensor, b: &Tensor) -> Result<Option<(Vec<f32>, usize, usize)>> {
     let fits = a.rank() == 2 && b.rank() == 2 && a.dtype() == DType::F32 && b.dtype() == DType::F32;
     if !fits || a.dim(1)? != b.dim(0)? {
-        return a.matmul(b);
+        return Ok(None);
     }
     let ((m, k), n) = (a.dims2()?, b.dim(1)?);
-    let out = {
-        let (sa, la) = a.storage_and_layout();
-        let (sb, lb) = b.storage_and_layout();
-        match (&*sa, &*sb) {
-            (candle_core::Storage::Cpu(CpuStorage::F32(va)), candle_core::Storage::Cpu(CpuStorage::F32(vb))) => {
-                let (Some(va), Some(vb)) = (va.get(la.start_offset()..), vb.get(lb.start_offset()..)) else {
-                    candle_core::bail!("matmul: an operand's offset is past its storage");
-                };
-                let (ta, tb) = (la.stride(), lb.stride());
-                Some(gemm_fresh((m, n, k), va, (ta[0], ta[1]), vb, (tb[0], tb[1]))?)
-            }
-            _ => None,
+    let (sa, la) = a.storage_and_layout();
+    let (sb, lb) = b.storage_and_layout();
+    match (&*sa, &*sb) {
+        (candle_core::Storage::Cpu(CpuStorage::F32(va)), candle_core::Storage::Cpu(CpuStorage::F32(vb))) => {
+            let (Some(va), Some(vb)) = (va.get(la.start_offset()..), vb.get(lb.start_offset()..)) else {
+                candle_core::bail!("matmul: an operand's offset is past its storage");
+            };
+            let (ta, tb) = (la.stride(), lb.stride());
+            Ok(Some((
+                gemm_fresh((m, n, k), va, (ta[0], ta[1]), vb, (tb[0], tb[1]))?,
+                m,
+                n,
+            )))
         }
-    };
-    let Some(out) = out else {
-        return a.matmul(b);
-    };
-    Tensor::from_vec(out, (m, n), &Device::Cpu)
+        _ => Ok(None),
+    }
 }
 
 struct Linear;
@@ -564,7 +572,7 @@ impl NetPass {
                         Ok(None)
                     };
                 }
-                Ok(Some(relu_back(&matmul(g_now, w)?, &saved.pre[i - 1])?))
+                Ok(Some(relu_back(g_now, w, &saved.pre[i - 1])?))
             };
             let wants_down = i > 0 || input_grad;
             let (wg, next) = both(self.split && tracked && wants_down, weights, down)?;
@@ -712,22 +720,29 @@ fn worker() -> Option<&'static rayon::ThreadPool> {
     .as_ref()
 }
 
-/// The gradient at a ReLU's input from the one at its output, `h`, and its
-/// input `z`, as candle's backward makes it between two layers: the
+/// The gradient at a ReLU's input from the one at its output, `h = g · w`
+/// (the gradient `g` at the next layer's output through its weight `w`),
+/// and the ReLU's input `z`, as candle's backward makes it between two
+/// layers: the
 /// output's gradient accumulated onto zeros, times the mask `z >= 0` (a
 /// NaN masked to 0), accumulated onto zeros again.
-fn relu_back(h: &Tensor, z: &[f32]) -> Result<Tensor> {
-    let out = with_f32(h, |hv| -> Result<Vec<f32>> {
-        if hv.len() != z.len() {
-            candle_core::bail!("mlp-pass: {} gradients for {} activations", hv.len(), z.len());
+fn relu_back(g: &Tensor, w: &Tensor, z: &[f32]) -> Result<Tensor> {
+    // the product's values, masked where they lie
+    let (mut h, m, n) = match product_values(g, w)? {
+        Some(p) => p,
+        None => {
+            let p = g.matmul(w)?;
+            let (m, n) = p.dims2()?;
+            (p.flatten_all()?.to_vec1::<f32>()?, m, n)
         }
-        Ok(hv
-            .iter()
-            .zip(z)
-            .map(|(g, v)| 0.0 + (0.0 + g) * if *v >= 0.0 { 1.0 } else { 0.0 })
-            .collect())
-    })??;
-    Tensor::from_vec(out, h.shape(), h.device())
+    };
+    if h.len() != z.len() {
+        candle_core::bail!("mlp-pass: {} gradients for {} activations", h.len(), z.len());
+    }
+    for (g, v) in h.iter_mut().zip(z) {
+        *g = 0.0 + (0.0 + *g) * if *v >= 0.0 { 1.0 } else { 0.0 };
+    }
+    Tensor::from_vec(h, (m, n), &Device::Cpu)
 }
 
 /// One fully connected layer; `w` is `[out, in]` as in PyTorch.
