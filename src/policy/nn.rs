@@ -71,15 +71,33 @@ fn product_wt(x: &[f32], w: &[f32], m: usize, n: usize, k: usize) -> Result<Vec<
 /// test holds the result equal to candle's `matmul` for plain, transposed
 /// and offset operands.
 fn gemm_fresh(
+    dims: (usize, usize, usize),
+    lhs: &[f32],
+    lhs_strides: (usize, usize),
+    rhs: &[f32],
+    rhs_strides: (usize, usize),
+) -> Result<Vec<f32>> {
+    let mut dst = Vec::new();
+    gemm_into(dims, lhs, lhs_strides, rhs, rhs_strides, &mut dst)?;
+    Ok(dst)
+}
+
+/// [`gemm_fresh`] into `dst`, whose old values are dropped, not read: on
+/// return it holds the `m × n` products. A test hands it a buffer of NaNs
+/// so an element gemm did not write would show.
+fn gemm_into(
     (m, n, k): (usize, usize, usize),
     lhs: &[f32],
     (lhs_rs, lhs_cs): (usize, usize),
     rhs: &[f32],
     (rhs_rs, rhs_cs): (usize, usize),
-) -> Result<Vec<f32>> {
+    dst: &mut Vec<f32>,
+) -> Result<()> {
     let len = m * n;
+    dst.clear();
     if len == 0 || k == 0 {
-        return Ok(vec![0f32; len]);
+        dst.resize(len, 0f32);
+        return Ok(());
     }
     // the last element each operand is read at
     let lhs_end = (m - 1) * lhs_rs + (k - 1) * lhs_cs;
@@ -97,13 +115,13 @@ fn gemm_fresh(
     } else {
         gemm::Parallelism::None
     };
-    let mut dst: Vec<f32> = Vec::with_capacity(len);
+    dst.reserve(len);
     // SAFETY: dst has room for m × n elements written at row stride n and
     // column stride 1; lhs and rhs are read only at offsets up to lhs_end
     // and rhs_end, checked in bounds above; all three outlive the call.
     // With `read_dst` false gemm writes every element of dst and reads
-    // none (see above), so all `len` elements are initialised when
-    // `set_len` makes them visible.
+    // none (see [`gemm_fresh`]), so all `len` elements are initialised
+    // when `set_len` makes them visible.
     unsafe {
         gemm::gemm(
             m,
@@ -128,7 +146,7 @@ fn gemm_fresh(
         );
         dst.set_len(len);
     }
-    Ok(dst)
+    Ok(())
 }
 
 /// `a · b` for 2-D `f32` tensors on the CPU: candle's `matmul`, value for
@@ -1380,9 +1398,9 @@ mod tests {
     /// transposed operands (the backward pass's `g · w` and `gᵀ · x`), a
     /// row of a larger tensor (an offset into its storage), the shapes
     /// that take gemm's matrix-vector and vector paths, k = 0 and an
-    /// empty result; a destination it did not write would show here as
-    /// whatever the allocator left, not candle's values. Operands that
-    /// read past their storage are refused, not read.
+    /// empty result; written into a buffer of NaNs, an element gemm did
+    /// not write or read before writing would show. Operands that read
+    /// past their storage are refused, not read.
     #[test]
     fn the_unzeroed_product_is_candles_matmul() {
         let mut rng = ChaCha8Rng::seed_from_u64(21);
@@ -1397,16 +1415,20 @@ mod tests {
             (9, 16, 1),
             (1, 1, 1),
         ] {
-            // drop a few large buffers first so the allocator hands back
-            // used memory, not fresh zeroed pages
-            for _ in 0..3 {
-                drop(std::hint::black_box(vec![f32::NAN; m * n + 64]));
-            }
             let a = Tensor::from_vec(draw(m * k), (m, k), &dev).unwrap();
             let b = Tensor::from_vec(draw(k * n), (k, n), &dev).unwrap();
+            let theirs = bits(&a.matmul(&b).unwrap());
+            assert_eq!(bits(&matmul(&a, &b).unwrap()), theirs, "{m}x{k}x{n}");
+            // into a buffer of NaNs: every element is written, none read
+            let (av, bv) = (
+                a.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                b.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            );
+            let mut dst = vec![f32::NAN; m * n];
+            gemm_into((m, n, k), &av, (k, 1), &bv, (n, 1), &mut dst).unwrap();
             assert_eq!(
-                bits(&matmul(&a, &b).unwrap()),
-                bits(&a.matmul(&b).unwrap()),
+                dst.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                theirs,
                 "{m}x{k}x{n}"
             );
             // transposed views, as the backward pass takes them
@@ -1427,6 +1449,9 @@ mod tests {
         );
         assert_eq!(bits(&matmul(&e0, &e1).unwrap()), bits(&e0.matmul(&e1).unwrap()));
         assert_eq!(matmul(&e0, &e1).unwrap().dims(), &[4, 3]);
+        let mut dst = vec![f32::NAN; 5];
+        gemm_into((4, 3, 0), &[], (0, 1), &[], (3, 1), &mut dst).unwrap();
+        assert_eq!(dst, vec![0f32; 12]);
         let (f0, f1) = (
             Tensor::zeros((0, 2), DType::F32, &dev).unwrap(),
             Tensor::zeros((2, 5), DType::F32, &dev).unwrap(),
