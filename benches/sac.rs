@@ -10,7 +10,7 @@
 //! default, the fastest on 2 cores; the update's own second thread does
 //! the rest), so the figures are the trainer's. Without the variable
 //! candle would also read `/proc/cpuinfo` for its thread count on every
-//! product (7 % of a 256-256 update, `perf`, session 39).
+//! product (7 % of the bench's `perf` samples, session 39).
 //! Environment steps per second during training are printed by
 //! `guidec train` and compared with Stable-Baselines3 by `bench/sb3_sac.py`.
 //!
