@@ -207,6 +207,18 @@ pub struct Aabb {
 }
 
 impl Aabb {
+    /// The least box holding every point (min above max when there are
+    /// none).
+    pub fn of_points(points: &[Vec2]) -> Aabb {
+        let mut min = Vec2::new(f64::INFINITY, f64::INFINITY);
+        let mut max = Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for p in points {
+            min = Vec2::new(min.x.min(p.x), min.y.min(p.y));
+            max = Vec2::new(max.x.max(p.x), max.y.max(p.y));
+        }
+        Aabb { min, max }
+    }
+
     pub fn center(&self) -> Vec2 {
         (self.min + self.max) * 0.5
     }
@@ -281,13 +293,7 @@ impl Polygon {
     }
 
     pub fn bbox(&self) -> Aabb {
-        let mut min = Vec2::new(f64::INFINITY, f64::INFINITY);
-        let mut max = Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
-        for p in &self.points {
-            min = Vec2::new(min.x.min(p.x), min.y.min(p.y));
-            max = Vec2::new(max.x.max(p.x), max.y.max(p.y));
-        }
-        Aabb { min, max }
+        Aabb::of_points(&self.points)
     }
 
     /// True when two non-adjacent edges cross (the polygon is not simple).
@@ -360,7 +366,7 @@ impl Shape {
                 min: Vec2::new(center.x - radius, center.y - radius),
                 max: Vec2::new(center.x + radius, center.y + radius),
             },
-            Shape::Polygon { points } => Polygon::new(points.clone()).bbox(),
+            Shape::Polygon { points } => Aabb::of_points(points),
         }
     }
 

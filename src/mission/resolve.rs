@@ -62,7 +62,7 @@ fn describe_shape(s: &Shape) -> String {
             )
         }
         Shape::Polygon { points } => {
-            let b = crate::map::geometry::Polygon::new(points.clone()).bbox();
+            let b = crate::map::geometry::Aabb::of_points(points);
             format!(
                 "area x {}–{} m, y {}–{} m",
                 fmt_m(b.min.x),

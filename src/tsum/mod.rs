@@ -191,9 +191,7 @@ pub fn reference(mission: &Mission, map: &Map, legs: &[Leg]) -> TsumGrid {
     let boxes: Vec<Option<Aabb>> = legs
         .iter()
         .map(|l| match &l.kind {
-            LegKind::Follow { path, .. } | LegKind::Cover { path } if !path.is_empty() => {
-                Some(crate::map::geometry::Polygon::new(path.clone()).bbox())
-            }
+            LegKind::Follow { path, .. } | LegKind::Cover { path } if !path.is_empty() => Some(Aabb::of_points(path)),
             _ => None,
         })
         .collect();
