@@ -89,6 +89,36 @@ fn damaged_plans_are_refused_with_a_reason() {
     ));
 }
 
+/// A plan whose digests were recomputed over a body no compiler writes (by
+/// hand, or by another tool) is refused on what the body says.
+#[test]
+fn plans_with_consistent_digests_but_impossible_grids_are_refused() {
+    let good = compile_text("go to (70, 80)");
+    let reload = |p: &Plan| Plan::from_bytes("p.guide", &p.to_bytes().unwrap());
+    assert_eq!(reload(&good).unwrap(), good);
+    let mut empty = good.clone();
+    (empty.tsum.width, empty.tsum.height, empty.tsum.values) = (0, 0, Vec::new());
+    let e = reload(&empty).unwrap_err();
+    assert!(e.to_string().contains("TSUM grid is 0x0"), "{e}");
+    for cell_m in [0.0, -0.5] {
+        let mut bad = good.clone();
+        bad.tsum.cell_m = cell_m;
+        let e = reload(&bad).unwrap_err();
+        assert!(matches!(e, PlanError::Corrupt { .. }), "{e}");
+    }
+    let mut upside = good.clone();
+    (upside.tsum.u_min, upside.tsum.u_max) = (5.0, 1.0);
+    assert!(reload(&upside).unwrap_err().to_string().contains("not a range"));
+    // a grid that loads but is not the map's pixel grid
+    let map = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
+    let mut small = good.clone();
+    small.tsum = good.tsum.resample(112, 112);
+    let small = reload(&small).unwrap();
+    let e = small.check_map("p.guide", &map).unwrap_err();
+    assert!(e.to_string().contains("112x112 cells of 1 m"), "{e}");
+    good.check_map("p.guide", &map).unwrap();
+}
+
 #[test]
 fn a_plan_is_stale_when_its_map_changed() {
     let plan = compile_text("go to (70, 80)");

@@ -232,6 +232,19 @@ impl Plan {
         }
         let mut plan: Plan =
             serde_json::from_str(json).map_err(|e| corrupt(format!("the plan body is invalid ({e})")))?;
+        let g = &plan.tsum;
+        if g.width == 0 || g.height == 0 || !(g.cell_m.is_finite() && g.cell_m > 0.0) {
+            return Err(corrupt(format!(
+                "the TSUM grid is {}x{} cells of {} m",
+                g.width, g.height, g.cell_m
+            )));
+        }
+        if !(g.u_min.is_finite() && g.u_max.is_finite() && g.u_min <= g.u_max) {
+            return Err(corrupt(format!(
+                "the TSUM's range {}–{} m is not a range",
+                g.u_min, g.u_max
+            )));
+        }
         let shape = t.shape();
         if t.dtype() != safetensors::Dtype::F32 || shape != [plan.tsum.height as usize, plan.tsum.width as usize] {
             return Err(corrupt(format!(
@@ -266,6 +279,17 @@ impl Plan {
             return Err(PlanError::Stale {
                 path: path.to_string(),
                 why: format!("map `{}` changed since the plan was compiled", map.name),
+            });
+        }
+        // the TSUM is made on the map's pixel grid, whichever way it is made
+        let g = &self.tsum;
+        if (g.width, g.height) != map.size_px || g.cell_m != map.resolution {
+            return Err(PlanError::Corrupt {
+                path: path.to_string(),
+                why: format!(
+                    "its TSUM is {}x{} cells of {} m, the map `{}` {}x{} px of {} m",
+                    g.width, g.height, g.cell_m, map.name, map.size_px.0, map.size_px.1, map.resolution
+                ),
             });
         }
         Ok(())
