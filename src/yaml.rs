@@ -158,7 +158,10 @@ fn options() -> serde_saphyr::Options {
 pub fn parse(text: &str, syntax_code: Code) -> Result<YNode, Diagnostic> {
     let result = std::panic::catch_unwind(|| serde_saphyr::from_str_with_options::<Option<YNode>>(text, options()));
     match result {
-        Ok(Ok(Some(node))) => Ok(node),
+        Ok(Ok(Some(mut node))) => {
+            widen_flow(&mut node, text);
+            Ok(node)
+        }
         Ok(Ok(None)) => Ok(YNode {
             node: Node::Null,
             span: Span::new(0, text.len()),
@@ -169,6 +172,36 @@ pub fn parse(text: &str, syntax_code: Code) -> Result<YNode, Diagnostic> {
             Span::point(0),
             "the YAML parser failed on this file",
         )),
+    }
+}
+
+/// The parser gives a collection the span of its first character only; a
+/// flow collection (`[1, 2]`, `{ a: 1 }`) is widened to its closing
+/// bracket, so a diagnostic on it underlines all of it. Block collections
+/// keep their one-character span: the whole of one can run over many lines.
+fn widen_flow(node: &mut YNode, text: &str) {
+    let last_end = match &mut node.node {
+        Node::Seq(items) => items.iter_mut().fold(None, |end, item| {
+            widen_flow(item, text);
+            Some(end.map_or(item.span.end, |e: usize| e.max(item.span.end)))
+        }),
+        Node::Map(entries) => entries.iter_mut().fold(None, |end, (k, v)| {
+            widen_flow(k, text);
+            widen_flow(v, text);
+            Some(end.map_or(v.span.end.max(k.span.end), |e: usize| e.max(k.span.end).max(v.span.end)))
+        }),
+        _ => return,
+    };
+    let close = match text.as_bytes().get(node.span.start) {
+        Some(b'[') => b']',
+        Some(b'{') => b'}',
+        _ => return,
+    };
+    let from = last_end.unwrap_or(node.span.start + 1).max(node.span.end);
+    let Some(rest) = text.get(from..) else { return };
+    let skipped = rest.len() - rest.trim_start_matches([' ', '\t', '\r', '\n', ',']).len();
+    if rest.as_bytes().get(skipped) == Some(&close) {
+        node.span = Span::new(node.span.start, from + skipped + 1);
     }
 }
 
@@ -304,6 +337,24 @@ mod tests {
         let b = n.get("b").unwrap().items().unwrap();
         assert_eq!(&text[b[1].span.start..b[1].span.end], "2.5");
         assert_eq!(n.get("c").unwrap().get("d").unwrap().node, Node::Bool(true));
+    }
+
+    #[test]
+    fn flow_collections_span_to_their_closing_bracket() {
+        let text = "a: [[0, 0], [ 10 , 10 ] ]\nb: { c: [1, 2], d: x }\ne: []\nf:\n  - 1\n  - [2,\n     3]\n";
+        let n = parse(text, Code::Yaml).unwrap();
+        let at = |s: Span| &text[s.start..s.end];
+        let a = n.get("a").unwrap();
+        assert_eq!(at(a.span), "[[0, 0], [ 10 , 10 ] ]");
+        assert_eq!(at(a.items().unwrap()[1].span), "[ 10 , 10 ]");
+        assert_eq!(at(n.get("b").unwrap().span), "{ c: [1, 2], d: x }");
+        assert_eq!(at(n.get("b").unwrap().get("c").unwrap().span), "[1, 2]");
+        assert_eq!(at(n.get("e").unwrap().span), "[]");
+        // a block list keeps the one character the parser gives it; a flow
+        // list inside it still reaches its bracket, across lines
+        let f = n.get("f").unwrap();
+        assert!(f.span.end - f.span.start <= 1, "{:?}", at(f.span));
+        assert_eq!(at(f.items().unwrap()[1].span), "[2,\n     3]");
     }
 
     #[test]

@@ -180,6 +180,36 @@ fn map_validation_errors_are_snapshot_tested() {
             "missing-depth-image",
             format!("{HEADER}depth: {{ image: nope.png, max_m: 5 }}\n{WATER}"),
         ),
+        (
+            "too-large",
+            format!("name: t\nsize_px: [16384, 300]\nresolution: 100\norigin: {{ lat: 25.7, lon: -80.3 }}\n{WATER}"),
+        ),
+        (
+            "fractional-size",
+            format!("name: t\nsize_px: [224.5, 224]\nresolution: 0.5\norigin: {{ lat: 25.7, lon: -80.3 }}\n{WATER}"),
+        ),
+        (
+            "water-off-map",
+            format!("{HEADER}water: [[10, 10], [100, 10], [130, 100], [10, 100]]\n"),
+        ),
+        (
+            "feature-off-map",
+            format!(
+                "{HEADER}{WATER}features:\n  - name: far buoy\n    kind: buoy\n    point: [400, 50]\n  - name: far island\n    kind: island\n    circle: {{ center: [120, 50], radius: 5 }}\n"
+            ),
+        ),
+        (
+            "berth-off-map",
+            format!(
+                "{HEADER}{WATER}features:\n  - name: dock\n    kind: dock\n    rect: {{ center: [50, 8], size: [4, 10] }}\n    berth: [50, -2]\n"
+            ),
+        ),
+        (
+            "bad-numbers",
+            format!(
+                "{HEADER}{WATER}features:\n  - name: dock\n    kind: dock\n    rect: {{ center: [50, 20], size: [4, 10], heading_deg: north }}\n  - name: fountain\n    kind: fountain\n    circle: {{ center: [50, 50], radius: 2 }}\n    outflow: strong\n"
+            ),
+        ),
     ];
     for (name, text) in cases {
         let r = invalid(name, &text);
@@ -192,6 +222,30 @@ fn map_validation_errors_are_snapshot_tested() {
         let out: Vec<String> = r.diagnostics.iter().map(|d| render::human(&r, d, false)).collect();
         insta::assert_snapshot!(format!("map_{name}"), out.join("\n"));
     }
+}
+
+/// A feature cut by the map's edge loads (a dock's outer end past it, as on
+/// a few procedural lakes); one wholly off it does not.
+#[test]
+fn features_may_reach_past_the_edge_but_not_lie_off_the_map() {
+    let text = format!(
+        "{HEADER}{WATER}features:\n  - name: dock\n    kind: dock\n    rect: {{ center: [50, 4], size: [4, 10] }}\n    berth: [50, 12]\n  - name: rock\n    kind: island\n    circle: {{ center: [113, 60], radius: 2 }}\n"
+    );
+    let m =
+        Map::from_text("edge/map.yaml".into(), text, PathBuf::from("/nonexistent")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(m.features.len(), 2);
+    let r = invalid(
+        "off",
+        &format!(
+            "{HEADER}{WATER}features:\n  - name: rock\n    kind: island\n    circle: {{ center: [115, 60], radius: 2 }}\n"
+        ),
+    );
+    assert_eq!(r.diagnostics.len(), 1);
+    assert!(
+        r.diagnostics[0].message.contains("`rock` is off the map"),
+        "{:?}",
+        r.diagnostics
+    );
 }
 
 #[test]

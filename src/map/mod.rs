@@ -474,6 +474,11 @@ impl std::error::Error for MapError {}
 /// Largest map file accepted.
 pub const MAX_MAP_BYTES: usize = 4 << 20;
 
+/// Longest side of a map, in metres (`size_px` × `resolution`): the
+/// resolver's water grid and the planner's clearance grid have a cell a
+/// metre over the whole map, so a 4096 m square is 16.8 million cells.
+pub const MAX_EXTENT_M: f64 = 4096.0;
+
 impl Map {
     /// Loads `map.yaml` (or a folder containing it).
     pub fn load(path: &Path) -> Result<Map, MapError> {
@@ -653,6 +658,13 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>) -> Option<Map> {
     }
     let size_px = match root.get("size_px") {
         Some(n) => match point(n, "size_px", diags) {
+            Some(v) if v.x.fract() != 0.0 || v.y.fract() != 0.0 => {
+                diags.push(bad(
+                    n,
+                    format!("size_px must be whole pixels, found [{}, {}]", v.x, v.y),
+                ));
+                None
+            }
             Some(v) if v.x >= 1.0 && v.y >= 1.0 && v.x <= 16384.0 && v.y <= 16384.0 => Some((v.x as u32, v.y as u32)),
             Some(_) => {
                 diags.push(bad(n, "size_px must be between 1 and 16384 pixels"));
@@ -734,6 +746,27 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>) -> Option<Map> {
             diags.push(g.expected(Code::InvalidMap, "the path of a GeoJSON file", "geojson"));
         }
     }
+    if let (Some(size), Some(r), Some(n)) = (size_px, resolution, root.get("size_px"))
+        && r > 0.0
+        && r <= 100.0
+    {
+        let extent = Vec2::new(size.0 as f64 * r, size.1 as f64 * r);
+        if extent.x > MAX_EXTENT_M || extent.y > MAX_EXTENT_M {
+            diags.push(
+                bad(
+                    n,
+                    format!(
+                        "the map covers {} x {} m; at most {MAX_EXTENT_M} m a side is supported",
+                        extent.x, extent.y
+                    ),
+                )
+                .label(format!("{} x {} px at {r} m/px", size.0, size.1))
+                .help("the planner and the resolver work on a 1 m grid over the whole map: crop the map to the water the missions use"),
+            );
+        } else {
+            within_extent(root, extent, water.as_ref(), &features, diags);
+        }
+    }
     let depth = match (root.get("depth"), size_px) {
         (Some(d), Some(size)) => depth_grid(d, dir, size, diags),
         _ => None,
@@ -755,6 +788,64 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>) -> Option<Map> {
         nav: Default::default(),
         grids: Default::default(),
     })
+}
+
+/// The water polygon must lie on the map, `[0, extent.x] × [0, extent.y]`:
+/// the map's grids, its image and the TSUM cover that and nothing else. A
+/// feature must reach onto the map, and its berth lie on it; a dock or an
+/// island cut by the map's edge is kept (the procedural lakes put a few
+/// docks' outer ends up to 0.6 m past it), as its part off the map is off
+/// the water too.
+fn within_extent(
+    root: &YNode,
+    extent: Vec2,
+    water: Option<&Polygon>,
+    features: &[Feature],
+    diags: &mut Vec<Diagnostic>,
+) {
+    let on_map = |p: Vec2| p.x >= 0.0 && p.y >= 0.0 && p.x <= extent.x && p.y <= extent.y;
+    let spans = format!("the map spans x 0–{} m and y 0–{} m", extent.x, extent.y);
+    if let (Some(w), Some(node)) = (water, root.get("water"))
+        && let Some(i) = w.points.iter().position(|&p| !on_map(p))
+    {
+        let at = node.items().and_then(|items| items.get(i)).unwrap_or(node);
+        let p = w.points[i];
+        diags.push(
+            bad(
+                at,
+                format!("the water polygon's vertex ({}, {}) is off the map", p.x, p.y),
+            )
+            .label(spans.clone())
+            .help("coordinates are metres east and north of the map's south-west corner"),
+        );
+    }
+    for f in features {
+        let b = f.shape.bbox();
+        let reaches = b.max.x >= 0.0 && b.max.y >= 0.0 && b.min.x <= extent.x && b.min.y <= extent.y;
+        let (message, help) = match (&f.shape, f.berth) {
+            (Shape::Point { at }, _) if !reaches => (
+                format!("feature `{}` at ({}, {}) is off the map", f.name, at.x, at.y),
+                "move the feature onto the map, or leave it out",
+            ),
+            _ if !reaches => (
+                format!(
+                    "feature `{}` is off the map: it spans x {}–{} m and y {}–{} m",
+                    f.name, b.min.x, b.max.x, b.min.y, b.max.y
+                ),
+                "move the feature onto the map, or leave it out",
+            ),
+            (_, Some(p)) if !on_map(p) => (
+                format!("feature `{}` has its berth at ({}, {}), off the map", f.name, p.x, p.y),
+                "move the berth onto the map's water",
+            ),
+            _ => continue,
+        };
+        diags.push(
+            Diagnostic::new(Code::InvalidMap, f.span, message)
+                .label(spans.clone())
+                .help(help),
+        );
+    }
 }
 
 fn depth_grid(node: &YNode, dir: &Path, size: (u32, u32), diags: &mut Vec<Diagnostic>) -> Option<DepthGrid> {
@@ -961,7 +1052,10 @@ fn feature(item: &YNode, diags: &mut Vec<Diagnostic>) -> Option<Feature> {
     } else if let Some(r) = item.get("rect") {
         let center = r.get("center").and_then(|n| point(n, "center", diags));
         let size = r.get("size").and_then(|n| point(n, "size", diags));
-        let heading = r.get("heading_deg").and_then(YNode::as_f64).unwrap_or(0.0);
+        let heading = match r.get("heading_deg") {
+            None => 0.0,
+            Some(n) => num(Some(n), "heading_deg", r, diags)?,
+        };
         match (center, size) {
             (Some(c), Some(s)) if s.x > 0.0 && s.y > 0.0 => {
                 let h = heading.to_radians();
@@ -998,12 +1092,16 @@ fn feature(item: &YNode, diags: &mut Vec<Diagnostic>) -> Option<Feature> {
         ));
         return None;
     };
-    let outflow = item.get("outflow").and_then(YNode::as_f64).unwrap_or(0.0);
-    if !(0.0..=10.0).contains(&outflow)
-        && let Some(n) = item.get("outflow")
-    {
-        diags.push(bad(n, "outflow must be between 0 and 10 m/s"));
-    }
+    let outflow = match item.get("outflow") {
+        None => 0.0,
+        Some(n) => {
+            let v = num(Some(n), "outflow", item, diags)?;
+            if !(0.0..=10.0).contains(&v) {
+                diags.push(bad(n, "outflow must be between 0 and 10 m/s"));
+            }
+            v
+        }
+    };
     let berth = item.get("berth").and_then(|n| point(n, "berth", diags));
     Some(Feature {
         name: name.to_string(),

@@ -261,8 +261,9 @@ pub fn check_source(
                                     Code::InvalidMap,
                                     span,
                                     format!(
-                                        "map `{map_name}` is invalid ({} problems in {})",
+                                        "map `{map_name}` is invalid ({} problem{} in {})",
                                         diagnostics.len(),
+                                        if diagnostics.len() == 1 { "" } else { "s" },
                                         source.path
                                     ),
                                 )
