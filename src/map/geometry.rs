@@ -235,15 +235,190 @@ impl Aabb {
     }
 }
 
-/// A simple polygon (vertices in order, implicitly closed).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// A simple polygon (vertices in order, implicitly closed). Its points
+/// are not changed once its boundary distance has been asked: a long
+/// outline's edge grid is built on that first call and kept.
+#[derive(Clone, Serialize, Deserialize)]
 pub struct Polygon {
     pub points: Vec<Vec2>,
+    #[serde(skip)]
+    edge_grid: std::sync::OnceLock<Option<EdgeGrid>>,
+}
+
+impl PartialEq for Polygon {
+    fn eq(&self, other: &Polygon) -> bool {
+        self.points == other.points
+    }
+}
+
+impl std::fmt::Debug for Polygon {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Polygon").field("points", &self.points).finish()
+    }
+}
+
+/// A long outline's edges in buckets on a uniform grid of about one cell
+/// per edge, so a nearest-edge query tests the edges near the point
+/// instead of all of them. The answer is [`nearest_index`]'s over every
+/// edge, bit for bit: the least `hypot` distance of
+/// [`segment_closest_point`], the lowest edge index among equal ones.
+#[derive(Clone, Debug)]
+struct EdgeGrid {
+    min: Vec2,
+    cell: f64,
+    w: usize,
+    h: usize,
+    /// `starts[c]..starts[c + 1]` are cell `c`'s entries in `edges`.
+    starts: Vec<u32>,
+    edges: Vec<u32>,
+}
+
+impl EdgeGrid {
+    /// Outlines with fewer edges are searched edge by edge (every shipped
+    /// and generated lake is).
+    const MIN_EDGES: usize = 256;
+    /// Bucket entries allowed per edge: an outline of long edges across
+    /// the grid (a star) would fill many cells each, and is searched edge
+    /// by edge instead.
+    const MAX_ENTRIES_PER_EDGE: usize = 32;
+
+    fn new(points: &[Vec2]) -> Option<EdgeGrid> {
+        let n = points.len();
+        if n < Self::MIN_EDGES || n > u32::MAX as usize {
+            return None;
+        }
+        let b = Aabb::of_points(points);
+        let size = b.max - b.min;
+        let side = size.x.max(size.y);
+        if !(b.min.x.is_finite() && b.min.y.is_finite() && side.is_finite() && side > 0.0) {
+            return None;
+        }
+        let cell = side / (n as f64).sqrt().ceil();
+        let w = (size.x / cell).floor() as usize + 1;
+        let h = (size.y / cell).floor() as usize + 1;
+        let grid = EdgeGrid {
+            min: b.min,
+            cell,
+            w,
+            h,
+            starts: Vec::new(),
+            edges: Vec::new(),
+        };
+        let range = |i: usize| {
+            let (a, q) = (points[i], points[(i + 1) % n]);
+            let (x0, y0) = grid.cell_of(Vec2::new(a.x.min(q.x), a.y.min(q.y)));
+            let (x1, y1) = grid.cell_of(Vec2::new(a.x.max(q.x), a.y.max(q.y)));
+            (x0, x1, y0, y1)
+        };
+        let mut counts = vec![0u32; w * h + 1];
+        let mut total = 0usize;
+        for i in 0..n {
+            let (x0, x1, y0, y1) = range(i);
+            total += (x1 - x0 + 1) * (y1 - y0 + 1);
+            if total > Self::MAX_ENTRIES_PER_EDGE * n {
+                return None;
+            }
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    counts[y * w + x + 1] += 1;
+                }
+            }
+        }
+        for c in 1..counts.len() {
+            counts[c] += counts[c - 1];
+        }
+        let mut fill = counts.clone();
+        let mut edges = vec![0u32; total];
+        for i in 0..n {
+            let (x0, x1, y0, y1) = range(i);
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    let at = &mut fill[y * w + x];
+                    edges[*at as usize] = i as u32;
+                    *at += 1;
+                }
+            }
+        }
+        Some(EdgeGrid {
+            starts: counts,
+            edges,
+            ..grid
+        })
+    }
+
+    /// The cell holding `p`, or the nearest one to it.
+    fn cell_of(&self, p: Vec2) -> (usize, usize) {
+        let at = |v: f64, lo: f64, m: usize| (((v - lo) / self.cell).floor().max(0.0) as usize).min(m - 1);
+        (at(p.x, self.min.x, self.w), at(p.y, self.min.y, self.h))
+    }
+
+    /// [`nearest_index`] of `p` over the edges of `points` (the outline
+    /// the grid was built from); `None` for a point that is not finite.
+    fn nearest(&self, points: &[Vec2], p: Vec2) -> Option<(f64, Option<usize>)> {
+        if !(p.x.is_finite() && p.y.is_finite()) {
+            return None;
+        }
+        let n = points.len();
+        let (ci, cj) = self.cell_of(p);
+        let last = (ci.max(self.w - 1 - ci)).max(cj.max(self.h - 1 - cj));
+        let mut best: (f64, Option<usize>) = (f64::INFINITY, None);
+        for r in 0..=last {
+            // a cell r rings out lies (r - 1) cells or more from p, wherever
+            // p is in its cell or beside the grid; stop once that is
+            // farther than the best, with a margin for rounding
+            if r >= 1 && best.0 < (r - 1) as f64 * self.cell * (1.0 - 1e-9) {
+                break;
+            }
+            let (x0, x1) = (ci.saturating_sub(r), (ci + r).min(self.w - 1));
+            let (y0, y1) = (cj.saturating_sub(r), (cj + r).min(self.h - 1));
+            for y in y0..=y1 {
+                let on_ring_row = y + r == cj || y == cj + r;
+                for x in x0..=x1 {
+                    if !on_ring_row && x + r != ci && x != ci + r {
+                        continue;
+                    }
+                    // a cell wholly farther than the best holds no nearer
+                    // edge (the margin is far above the rounding)
+                    let lo = self.min + Vec2::new(x as f64, y as f64) * self.cell;
+                    let gap = Vec2::new(
+                        (lo.x - p.x).max(p.x - (lo.x + self.cell)).max(0.0),
+                        (lo.y - p.y).max(p.y - (lo.y + self.cell)).max(0.0),
+                    );
+                    let best_sq = best.0 * best.0;
+                    if gap.dot(gap) > best_sq * (1.0 + 1e-6) {
+                        continue;
+                    }
+                    let c = y * self.w + x;
+                    for &e in &self.edges[self.starts[c] as usize..self.starts[c + 1] as usize] {
+                        let i = e as usize;
+                        let d = p - segment_closest_point(p, points[i], points[(i + 1) % n]);
+                        // as in `nearest_with`: a square this far above the
+                        // best's cannot be a hypot at or below it
+                        if d.dot(d) > best_sq * (1.0 + 1e-9) {
+                            continue;
+                        }
+                        let dist = d.norm();
+                        let nearer = match best.1 {
+                            None => dist < best.0,
+                            Some(j) => dist < best.0 || (dist == best.0 && i < j),
+                        };
+                        if nearer {
+                            best = (dist, Some(i));
+                        }
+                    }
+                }
+            }
+        }
+        Some(best)
+    }
 }
 
 impl Polygon {
     pub fn new(points: Vec<Vec2>) -> Self {
-        Polygon { points }
+        Polygon {
+            points,
+            edge_grid: std::sync::OnceLock::new(),
+        }
     }
 
     pub fn edges(&self) -> impl Iterator<Item = (Vec2, Vec2)> + '_ {
@@ -265,7 +440,13 @@ impl Polygon {
     /// value, so with the margin of 1e-9 a skipped edge could never have
     /// been strictly nearer.
     pub fn boundary_closest(&self, p: Vec2) -> (f64, Vec2) {
-        boundary_closest_of(&self.points, p)
+        let grid = self.edge_grid.get_or_init(|| EdgeGrid::new(&self.points));
+        let n = self.points.len();
+        match grid.as_ref().and_then(|g| g.nearest(&self.points, p)) {
+            Some((d, Some(i))) => (d, segment_closest_point(p, self.points[i], self.points[(i + 1) % n])),
+            Some((d, None)) => (d, p),
+            None => boundary_closest_of(&self.points, p),
+        }
     }
 
     /// Signed area (positive when counter-clockwise).
@@ -437,6 +618,80 @@ mod tests {
                 assert_eq!(key(poly.boundary_closest(p)), key(plain(&poly, p)), "{p:?}");
             }
         }
+    }
+
+    /// A long outline's edge grid answers bit for bit what the search over
+    /// every edge answers: random outlines of 256–3000 vertices (a lake's
+    /// detailed shore), probed at random near and far, at the vertices and
+    /// edge midpoints (ties between neighbouring edges), at a regular
+    /// polygon's centre (every edge tied), on the grid's own cell lines and
+    /// at non-finite points; and it is built for those outlines and not for
+    /// a star of long spikes, which is searched edge by edge.
+    #[test]
+    fn the_edge_grid_equals_the_search_over_every_edge() {
+        use rand::{Rng, SeedableRng};
+        let key = |r: (f64, Vec2)| (r.0.to_bits(), r.1.x.to_bits(), r.1.y.to_bits());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        for round in 0..24 {
+            let n = rng.random_range(256..3000);
+            let (cx, cy) = (rng.random_range(0.0..500.0), rng.random_range(0.0..500.0));
+            let regular = round % 4 == 0;
+            let points: Vec<Vec2> = (0..n)
+                .map(|i| {
+                    let a = i as f64 / n as f64 * std::f64::consts::TAU;
+                    let r = if regular {
+                        100.0
+                    } else {
+                        150.0 + 40.0 * (5.0 * a).sin() + rng.random_range(-2.0..2.0)
+                    };
+                    Vec2::new(cx + r * a.cos(), cy + r * a.sin())
+                })
+                .collect();
+            let poly = Polygon::new(points.clone());
+            let mut probes: Vec<Vec2> = (0..400)
+                .map(|_| {
+                    Vec2::new(
+                        cx + rng.random_range(-400.0..400.0),
+                        cy + rng.random_range(-400.0..400.0),
+                    )
+                })
+                .collect();
+            probes.extend((0..20).map(|_| Vec2::new(rng.random_range(-1e5..1e5), rng.random_range(-1e5..1e5))));
+            for (a, b) in poly.edges().step_by(7) {
+                probes.push(a);
+                probes.push((a + b) * 0.5);
+            }
+            probes.push(Vec2::new(cx, cy));
+            probes.push(Vec2::new(f64::NAN, cy));
+            probes.push(Vec2::new(f64::INFINITY, cy));
+            let grid = EdgeGrid::new(&points).expect("an outline of short edges gets a grid");
+            for k in 0..grid.w.min(grid.h) {
+                probes.push(grid.min + Vec2::new(k as f64, k as f64) * grid.cell);
+            }
+            for p in probes {
+                assert_eq!(
+                    key(poly.boundary_closest(p)),
+                    key(boundary_closest_of(&points, p)),
+                    "n {n}, {p:?}"
+                );
+            }
+            assert!(poly.edge_grid.get().is_some_and(Option::is_some));
+        }
+        // a star: every other vertex far out, so each edge crosses many cells
+        let star: Vec<Vec2> = (0..600)
+            .map(|i| {
+                let a = i as f64 / 600.0 * std::f64::consts::TAU;
+                let r = if i % 2 == 0 { 500.0 } else { 1.0 };
+                Vec2::new(r * a.cos(), r * a.sin())
+            })
+            .collect();
+        assert!(EdgeGrid::new(&star).is_none());
+        let poly = Polygon::new(star.clone());
+        for p in [Vec2::new(3.0, 4.0), Vec2::new(400.0, -20.0)] {
+            assert_eq!(key(poly.boundary_closest(p)), key(boundary_closest_of(&star, p)));
+        }
+        // no extent: every vertex the same point
+        assert!(EdgeGrid::new(&vec![Vec2::new(1.0, 1.0); 300]).is_none());
     }
 
     /// `within` and `nearest_index` answer exactly what `dist` answers:
