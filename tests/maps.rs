@@ -248,6 +248,38 @@ fn features_may_reach_past_the_edge_but_not_lie_off_the_map() {
     );
 }
 
+/// A mission naming a place on a map with no named features is told to
+/// use coordinates, not handed an empty list of landmarks.
+#[test]
+fn a_map_without_landmarks_asks_for_coordinates() {
+    use guidec::mission::{self, CheckOptions, MapCache};
+    let map = Map::from_text(
+        "bare/map.yaml".into(),
+        format!("{HEADER}{WATER}"),
+        PathBuf::from("/nonexistent"),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let opts = CheckOptions {
+        map: Some(std::sync::Arc::new(map)),
+        ..CheckOptions::default()
+    };
+    let c = mission::check_source(
+        "bare.mission",
+        b"Go to the dock.",
+        None,
+        &opts,
+        &mut MapCache::default(),
+    );
+    assert!(c.mission.is_none());
+    let out: Vec<String> = c
+        .report
+        .diagnostics
+        .iter()
+        .map(|d| render::human(&c.report, d, false))
+        .collect();
+    insta::assert_snapshot!(out.join("\n"));
+}
+
 #[test]
 fn geojson_features_are_converted_to_local_metres() {
     let dir = tmp("geojson");

@@ -304,10 +304,15 @@ impl EdgeGrid {
             starts: Vec::new(),
             edges: Vec::new(),
         };
+        // each edge is filed under every cell its box, widened by far more
+        // than rounding, touches: nearest-edge queries need the cells it
+        // passes through, the crossing test two edges within rounding of
+        // each other in one cell
+        let pad = side * 1e-9;
         let range = |i: usize| {
             let (a, q) = (points[i], points[(i + 1) % n]);
-            let (x0, y0) = grid.cell_of(Vec2::new(a.x.min(q.x), a.y.min(q.y)));
-            let (x1, y1) = grid.cell_of(Vec2::new(a.x.max(q.x), a.y.max(q.y)));
+            let (x0, y0) = grid.cell_of(Vec2::new(a.x.min(q.x) - pad, a.y.min(q.y) - pad));
+            let (x1, y1) = grid.cell_of(Vec2::new(a.x.max(q.x) + pad, a.y.max(q.y) + pad));
             (x0, x1, y0, y1)
         };
         let mut counts = vec![0u32; w * h + 1];
@@ -478,7 +483,37 @@ impl Polygon {
     }
 
     /// True when two non-adjacent edges cross (the polygon is not simple).
+    ///
+    /// A long outline tests only the pairs of edges that share a cell of
+    /// its edge grid: two edges that cross meet at a point in a cell both
+    /// are filed under (each is filed with a margin far above the cross
+    /// products' rounding), so the answer is the every-pair test's.
     pub fn self_intersects(&self) -> bool {
+        let n = self.points.len();
+        let Some(grid) = self.edge_grid.get_or_init(|| EdgeGrid::new(&self.points)) else {
+            return self.self_intersects_every_pair();
+        };
+        let edge = |i: usize| (self.points[i], self.points[(i + 1) % n]);
+        for c in 0..grid.w * grid.h {
+            let filed = &grid.edges[grid.starts[c] as usize..grid.starts[c + 1] as usize];
+            for (k, &e) in filed.iter().enumerate() {
+                for &f in &filed[k + 1..] {
+                    let (i, j) = (e.min(f) as usize, e.max(f) as usize);
+                    if j == i + 1 || (i == 0 && j == n - 1) {
+                        continue;
+                    }
+                    let ((a, b), (c, d)) = (edge(i), edge(j));
+                    if segments_cross(a, b, c, d) {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+
+    /// [`Polygon::self_intersects`] over every pair of edges.
+    fn self_intersects_every_pair(&self) -> bool {
         let n = self.points.len();
         for i in 0..n {
             for j in i + 1..n {
@@ -692,6 +727,41 @@ mod tests {
         }
         // no extent: every vertex the same point
         assert!(EdgeGrid::new(&vec![Vec2::new(1.0, 1.0); 300]).is_none());
+    }
+
+    /// The crossing test on a long outline's edge grid answers what the
+    /// every-pair test answers: simple outlines of 256–2000 vertices, the
+    /// same with two vertices swapped (a crossing nearby), with one vertex
+    /// pulled across the outline (a crossing far away), and with a vertex
+    /// set onto another edge (touching, which is not crossing).
+    #[test]
+    fn the_crossing_test_on_the_edge_grid_equals_every_pair() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(14);
+        let mut crossed = 0;
+        for round in 0..40 {
+            let n = rng.random_range(256..2000);
+            let mut points: Vec<Vec2> = (0..n)
+                .map(|i| {
+                    let a = i as f64 / n as f64 * std::f64::consts::TAU;
+                    let r = 150.0 + 40.0 * (5.0 * a).sin() + rng.random_range(-0.3..0.3);
+                    Vec2::new(r * a.cos(), r * a.sin())
+                })
+                .collect();
+            let k = rng.random_range(2..n - 2);
+            match round % 4 {
+                0 => {}
+                1 => points.swap(k, k + 1),
+                2 => points[k] = points[(k + n / 2) % n] * 1.02,
+                _ => points[k] = (points[k - 1] + points[k + 1]) * 0.5,
+            }
+            let poly = Polygon::new(points);
+            let every = poly.self_intersects_every_pair();
+            assert_eq!(poly.self_intersects(), every, "round {round}, n {n}");
+            assert!(poly.edge_grid.get().is_some_and(Option::is_some));
+            crossed += every as usize;
+        }
+        assert!((10..=30).contains(&crossed), "{crossed} of 40 crossed");
     }
 
     /// `within` and `nearest_index` answer exactly what `dist` answers:

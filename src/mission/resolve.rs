@@ -236,7 +236,14 @@ impl<'a> Resolver<'a> {
                 if suggestions.is_empty() {
                     let mut names: Vec<String> = self.map.features.iter().map(|f| format!("`{}`", f.name)).collect();
                     names.sort();
-                    d = d.help(format!("the map's landmarks are {}", names.join(", ")));
+                    d = d.help(if names.is_empty() {
+                        format!(
+                            "map `{}` names no landmarks: give a place as coordinates, (x, y) in metres",
+                            self.map.name
+                        )
+                    } else {
+                        format!("the map's landmarks are {}", names.join(", "))
+                    });
                 }
                 self.error(d);
                 None
