@@ -179,14 +179,16 @@ fn edges_of(points: &[Vec2]) -> impl Iterator<Item = (Vec2, Vec2)> + '_ {
 fn contains_of(points: &[Vec2], p: Vec2) -> bool {
     let mut inside = false;
     for (a, b) in edges_of(points) {
-        if (a.y > p.y) != (b.y > p.y) {
-            let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);
-            if p.x < x {
-                inside = !inside;
-            }
-        }
+        inside ^= crosses_ray(a, b, p);
     }
     inside
+}
+
+/// Whether the edge `a`–`b` crosses the ray east from `p` (the even-odd
+/// test's step): it spans `p.y`, one end above, the other not, and meets
+/// that row east of `p`.
+fn crosses_ray(a: Vec2, b: Vec2, p: Vec2) -> bool {
+    (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x)
 }
 
 /// [`Polygon::boundary_closest`] on the polygon through `points` (no copy).
@@ -271,6 +273,11 @@ struct EdgeGrid {
     /// `starts[c]..starts[c + 1]` are cell `c`'s entries in `edges`.
     starts: Vec<u32>,
     edges: Vec<u32>,
+    /// `row_starts[j]..row_starts[j + 1]` are the edges, each once, whose
+    /// height (with the margin) reaches into row `j`: the even-odd test's
+    /// candidates for a point in that row.
+    row_starts: Vec<u32>,
+    row_edges: Vec<u32>,
 }
 
 impl EdgeGrid {
@@ -303,6 +310,8 @@ impl EdgeGrid {
             h,
             starts: Vec::new(),
             edges: Vec::new(),
+            row_starts: Vec::new(),
+            row_edges: Vec::new(),
         };
         // each edge is filed under every cell its box, widened by far more
         // than rounding, touches: nearest-edge queries need the cells it
@@ -344,11 +353,50 @@ impl EdgeGrid {
                 }
             }
         }
+        let mut rows = vec![0u32; h + 1];
+        for i in 0..n {
+            let (_, _, y0, y1) = range(i);
+            for y in y0..=y1 {
+                rows[y + 1] += 1;
+            }
+        }
+        for j in 1..rows.len() {
+            rows[j] += rows[j - 1];
+        }
+        let mut fill = rows.clone();
+        let mut row_edges = vec![0u32; rows[h] as usize];
+        for i in 0..n {
+            let (_, _, y0, y1) = range(i);
+            for y in y0..=y1 {
+                row_edges[fill[y] as usize] = i as u32;
+                fill[y] += 1;
+            }
+        }
         Some(EdgeGrid {
             starts: counts,
             edges,
+            row_starts: rows,
+            row_edges,
             ..grid
         })
+    }
+
+    /// [`contains_of`] of `p` over the outline `points`, from the edges
+    /// of `p`'s row: an edge the ray crosses spans `p.y`, so it is filed
+    /// under that row, once; the others cannot toggle. `None` for a `p.y`
+    /// that is not finite.
+    fn contains(&self, points: &[Vec2], p: Vec2) -> Option<bool> {
+        if !p.y.is_finite() {
+            return None;
+        }
+        let n = points.len();
+        let (_, j) = self.cell_of(Vec2::new(self.min.x, p.y));
+        let mut inside = false;
+        for &e in &self.row_edges[self.row_starts[j] as usize..self.row_starts[j + 1] as usize] {
+            let i = e as usize;
+            inside ^= crosses_ray(points[i], points[(i + 1) % n], p);
+        }
+        Some(inside)
     }
 
     /// The cell holding `p`, or the nearest one to it.
@@ -430,9 +478,14 @@ impl Polygon {
         edges_of(&self.points)
     }
 
-    /// Even-odd point-in-polygon test.
+    /// Even-odd point-in-polygon test (a long outline's from its edge
+    /// grid's row, the same answer).
     pub fn contains(&self, p: Vec2) -> bool {
-        contains_of(&self.points, p)
+        self.edge_grid
+            .get_or_init(|| EdgeGrid::new(&self.points))
+            .as_ref()
+            .and_then(|g| g.contains(&self.points, p))
+            .unwrap_or_else(|| contains_of(&self.points, p))
     }
 
     /// Distance from `p` to the boundary and the closest boundary point.
@@ -703,12 +756,16 @@ mod tests {
             for k in 0..grid.w.min(grid.h) {
                 probes.push(grid.min + Vec2::new(k as f64, k as f64) * grid.cell);
             }
+            // on the rows of vertices themselves, where the ray meets a
+            // vertex and the even-odd test's half-open rule decides
+            probes.extend(points.iter().step_by(5).map(|v| Vec2::new(v.x - 3.0, v.y)));
             for p in probes {
                 assert_eq!(
                     key(poly.boundary_closest(p)),
                     key(boundary_closest_of(&points, p)),
                     "n {n}, {p:?}"
                 );
+                assert_eq!(poly.contains(p), contains_of(&points, p), "n {n}, {p:?}");
             }
             assert!(poly.edge_grid.get().is_some_and(Option::is_some));
         }
