@@ -191,6 +191,22 @@ fn paraphrases_resolve_to_the_same_ir() {
                 "start and end at the jetty. go around the shore and then head to (75, 35)",
             ],
         ),
+        (
+            "Start at the dock, visit (70, 80), then return to the dock.",
+            &[
+                "Start at the dock, visit (70, 80), then return to the start.",
+                "Start at the pier. Go to (70, 80) and then return to the starting point.",
+                "Start at the dock, head to (70, 80), then return to where it started.",
+            ],
+        ),
+        (
+            "Start at (20, 30), visit (70, 80), then return to (20, 30).",
+            &[
+                "Start at (20, 30), go to (70, 80), then return to the start.",
+                "Begin at (20, 30), visit (70, 80), then return to the beginning.",
+                "Start at (20, 30). Head to (70, 80) and then return to the starting position.",
+            ],
+        ),
     ];
     for (canonical, paraphrases) in cases {
         let want = kinds(&check_text("canonical.mission", canonical));

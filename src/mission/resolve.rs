@@ -251,6 +251,42 @@ impl<'a> Resolver<'a> {
         }
     }
 
+    /// "the start" (and its paraphrases, where the map names no place so):
+    /// where the mission starts, as its `Start at …` clause put it, when an
+    /// earlier clause did.
+    fn mission_start(&mut self, span: Span) -> Option<Target> {
+        let start = self.out.objectives.iter().rev().find_map(|o| match &o.kind {
+            ObjectiveKind::Start { at } => Some(at.clone()),
+            _ => None,
+        });
+        match start {
+            Some(t) => {
+                let what = match &t.name {
+                    Some(n) => format!("`{n}`"),
+                    None => format!("({}, {})", fmt_m(t.point.x), fmt_m(t.point.y)),
+                };
+                self.record(
+                    span,
+                    format!("the mission's start: {what}"),
+                    t.name.iter().cloned().collect(),
+                );
+                Some(t)
+            }
+            None => {
+                self.error(
+                    Diagnostic::new(
+                        Code::UnknownLandmark,
+                        span,
+                        "the mission does not say where it starts".to_string(),
+                    )
+                    .label("no `Start at …` before this")
+                    .help("begin the task with where it starts, e.g. `Start at the dock, …, then return to the start.`, or name the place itself"),
+                );
+                None
+            }
+        }
+    }
+
     fn record(&mut self, span: Span, description: String, features: Vec<String>) {
         self.out.references.push(Reference {
             span,
@@ -308,6 +344,11 @@ impl<'a> Resolver<'a> {
                     point: p,
                     shape: Shape::Point { at: p },
                 })
+            }
+            PlaceKind::Landmark { name }
+                if names_the_start(name) && matches!(self.map.lookup(name), Lookup::NotFound { .. }) =>
+            {
+                self.mission_start(place.span)
             }
             PlaceKind::Landmark { name } => {
                 let f = self.feature(name, place.span, true)?[0];
@@ -927,4 +968,22 @@ pub fn nearest_navigable(map: &Map, p: Vec2) -> Vec2 {
         }
     }
     p
+}
+
+/// Whether a written place name means the mission's own start ("the
+/// start", "the starting point", "where it started").
+fn names_the_start(name: &str) -> bool {
+    const STARTS: [&str; 9] = [
+        "start",
+        "start point",
+        "starting point",
+        "start position",
+        "starting position",
+        "beginning",
+        "where it started",
+        "where it began",
+        "where we started",
+    ];
+    let n = crate::map::normalize_name(name);
+    STARTS.iter().any(|s| crate::map::normalize_name(s) == n)
 }
