@@ -194,10 +194,16 @@ fn crosses_ray(a: Vec2, b: Vec2, p: Vec2) -> bool {
 /// [`Polygon::boundary_closest`] on the polygon through `points` (no copy).
 fn boundary_closest_of(points: &[Vec2], p: Vec2) -> (f64, Vec2) {
     let n = points.len();
-    let edge_point = |i: usize| segment_closest_point(p, points[i], points[(i + 1) % n]);
-    match nearest_index(p, n, edge_point) {
-        (d, Some(i)) => (d, edge_point(i)),
-        (d, None) => (d, p),
+    let found = nearest_index(p, n, |i| segment_closest_point(p, points[i], points[(i + 1) % n]));
+    closest_on_edge(points, p, found)
+}
+
+/// The distance and the point of the nearest edge `found` (by
+/// [`nearest_index`] or [`EdgeGrid::nearest`]); `p` itself when none was.
+fn closest_on_edge(points: &[Vec2], p: Vec2, (d, edge): (f64, Option<usize>)) -> (f64, Vec2) {
+    match edge {
+        Some(i) => (d, segment_closest_point(p, points[i], points[(i + 1) % points.len()])),
+        None => (d, p),
     }
 }
 
@@ -481,11 +487,15 @@ impl Polygon {
     /// Even-odd point-in-polygon test (a long outline's from its edge
     /// grid's row, the same answer).
     pub fn contains(&self, p: Vec2) -> bool {
-        self.edge_grid
-            .get_or_init(|| EdgeGrid::new(&self.points))
-            .as_ref()
+        self.grid()
             .and_then(|g| g.contains(&self.points, p))
             .unwrap_or_else(|| contains_of(&self.points, p))
+    }
+
+    /// The outline's edge grid, built on first use; `None` for a short
+    /// outline or one [`EdgeGrid::new`] declines.
+    fn grid(&self) -> Option<&EdgeGrid> {
+        self.edge_grid.get_or_init(|| EdgeGrid::new(&self.points)).as_ref()
     }
 
     /// Distance from `p` to the boundary and the closest boundary point.
@@ -498,11 +508,8 @@ impl Polygon {
     /// value, so with the margin of 1e-9 a skipped edge could never have
     /// been strictly nearer.
     pub fn boundary_closest(&self, p: Vec2) -> (f64, Vec2) {
-        let grid = self.edge_grid.get_or_init(|| EdgeGrid::new(&self.points));
-        let n = self.points.len();
-        match grid.as_ref().and_then(|g| g.nearest(&self.points, p)) {
-            Some((d, Some(i))) => (d, segment_closest_point(p, self.points[i], self.points[(i + 1) % n])),
-            Some((d, None)) => (d, p),
+        match self.grid().and_then(|g| g.nearest(&self.points, p)) {
+            Some(found) => closest_on_edge(&self.points, p, found),
             None => boundary_closest_of(&self.points, p),
         }
     }
@@ -543,7 +550,7 @@ impl Polygon {
     /// products' rounding), so the answer is the every-pair test's.
     pub fn self_intersects(&self) -> bool {
         let n = self.points.len();
-        let Some(grid) = self.edge_grid.get_or_init(|| EdgeGrid::new(&self.points)) else {
+        let Some(grid) = self.grid() else {
             return self.self_intersects_every_pair();
         };
         let edge = |i: usize| (self.points[i], self.points[(i + 1) % n]);

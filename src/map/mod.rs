@@ -803,7 +803,11 @@ fn within_extent(
     features: &[Feature],
     diags: &mut Vec<Diagnostic>,
 ) {
-    let on_map = |p: Vec2| p.x >= 0.0 && p.y >= 0.0 && p.x <= extent.x && p.y <= extent.y;
+    let map_box = Aabb {
+        min: Vec2::default(),
+        max: extent,
+    };
+    let on_map = |p: Vec2| map_box.contains(p);
     let spans = format!("the map spans x 0–{} m and y 0–{} m", extent.x, extent.y);
     if let (Some(w), Some(node)) = (water, root.get("water"))
         && let Some(i) = w.points.iter().position(|&p| !on_map(p))

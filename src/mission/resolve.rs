@@ -971,7 +971,8 @@ pub fn nearest_navigable(map: &Map, p: Vec2) -> Vec2 {
 }
 
 /// Whether a written place name means the mission's own start ("the
-/// start", "the starting point", "where it started").
+/// start", "the starting point", "where it started"); the names are
+/// written as `normalize_name` gives them.
 fn names_the_start(name: &str) -> bool {
     const STARTS: [&str; 9] = [
         "start",
@@ -984,6 +985,5 @@ fn names_the_start(name: &str) -> bool {
         "where it began",
         "where we started",
     ];
-    let n = crate::map::normalize_name(name);
-    STARTS.iter().any(|s| crate::map::normalize_name(s) == n)
+    STARTS.contains(&crate::map::normalize_name(name).as_str())
 }
