@@ -1,8 +1,10 @@
 //! `guidec run --target asv` against `guidec vehicle` over loopback UDP,
 //! both as the user runs them: a signed run of a paper mission, the fixes
 //! the vehicle served against the run's log, and a vehicle that dies
-//! mid-run (the run aborts cleanly with exit 3). Link faults between the
-//! two are tested at the target level in `tests/mavlink.rs`.
+//! mid-run (the run aborts cleanly with exit 3), and a receiver that loses
+//! its lock for a while (the run goes on, and says why no fix came). Link
+//! faults between the two are tested at the target level in
+//! `tests/mavlink.rs`.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -34,6 +36,10 @@ impl Drop for Vehicle {
 }
 
 fn vehicle(port: u16, key: &Path, log: &Path) -> Vehicle {
+    vehicle_with(port, key, log, &[])
+}
+
+fn vehicle_with(port: u16, key: &Path, log: &Path, extra: &[&str]) -> Vehicle {
     let child = Command::new(env!("CARGO_BIN_EXE_guidec"))
         .args([
             "vehicle",
@@ -46,6 +52,7 @@ fn vehicle(port: u16, key: &Path, log: &Path) -> Vehicle {
         .arg(key)
         .arg("--log")
         .arg(log)
+        .args(extra)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -113,6 +120,70 @@ fn a_signed_paper_mission_runs_on_the_vehicle_and_every_fix_served_is_in_the_log
         assert!(out.join(f).exists(), "{f}");
     }
     // passed: the outputs go (a failing test leaves them to look at)
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_gps_outage_costs_fixes_not_the_run_and_the_log_says_why() {
+    let dir = tmp("outage");
+    let key = dir.join("key");
+    std::fs::write(&key, "a third passphrase\n").unwrap();
+    let port = free_port();
+    let vlog = dir.join("vehicle.jsonl");
+    let v = vehicle_with(port, &key, &vlog, &["--gps-outage", "10..40"]);
+    let out = dir.join("run");
+    let run = Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args([
+            "run",
+            "missions/paper/fig3-fountains.yaml",
+            "--target",
+            "asv",
+            "-q",
+            "--policy",
+            "tracker",
+        ])
+        .args(["--link", &format!("udpout:127.0.0.1:{port}"), "--signing-key"])
+        .arg(&key)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    drop(v);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        matches!(run.status.code(), Some(0 | 1)),
+        "the run ends, met or not: {stderr}"
+    );
+    let log = lines(&out.join("log.jsonl"));
+    let lost: Vec<String> = log
+        .iter()
+        .flat_map(|l| l["events"].as_array().cloned().unwrap_or_default())
+        .filter(|e| e["kind"] == "fix_lost")
+        .map(|e| e["message"].as_str().unwrap().to_owned())
+        .collect();
+    assert!(lost.len() >= 5, "{lost:?}");
+    for m in &lost {
+        assert!(
+            m.ends_with("refused, the last because the receiver has no position (GPS_FIX_TYPE_NO_FIX)"),
+            "{m}"
+        );
+    }
+    let vehicle_log = lines(&vlog);
+    let no_fix = vehicle_log.iter().filter(|l| l.get("no_fix").is_some()).count();
+    assert!(
+        no_fix >= 4 * lost.len(),
+        "{no_fix} NO_FIX answers for {} steps",
+        lost.len()
+    );
+    // The fixes the vehicle did serve are still exactly those in the log.
+    let served = vehicle_log.iter().filter(|l| l.get("fix").is_some()).count();
+    let in_log = log.iter().filter(|l| l["fix"] == true).count()
+        + log
+            .iter()
+            .flat_map(|l| l["events"].as_array().cloned().unwrap_or_default())
+            .filter(|e| e["kind"] == "start_fix")
+            .count();
+    assert_eq!(served, in_log);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -1,11 +1,12 @@
 //! The MAVLink target against the software-in-the-loop vehicle over loopback
 //! UDP: a clean link, a fault-injecting relay (loss, reordering, duplicates,
-//! garbage, a 5 s silence), message signing, and bad addresses and keys.
+//! garbage, a 5 s silence), message signing, bad addresses and keys, and
+//! GPS answers that are no fix (no lock, off the Earth, off the map).
 //! Every test runs the vehicle faster than real time and stops by itself.
 
 use guidec::exec::link::{self, LinkAddress};
-use guidec::exec::mavlink::{AsvOptions, AsvTarget};
-use guidec::exec::target::{Command, LinkState, Sensed, Target, TargetError, VehicleMode};
+use guidec::exec::mavlink::{AsvOptions, AsvTarget, FIX_MARGIN_M};
+use guidec::exec::target::{Command, FixRefused, LinkState, Sensed, Target, TargetError, VehicleMode};
 use guidec::exec::vehicle::{self, Vehicle, VehicleOptions, VehicleStats};
 use guidec::map::Map;
 use guidec::world::{Action, wrap_pi};
@@ -41,6 +42,11 @@ struct Sitl {
 
 impl Sitl {
     fn spawn(key: Option<[u8; 32]>, speedup: f64, log: &str) -> Sitl {
+        Sitl::spawn_with(key, speedup, log, Vec::new())
+    }
+
+    /// A vehicle whose receiver has no lock in the windows `gps_outages`.
+    fn spawn_with(key: Option<[u8; 32]>, speedup: f64, log: &str, gps_outages: Vec<(f64, f64)>) -> Sitl {
         let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
         let port = socket.local_addr().expect("local addr").port();
         let conn = link::udpin_on(socket).expect("udpin");
@@ -51,6 +57,7 @@ impl Sitl {
             speedup,
             key,
             duration_s: Some(600.0),
+            gps_outages,
         };
         let mut v = Vehicle::new(&map, start, 3, conn, options, Some(&log)).expect("vehicle");
         let stop = Arc::new(AtomicBool::new(false));
@@ -535,6 +542,14 @@ fn the_vehicle_command_rejects_bad_addresses_keys_and_missing_signing() {
             vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--speedup", "0"],
             "speedup 0",
         ),
+        (
+            vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--gps-outage", "30..10"],
+            "--gps-outage `30..10`: expected FROM..TO",
+        ),
+        (
+            vec!["--listen", "udpin:127.0.0.1:0", "--insecure", "--gps-outage", "10"],
+            "--gps-outage `10`: expected FROM..TO",
+        ),
     ] {
         let mut all = vec!["vehicle", "--map", "lake"];
         all.extend(args.iter().copied());
@@ -590,8 +605,9 @@ fn the_vehicle_binary_serves_a_short_unsigned_run() {
 #[test]
 fn odd_vehicle_messages_never_panic_the_target() {
     use mavlink::dialects::ardupilotmega::{
-        ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, MavAutopilot, MavResult, VFR_HUD_DATA,
+        ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, GpsFixType, MavAutopilot, MavResult, VFR_HUD_DATA,
     };
+    let good = link::enu_to_e7(&lake().frame(), guidec::map::geometry::Vec2::new(50.0, 50.0));
     let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
     let port = socket.local_addr().expect("addr").port();
     let conn = link::udpin_on(socket).expect("udpin");
@@ -605,6 +621,7 @@ fn odd_vehicle_messages_never_panic_the_target() {
         };
         let mut t_ms: u32 = 1000;
         let mut k = 0u32;
+        let mut asked = 0u32;
         let until = Instant::now() + Duration::from_secs(8);
         while !s.load(Ordering::Relaxed) && Instant::now() < until {
             while let Ok((_, m)) = conn.try_recv() {
@@ -618,12 +635,23 @@ fn odd_vehicle_messages_never_panic_the_target() {
                         }),
                     );
                     if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
+                        // Every other answer is garbage (no fix type, off the
+                        // Earth); the rest are good positions at odd times.
+                        asked += 1;
+                        let garbage = asked % 2 == 1;
                         let _ = conn.send(
                             &h,
                             &MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
-                                lat: i32::MAX,
-                                lon: i32::MIN,
+                                lat: if garbage { i32::MAX } else { good.0 },
+                                lon: if garbage { i32::MIN } else { good.1 },
                                 time_usec: u64::MAX,
+                                fix_type: if garbage {
+                                    GpsFixType::GPS_FIX_TYPE_3D_FIX
+                                } else {
+                                    GpsFixType::GPS_FIX_TYPE_RTK_FIXED
+                                },
+                                eph: if garbage { 0 } else { u16::MAX },
+                                h_acc: if garbage { u32::MAX } else { 0 },
                                 ..GPS_RAW_INT_DATA::DEFAULT
                             }),
                         );
@@ -680,9 +708,19 @@ fn odd_vehicle_messages_never_panic_the_target() {
                 "{p:?}"
             );
         }
-        if let Some(g) = s.gps {
-            assert!(g.sigma > 0.0);
-        }
+        // The garbage answer is refused, the good one after it taken, with
+        // the nominal accuracy since it states none.
+        let g = s.gps.expect("the second answer is good");
+        assert!(
+            g.position.dist(guidec::map::geometry::Vec2::new(50.0, 50.0)) < 0.01,
+            "{g:?}"
+        );
+        assert_eq!(g.sigma, 0.5, "{g:?}");
+        assert!(
+            matches!(s.fix_refused[..], [FixRefused::NotOnEarth { .. }]),
+            "{:?}",
+            s.fix_refused
+        );
     }
     stop.store(true, Ordering::Relaxed);
     fake.join().expect("fake vehicle");
@@ -702,6 +740,7 @@ fn the_same_run_works_over_tcp() {
             speedup: 20.0,
             key: Some(KEY),
             duration_s: Some(120.0),
+            gps_outages: Vec::new(),
         };
         let mut v = Vehicle::new(&map, start, 5, conn, options, None).map_err(|e| e.to_string())?;
         v.run(&s).map_err(|e| e.to_string())
@@ -719,4 +758,208 @@ fn the_same_run_works_over_tcp() {
     let stats = vehicle.join().expect("vehicle thread").expect("the vehicle ran");
     assert_eq!(stats.fixes_served, 2);
     assert_eq!(t.fixes_received(), 2);
+}
+
+/// A target that takes fixes only on the lake map (plus the margin), as
+/// `guidec run --target asv` sets it up.
+fn fenced_target(port: u16, key: Option<[u8; 32]>) -> AsvTarget {
+    let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}")).expect("address");
+    let mut o = AsvOptions::new(address, key, lake().frame());
+    o.start_timeout = Duration::from_secs(5);
+    o.fix_area = Some((lake().bounds(), FIX_MARGIN_M));
+    AsvTarget::new(o)
+}
+
+#[test]
+fn a_receiver_without_lock_is_no_fix_and_the_run_goes_on_through_the_outage() {
+    // no lock from 4 s to 12 s of vehicle time
+    let sitl = Sitl::spawn_with(Some(KEY), 20.0, "outage.jsonl", vec![(4.0, 12.0)]);
+    let mut t = fenced_target(sitl.port, Some(KEY));
+    let pose = t.start().expect("the start fix comes before the outage").expect("pose");
+    assert!(lake().bounds().contains(pose.position), "{pose:?}");
+    let (mut fixed_before, mut refused_steps, mut fixed_after, mut refused) = (0, 0, 0, 0);
+    for _ in 0..20 {
+        let s = t
+            .step(&cmd(0.0, pose.heading, true))
+            .expect("a step through the outage");
+        for r in &s.fix_refused {
+            assert_eq!(
+                r,
+                &FixRefused::NoPosition {
+                    fix_type: "GPS_FIX_TYPE_NO_FIX".into()
+                }
+            );
+        }
+        refused += s.fix_refused.len();
+        match s.gps {
+            Some(g) => {
+                assert!(lake().bounds().contains(g.position), "{g:?}");
+                assert!(s.fix_refused.is_empty() || refused_steps > 0);
+                if refused_steps == 0 {
+                    fixed_before += 1;
+                } else {
+                    fixed_after += 1;
+                }
+            }
+            None => {
+                assert!(!s.fix_refused.is_empty(), "every request was answered, with no lock");
+                assert!(matches!(s.link, LinkState::Degraded { .. }), "{:?}", s.link);
+                refused_steps += 1;
+            }
+        }
+    }
+    assert!(fixed_before >= 1, "fixes before the outage: {fixed_before}");
+    assert!(refused_steps >= 3, "steps without a fix: {refused_steps}");
+    assert!(fixed_after >= 3, "fixes after the outage: {fixed_after}");
+    // Each step without a fix asked 1 + 3 retries times.
+    assert!(
+        refused >= 4 * refused_steps,
+        "{refused} answers refused in {refused_steps} steps"
+    );
+    let received = t.fixes_received();
+    t.stop().expect("stop");
+    let (stats, log) = sitl.finish();
+    assert_eq!(stats.fixes_served, received, "every fix served was received");
+    let no_fix = log.iter().filter(|l| l.get("no_fix").is_some()).count();
+    assert_eq!(no_fix, refused, "every NO_FIX answer the vehicle sent was refused");
+    for l in log.iter().filter(|l| l.get("no_fix").is_some()) {
+        let at = l["t"].as_f64().expect("t");
+        assert!((4.0..12.0).contains(&at), "{l}");
+    }
+}
+
+#[test]
+fn a_receiver_without_lock_at_the_start_is_a_start_error_that_says_so() {
+    let sitl = Sitl::spawn_with(None, 20.0, "no-lock.jsonl", vec![(0.0, 1e6)]);
+    let mut t = fenced_target(sitl.port, None);
+    let err = t.start().expect_err("no start pose without a fix");
+    let msg = err.to_string();
+    assert!(matches!(err, TargetError::Start(_)), "{err:?}");
+    assert!(
+        msg.contains("no usable GPS fix for the start pose: 12 answer(s) refused"),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("the receiver has no position (GPS_FIX_TYPE_NO_FIX)"),
+        "{msg}"
+    );
+    let (stats, _) = sitl.finish();
+    assert_eq!(stats.fixes_served, 0);
+}
+
+#[test]
+fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
+    use mavlink::dialects::ardupilotmega::{
+        ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, GpsFixType, MavAutopilot, MavResult,
+    };
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
+    let port = socket.local_addr().expect("addr").port();
+    let conn = link::udpin_on(socket).expect("udpin");
+    let frame = lake().frame();
+    let (lat, lon) = link::enu_to_e7(&frame, guidec::map::geometry::Vec2::new(60.0, 70.0));
+    // The answers, in turn: off the Earth; Null Island (a receiver glitch,
+    // claiming a 3-D fix); 1.2 km east of the map; a good fix on the lake.
+    let east = link::enu_to_e7(
+        &frame,
+        guidec::map::geometry::Vec2::new(lake().extent().x + 1200.0, 50.0),
+    );
+    let answers = [(i32::MAX, i32::MIN), (0, 0), east, (lat, lon)];
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let fake = std::thread::spawn(move || {
+        let h = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        let (mut t_ms, mut k, mut asked) = (1000u32, 0u32, 0usize);
+        let until = Instant::now() + Duration::from_secs(8);
+        while !s.load(Ordering::Relaxed) && Instant::now() < until {
+            while let Ok((_, m)) = conn.try_recv() {
+                if let MavMessage::COMMAND_LONG(c) = m {
+                    let _ = conn.send(
+                        &h,
+                        &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                            command: c.command,
+                            result: MavResult::MAV_RESULT_ACCEPTED,
+                            ..COMMAND_ACK_DATA::DEFAULT
+                        }),
+                    );
+                    if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
+                        let (lat, lon) = answers[asked % answers.len()];
+                        asked += 1;
+                        let _ = conn.send(
+                            &h,
+                            &MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                                lat,
+                                lon,
+                                eph: 120,
+                                fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
+                                ..GPS_RAW_INT_DATA::DEFAULT
+                            }),
+                        );
+                    }
+                }
+            }
+            k += 1;
+            t_ms += 100;
+            let _ = conn.send(
+                &h,
+                &MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: t_ms,
+                    yaw: 0.3,
+                    ..ATTITUDE_DATA::DEFAULT
+                }),
+            );
+            if k.is_multiple_of(5) {
+                let _ = conn.send(
+                    &h,
+                    &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                        custom_mode: 15,
+                        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
+                        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                        ..HEARTBEAT_DATA::DEFAULT
+                    }),
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    });
+    let mut t = fenced_target(port, None);
+    let pose = t.start().expect("the fourth answer is good").expect("pose");
+    assert!(
+        pose.position.dist(guidec::map::geometry::Vec2::new(60.0, 70.0)) < 0.01,
+        "{pose:?}"
+    );
+    let s = t.step(&cmd(0.0, 0.3, true)).expect("step");
+    let g = s.gps.expect("the fourth answer again");
+    assert!(
+        g.position.dist(guidec::map::geometry::Vec2::new(60.0, 70.0)) < 0.01,
+        "{g:?}"
+    );
+    assert!((g.sigma - 1.2).abs() < 1e-9, "HDOP 1.2 × 1 m: {g:?}");
+    assert_eq!(s.fix_refused.len(), 3, "{:?}", s.fix_refused);
+    assert!(
+        matches!(s.fix_refused[0], FixRefused::NotOnEarth { lat_deg, .. } if lat_deg > 214.0),
+        "{:?}",
+        s.fix_refused[0]
+    );
+    for (r, far) in [(&s.fix_refused[1], 1e6), (&s.fix_refused[2], 1199.0)] {
+        match r {
+            FixRefused::OffMap { distance_m, margin_m } => {
+                assert!(*distance_m > far && *margin_m == FIX_MARGIN_M, "{r:?}");
+            }
+            other => panic!("expected off the map, got {other:?}"),
+        }
+    }
+    assert!(
+        s.fix_refused[2]
+            .to_string()
+            .starts_with("the position is 1200 m off the map"),
+        "{}",
+        s.fix_refused[2]
+    );
+    assert_eq!(t.fixes_received(), 2);
+    stop.store(true, Ordering::Relaxed);
+    fake.join().expect("fake vehicle");
 }

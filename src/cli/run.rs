@@ -7,7 +7,7 @@
 use crate::diagnostic::render::{self, FileReport};
 use crate::diagnostic::{Code, Diagnostic};
 use crate::exec::link::{LinkAddress, read_key};
-use crate::exec::mavlink::{AsvOptions, AsvTarget};
+use crate::exec::mavlink::{AsvOptions, AsvTarget, FIX_MARGIN_M};
 use crate::exec::sim::SimTarget;
 use crate::exec::target::Target;
 use crate::exec::{self, EXIT_ABORTED, EXIT_BAD_INPUT, RunOptions, RunOutput};
@@ -182,6 +182,7 @@ fn make_target(args: &RunArgs, prepared: &Prepared) -> Result<Box<dyn Target>, S
                 }
             };
             let mut options = AsvOptions::new(link, key, prepared.map.frame());
+            options.fix_area = Some((prepared.map.bounds(), FIX_MARGIN_M));
             if let Some(s) = args.abort_after {
                 options.abort_timeout = std::time::Duration::from_secs_f64(s.max(0.1));
             }

@@ -41,6 +41,21 @@ pub struct VehicleArgs {
     /// Stop after this many seconds of vehicle time.
     #[arg(long)]
     pub duration: Option<f64>,
+    /// A window FROM..TO of vehicle time (s) in which the receiver has no
+    /// lock and answers fix requests with NO_FIX; may be repeated.
+    #[arg(long = "gps-outage", value_name = "FROM..TO")]
+    pub gps_outages: Vec<String>,
+}
+
+/// Parses `FROM..TO` (seconds of vehicle time, FROM ≥ 0, TO > FROM).
+pub fn parse_outage(s: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("--gps-outage `{s}`: expected FROM..TO in seconds, 0 ≤ FROM < TO");
+    let (a, b) = s.split_once("..").ok_or_else(bad)?;
+    let num = |p: &str| p.trim().parse::<f64>().ok().filter(|x| x.is_finite());
+    match (num(a), num(b)) {
+        (Some(from), Some(to)) if from >= 0.0 && from < to => Ok((from, to)),
+        _ => Err(bad()),
+    }
 }
 
 /// Parses `X,Y[,HEADING_DEG]`.
@@ -104,10 +119,18 @@ pub fn run(args: &VehicleArgs) -> ExitCode {
         Ok(c) => c,
         Err(e) => return fail(e.to_string()),
     };
+    let mut gps_outages = Vec::new();
+    for s in &args.gps_outages {
+        match parse_outage(s) {
+            Ok(w) => gps_outages.push(w),
+            Err(e) => return fail(e),
+        }
+    }
     let options = VehicleOptions {
         speedup: args.speedup,
         key,
         duration_s: args.duration,
+        gps_outages,
     };
     let mut v = match Vehicle::new(&map, start, args.seed, conn, options, args.log.as_deref()) {
         Ok(v) => v,
@@ -155,5 +178,15 @@ mod tests {
         assert!(parse_start("1,x").unwrap_err().contains("`x` is not a number"));
         assert!(parse_start("1,2,3,4").is_err());
         assert!(parse_start("1,inf").is_err());
+    }
+
+    #[test]
+    fn outages_parse_or_say_why_not() {
+        assert_eq!(parse_outage("20..60"), Ok((20.0, 60.0)));
+        assert_eq!(parse_outage(" 0 .. 0.5"), Ok((0.0, 0.5)));
+        for bad in ["60..20", "5..5", "-1..3", "1..inf", "x..3", "20", "20-60", ""] {
+            let e = parse_outage(bad).unwrap_err();
+            assert!(e.contains(&format!("`{bad}`: expected FROM..TO")), "{e}");
+        }
     }
 }

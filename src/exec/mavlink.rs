@@ -12,6 +12,14 @@
 //! GPS_RAW_INT that answers it, retrying a bounded number of times. The
 //! stream never carries a position: a fix is a round trip that really costs.
 //!
+//! **Fix quality.** An answer is an exact fix only if the receiver has a
+//! position (fix type 2-D or better), the position is on the Earth, and it
+//! lies within [`AsvOptions::fix_area`] (the map's box plus
+//! [`FIX_MARGIN_M`] when `guidec run` drives it). Anything else is a
+//! [`FixRefused`] in the step's [`Sensed`], and the request is retried as if
+//! no answer had come: a receiver without lock, or one that glitches to
+//! (0, 0), never moves the estimate.
+//!
 //! **Time.** Samples are timed by the vehicle (time_boot_ms), so a step is
 //! one second of vehicle time however fast the vehicle runs; lost samples
 //! widen the next sample's `dt`. Link health is judged in wall time: 1.5 s
@@ -30,13 +38,14 @@ use super::link::{
     self, GCS_COMPONENT, GCS_SYSTEM, GPS_RAW_INT_ID, LinkAddress, MODE_GUIDED, MODE_HOLD, MavConn, VEHICLE_COMPONENT,
     VEHICLE_SYSTEM,
 };
-use super::target::{Command, LinkState, Sensed, Target, TargetError, VehicleMode};
+use super::target::{Command, FixRefused, LinkState, Sensed, Target, TargetError, VehicleMode};
 use crate::map::geo::EnuFrame;
+use crate::map::geometry::Aabb;
 use crate::world::sensors::{GpsFix, ImuSample};
 use crate::world::{Action, Pose, THROTTLE_MAX, wrap_2pi};
 use ::mavlink::dialects::ardupilotmega::{
-    AttitudeTargetTypemask, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag,
-    MavResult, MavState, MavType, SET_ATTITUDE_TARGET_DATA,
+    AttitudeTargetTypemask, COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, MavAutopilot, MavCmd,
+    MavMessage, MavModeFlag, MavResult, MavState, MavType, SET_ATTITUDE_TARGET_DATA,
 };
 use ::mavlink::error::MessageReadError;
 use ::mavlink::{MavConnection, MavHeader, SigningConfig};
@@ -49,6 +58,11 @@ pub const LINK_LOST_S: f64 = 1.5;
 const SAMPLE_MS: u32 = 100;
 /// The ground station's heartbeat period, in vehicle and in wall time (ms).
 const HEARTBEAT_MS: u32 = 500;
+/// How far outside the map a fix may lie before it is refused (m).
+pub const FIX_MARGIN_M: f64 = 1000.0;
+/// The stated accuracy assumed for a fix that states none (m), the
+/// simulator's receiver noise.
+const UNSTATED_SIGMA_M: f64 = 0.5;
 
 /// How to reach and drive the vehicle.
 #[derive(Clone, Debug)]
@@ -66,10 +80,15 @@ pub struct AsvOptions {
     pub abort_timeout: Duration,
     /// Extra fix requests within a step when an answer does not come.
     pub fix_retries: u32,
+    /// Where a fix may lie: the map's box, and how far outside it (m). A
+    /// fix beyond that is refused ([`FixRefused::OffMap`]); `None` takes
+    /// any position on the Earth.
+    pub fix_area: Option<(Aabb, f64)>,
 }
 
 impl AsvOptions {
-    /// Defaults: 10 s to find the vehicle, 10 s abort timeout, 3 retries.
+    /// Defaults: 10 s to find the vehicle, 10 s abort timeout, 3 retries,
+    /// any fix on the Earth.
     pub fn new(link: LinkAddress, key: Option<[u8; 32]>, frame: EnuFrame) -> AsvOptions {
         AsvOptions {
             link,
@@ -78,6 +97,7 @@ impl AsvOptions {
             start_timeout: Duration::from_secs(10),
             abort_timeout: Duration::from_secs(10),
             fix_retries: 3,
+            fix_area: None,
         }
     }
 }
@@ -115,6 +135,8 @@ pub struct AsvTarget {
     acks: Vec<(MavCmd, MavResult)>,
     want_fix: bool,
     fix: Option<GpsFix>,
+    /// Answers refused since the last step began.
+    refused: Vec<FixRefused>,
     fix_requests: u64,
     fixes_received: u64,
     last_heading_sp: f64,
@@ -143,6 +165,7 @@ impl AsvTarget {
             acks: Vec::new(),
             want_fix: false,
             fix: None,
+            refused: Vec::new(),
             fix_requests: 0,
             fixes_received: 0,
             last_heading_sp: 0.0,
@@ -419,26 +442,61 @@ impl AsvTarget {
                     water_speed: self.speed,
                 });
             }
-            MavMessage::GPS_RAW_INT(g) if self.want_fix && self.fix.is_none() => {
-                let position = link::e7_to_enu(&self.options.frame, g.lat, g.lon);
-                let sigma = if g.h_acc > 0 {
-                    f64::from(g.h_acc) / 1000.0
-                } else {
-                    // No stated accuracy: HDOP × a typical 1 m UERE.
-                    (f64::from(g.eph) / 100.0).max(0.5)
-                };
-                if position.is_finite() {
+            MavMessage::GPS_RAW_INT(g) if self.want_fix && self.fix.is_none() => match self.judge_fix(&g) {
+                Ok(fix) => {
                     self.fixes_received += 1;
-                    self.fix = Some(GpsFix {
-                        t: self.rel(g.time_usec as f64 / 1e6),
-                        position,
-                        sigma,
-                    });
+                    self.fix = Some(fix);
                 }
-            }
+                Err(why) => self.refused.push(why),
+            },
             MavMessage::COMMAND_ACK(a) => self.acks.push((a.command, a.result)),
             _ => {}
         }
+    }
+
+    /// A GPS_RAW_INT as an exact fix, or why it cannot be one: no position
+    /// (fix type below 2-D), a latitude or longitude off the Earth, or a
+    /// place farther off the map than [`AsvOptions::fix_area`] allows.
+    fn judge_fix(&self, g: &GPS_RAW_INT_DATA) -> Result<GpsFix, FixRefused> {
+        if matches!(
+            g.fix_type,
+            GpsFixType::GPS_FIX_TYPE_NO_GPS | GpsFixType::GPS_FIX_TYPE_NO_FIX
+        ) {
+            return Err(FixRefused::NoPosition {
+                fix_type: format!("{:?}", g.fix_type),
+            });
+        }
+        let (lat_deg, lon_deg) = (f64::from(g.lat) * 1e-7, f64::from(g.lon) * 1e-7);
+        if lat_deg.abs() > 90.0 || lon_deg.abs() > 180.0 {
+            return Err(FixRefused::NotOnEarth { lat_deg, lon_deg });
+        }
+        let position = link::e7_to_enu(&self.options.frame, g.lat, g.lon);
+        if let Some((area, margin_m)) = self.options.fix_area {
+            let distance_m = area.distance_to(position);
+            // NaN on either side refuses too.
+            if !matches!(
+                distance_m.partial_cmp(&margin_m),
+                Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+            ) {
+                return Err(FixRefused::OffMap { distance_m, margin_m });
+            }
+        } else if !position.is_finite() {
+            return Err(FixRefused::NotOnEarth { lat_deg, lon_deg });
+        }
+        // Stated accuracy: h_acc (mm, MAVLink 2 only; 0 = none), else HDOP ×
+        // a typical 1 m UERE (eph in cm; UINT16_MAX = unknown).
+        let sigma = if g.h_acc > 0 && g.h_acc != u32::MAX {
+            f64::from(g.h_acc) / 1000.0
+        } else if g.eph > 0 && g.eph != u16::MAX {
+            (f64::from(g.eph) / 100.0).max(0.5)
+        } else {
+            UNSTATED_SIGMA_M
+        };
+        Ok(GpsFix {
+            t: self.rel(g.time_usec as f64 / 1e6),
+            position,
+            sigma,
+        })
     }
 
     fn rel(&self, t_s: f64) -> f64 {
@@ -509,6 +567,7 @@ impl AsvTarget {
         self.mode = Some(MODE_GUIDED);
         self.hold_seen = false;
         // One exact fix and a heading for the start pose.
+        self.refused.clear();
         let mut fix = None;
         for _ in 0..3 {
             fix = self.await_fix()?;
@@ -517,10 +576,15 @@ impl AsvTarget {
             }
         }
         let Some(fix) = fix else {
-            return Err(TargetError::Start(
-                "the vehicle answered no request for a GPS fix".into(),
-            ));
+            return Err(TargetError::Start(match self.refused.last() {
+                Some(why) => format!(
+                    "no usable GPS fix for the start pose: {} answer(s) refused, the last because {why}",
+                    self.refused.len()
+                ),
+                None => "the vehicle answered no request for a GPS fix".into(),
+            }));
         };
+        self.refused.clear();
         let until = Instant::now() + self.options.start_timeout;
         while self.heading.is_none() {
             self.pump(Duration::from_millis(20))?;
@@ -544,6 +608,7 @@ impl AsvTarget {
         self.setpoint = Some((link::enu_heading_to_ned_yaw(a.heading) as f32, thrust as f32));
         self.hold_seen = self.mode == Some(MODE_HOLD);
         self.max_silence = 0.0;
+        self.refused.clear();
         self.heartbeat()?;
         self.send_setpoint()?;
         let start_ms = self.step_end_ms;
@@ -596,6 +661,7 @@ impl AsvTarget {
             truth: None,
             mode,
             link,
+            fix_refused: std::mem::take(&mut self.refused),
         })
     }
 

@@ -429,9 +429,16 @@ impl<'a> Session<'a> {
             self.ekf.update_gps(g.position);
             self.fixes += 1;
         } else if cmd.action.exact_fix && !matches!(sensed.link, LinkState::Lost { .. }) {
+            let message = match sensed.fix_refused.last() {
+                Some(why) => format!(
+                    "an exact fix was requested but no answer was usable: {} refused, the last because {why}",
+                    sensed.fix_refused.len()
+                ),
+                None => "an exact fix was requested but none arrived".into(),
+            };
             events.push(Event {
                 kind: EventKind::FixLost,
-                message: "an exact fix was requested but none arrived".into(),
+                message,
                 span: None,
                 at: None,
             });

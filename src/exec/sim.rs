@@ -72,6 +72,7 @@ impl Target for SimTarget {
                 VehicleMode::Guided
             },
             link: LinkState::Ok,
+            fix_refused: Vec::new(),
         })
     }
 

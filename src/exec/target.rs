@@ -63,6 +63,54 @@ pub struct Sensed {
     pub mode: VehicleMode,
     /// Link health.
     pub link: LinkState,
+    /// Answers to the step's fix requests that could not be used as an
+    /// exact fix, oldest first (empty when none came or all were good).
+    pub fix_refused: Vec<FixRefused>,
+}
+
+/// A GPS answer the target would not hand the estimator as an exact fix.
+/// Receivers send these for real: no lock yet after a cold start, a lost
+/// lock under a bridge, a glitch that reports (0, 0) or garbage.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "why", rename_all = "snake_case")]
+pub enum FixRefused {
+    /// The receiver has no position (GPS_RAW_INT fix type below 2-D).
+    NoPosition {
+        /// The fix type it reported, as MAVLink names it.
+        fix_type: String,
+    },
+    /// A latitude or longitude that is not on the Earth.
+    NotOnEarth {
+        /// Latitude as sent (degrees).
+        lat_deg: f64,
+        /// Longitude as sent (degrees).
+        lon_deg: f64,
+    },
+    /// A position far outside the mission's map.
+    OffMap {
+        /// Distance from the map's edge (m).
+        distance_m: f64,
+        /// How far off the map a fix may lie (m).
+        margin_m: f64,
+    },
+}
+
+impl std::fmt::Display for FixRefused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FixRefused::NoPosition { fix_type } => write!(f, "the receiver has no position ({fix_type})"),
+            FixRefused::NotOnEarth { lat_deg, lon_deg } => {
+                write!(
+                    f,
+                    "latitude {lat_deg:.7}°, longitude {lon_deg:.7}° is not a place on Earth"
+                )
+            }
+            FixRefused::OffMap { distance_m, margin_m } => write!(
+                f,
+                "the position is {distance_m:.0} m off the map (a fix may lie at most {margin_m:.0} m off it)"
+            ),
+        }
+    }
 }
 
 /// Why a target failed.

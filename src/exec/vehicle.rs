@@ -53,6 +53,10 @@ pub struct VehicleOptions {
     pub key: Option<[u8; 32]>,
     /// Stop after this much vehicle time (s); `None` runs until stopped.
     pub duration_s: Option<f64>,
+    /// Windows of vehicle time `[from, to)` (s) in which the receiver has
+    /// no lock: a fix request is answered with a GPS_RAW_INT of fix type
+    /// NO_FIX and no position, as a real receiver answers under a bridge.
+    pub gps_outages: Vec<(f64, f64)>,
 }
 
 /// What a finished vehicle run did.
@@ -131,6 +135,15 @@ impl Vehicle {
             return Err(VehicleError::Setup(format!(
                 "speedup {} must be a number in (0, 1000]",
                 options.speedup
+            )));
+        }
+        if let Some(&(from, to)) = options
+            .gps_outages
+            .iter()
+            .find(|&&(from, to)| !(from.is_finite() && to.is_finite() && from >= 0.0 && from < to))
+        {
+            return Err(VehicleError::Setup(format!(
+                "GPS outage {from}..{to} must run from a time ≥ 0 s to a later one"
             )));
         }
         let world = World::new(map, start, seed).map_err(|e| VehicleError::Setup(e.to_string()))?;
@@ -381,6 +394,23 @@ impl Vehicle {
     }
 
     fn serve_fix(&mut self) -> Result<(), VehicleError> {
+        let t = self.world.time();
+        if self
+            .options
+            .gps_outages
+            .iter()
+            .any(|&(from, to)| (from..to).contains(&t))
+        {
+            self.log_line(json!({"t": t, "no_fix": "outage"}));
+            return self.send(&MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                time_usec: (t * 1e6).round() as u64,
+                eph: u16::MAX,
+                epv: u16::MAX,
+                cog: u16::MAX,
+                fix_type: GpsFixType::GPS_FIX_TYPE_NO_FIX,
+                ..GPS_RAW_INT_DATA::DEFAULT
+            }));
+        }
         let fix = self.world.gps_fix();
         let (lat, lon) = link::enu_to_e7(&self.frame, fix.position);
         let n = self.world.gps_fixes();

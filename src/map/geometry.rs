@@ -233,6 +233,16 @@ impl Aabb {
     pub fn contains(&self, p: Vec2) -> bool {
         p.x >= self.min.x && p.x <= self.max.x && p.y >= self.min.y && p.y <= self.max.y
     }
+    /// Euclidean distance from `p` to the box: 0 inside or on it, infinite
+    /// for a point that is not finite (so no bound ever admits one).
+    pub fn distance_to(&self, p: Vec2) -> f64 {
+        if !p.is_finite() {
+            return f64::INFINITY;
+        }
+        let dx = (self.min.x - p.x).max(p.x - self.max.x).max(0.0);
+        let dy = (self.min.y - p.y).max(p.y - self.max.y).max(0.0);
+        dx.hypot(dy)
+    }
     pub fn corners(&self) -> Vec<Vec2> {
         vec![
             self.min,
@@ -670,6 +680,21 @@ impl Shape {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn distance_to_a_box_is_zero_inside_and_euclidean_outside() {
+        let b = Aabb {
+            min: Vec2::new(0.0, 0.0),
+            max: Vec2::new(10.0, 20.0),
+        };
+        assert_eq!(b.distance_to(Vec2::new(5.0, 5.0)), 0.0);
+        assert_eq!(b.distance_to(Vec2::new(10.0, 0.0)), 0.0);
+        assert_eq!(b.distance_to(Vec2::new(-3.0, 5.0)), 3.0);
+        assert_eq!(b.distance_to(Vec2::new(5.0, 24.0)), 4.0);
+        assert_eq!(b.distance_to(Vec2::new(13.0, -4.0)), 5.0);
+        assert_eq!(b.distance_to(Vec2::new(f64::NAN, 5.0)), f64::INFINITY);
+        assert_eq!(b.distance_to(Vec2::new(5.0, f64::NEG_INFINITY)), f64::INFINITY);
+    }
 
     /// The pruned search returns bit for bit what the plain search over
     /// every edge returns: on random polygons with many vertices, at random
