@@ -594,6 +594,66 @@ fn a_broken_map_gets_its_diagnostics_on_the_map_file() {
 }
 
 #[test]
+fn a_broken_geojson_gets_its_diagnostics_on_the_geojson_file() {
+    let dir = std::env::temp_dir().join(format!("guidec-lsp-broken-geojson-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("pond")).expect("temp dir");
+    let dir = dir.canonicalize().expect("canonical");
+    let map = "name: pond\nsize_px: [224, 224]\nresolution: 0.5\norigin: { lat: 25.7, lon: -80.3 }\n\
+               water: [[10, 10], [100, 10], [100, 100], [10, 100]]\ngeojson: f.geojson\n";
+    let map_file = dir.join("pond/map.yaml");
+    std::fs::write(&map_file, map).expect("write map");
+    let gj_file = dir.join("pond/f.geojson");
+    std::fs::write(
+        &gj_file,
+        "{\"type\": \"FeatureCollection\", \"features\": [\n  {\"type\": \"Feature\", \"properties\": {\"name\": \"b\", \"kind\": \"bouy\"},\n   \"geometry\": {\"type\": \"Point\", \"coordinates\": [-80.2995, 25.7004]}}\n]}\n",
+    )
+    .expect("write geojson");
+    let mut c = Client::initialized();
+    let uri = uri_of(&dir.join("m.yaml"));
+    c.open(&uri, "yaml", "mission: m\nmap: pond/map.yaml\ntask: Go to (50, 50).\n");
+    let own = c.diagnostics(&uri);
+    assert_eq!(
+        own.first().map(|d| d["code"].clone()),
+        Some(json!("invalid-map")),
+        "{own:?}"
+    );
+    let gj_uri = uri_of(&gj_file);
+    let on_gj = c.diagnostics(&gj_uri);
+    assert_eq!(on_gj.len(), 1, "{on_gj:?}");
+    assert!(
+        on_gj[0]["message"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("unknown feature kind `bouy`\nhelp: kinds are dock,")),
+        "{on_gj:?}"
+    );
+    // `"bouy"` on line 1 (0-based), from its opening quote.
+    assert_eq!(
+        on_gj[0]["range"],
+        json!({ "start": { "line": 1, "character": 58 }, "end": { "line": 1, "character": 64 } })
+    );
+    let on_map = c.diagnostics(&uri_of(&map_file));
+    assert!(
+        on_map.iter().any(|d| d["message"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("f.geojson has 1 problem\n"))),
+        "{on_map:?}"
+    );
+    // The map opened in the editor reports the GeoJSON's problems too.
+    let map_uri = uri_of(&map_file);
+    c.open(&map_uri, "yaml", map);
+    let own = c.diagnostics_where(&map_uri, |p| p["version"] == 1);
+    assert_eq!(own.len(), 1, "{own:?}");
+    c.notify("textDocument/didClose", json!({ "textDocument": { "uri": uri } }));
+    c.notify("textDocument/didClose", json!({ "textDocument": { "uri": map_uri } }));
+    assert!(
+        c.diagnostics_where(&gj_uri, |p| p["diagnostics"] == json!([]))
+            .is_empty()
+    );
+    assert_eq!(c.shutdown_and_exit().code(), Some(0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn bad_messages_get_error_responses_and_the_server_goes_on() {
     let mut c = Client::start();
     // Before initialize: ServerNotInitialized.

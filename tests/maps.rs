@@ -130,11 +130,18 @@ fn invalid(name: &str, text: &str) -> FileReport {
         PathBuf::from("/nonexistent"),
     ) {
         Ok(_) => panic!("{name} should be invalid"),
-        Err(MapError::Invalid { source, diagnostics }) => FileReport {
-            path: source.path,
-            text: source.text,
+        Err(MapError::Invalid {
+            source,
             diagnostics,
-        },
+            related,
+        }) => {
+            assert!(related.is_empty(), "{related:?}");
+            FileReport {
+                path: source.path,
+                text: source.text,
+                diagnostics,
+            }
+        }
         Err(e) => panic!("{e}"),
     }
 }
@@ -318,5 +325,320 @@ fn geojson_features_are_converted_to_local_metres() {
     assert!(!m.is_navigable(Vec2::new(25.0, 25.0)));
     std::fs::write(dir.join("features.geojson"), "{ not json").unwrap();
     assert!(Map::load(&dir).is_err());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A GeoJSON position `[lon, lat]` for local metres `(x, y)` on the test
+/// header's frame.
+fn lonlat(x: f64, y: f64) -> String {
+    let g = guidec::map::geo::EnuFrame::new(LatLon { lat: 25.7, lon: -80.3 }).to_geodetic(Vec2::new(x, y));
+    format!("[{:.9}, {:.9}]", g.lon, g.lat)
+}
+
+fn square(x: f64, y: f64, side: f64) -> String {
+    let c = [(x, y), (x + side, y), (x + side, y + side), (x, y + side), (x, y)];
+    let ring: Vec<String> = c.iter().map(|&(a, b)| lonlat(a, b)).collect();
+    format!("[{}]", ring.join(", "))
+}
+
+/// A map folder whose `map.yaml` has `yaml_features` and names a GeoJSON
+/// file holding `geojson`; the map's and the GeoJSON's diagnostics,
+/// rendered with the folder's path as `t`.
+fn load_with_geojson(name: &str, yaml_features: &str, geojson: &str) -> Result<Map, String> {
+    let dir = tmp(&format!("gj-{name}"));
+    std::fs::write(dir.join("f.geojson"), geojson).unwrap();
+    std::fs::write(
+        dir.join("map.yaml"),
+        format!("{HEADER}{WATER}{yaml_features}geojson: f.geojson\n"),
+    )
+    .unwrap();
+    let r = Map::load(&dir);
+    let root = dir.display().to_string();
+    let out = match r {
+        Ok(m) => Ok(m),
+        Err(MapError::Invalid {
+            source,
+            diagnostics,
+            related,
+        }) => {
+            let main = FileReport {
+                path: "t/map.yaml".into(),
+                text: source.text,
+                diagnostics,
+            };
+            let mut out = Vec::new();
+            for r in std::iter::once(main).chain(related.into_iter().map(|mut r| {
+                r.path = r.path.replace(&root, "t");
+                r
+            })) {
+                for d in &r.diagnostics {
+                    out.push(render::human(&r, d, false));
+                }
+            }
+            Err(out.join("\n").replace(&root, "t"))
+        }
+        Err(e) => Err(e.to_string().replace(&root, "t")),
+    };
+    std::fs::remove_dir_all(&dir).ok();
+    out
+}
+
+fn collection(features: &[String]) -> String {
+    format!(
+        "{{\"type\": \"FeatureCollection\", \"features\": [\n{}\n]}}\n",
+        features.join(",\n")
+    )
+}
+
+fn point(props: &str, x: f64, y: f64) -> String {
+    format!(
+        "{{\"type\": \"Feature\", \"properties\": {{{props}}}, \"geometry\": {{\"type\": \"Point\", \"coordinates\": {}}}}}",
+        lonlat(x, y)
+    )
+}
+
+fn with_geometry(props: &str, geometry: &str) -> String {
+    format!("{{\"type\": \"Feature\", \"properties\": {{{props}}}, \"geometry\": {geometry}}}")
+}
+
+/// Every GeoJSON problem is a diagnostic on the GeoJSON file's own text,
+/// and the map file's `geojson:` value says how many there are: nothing in
+/// the file is dropped or changed without a word.
+#[test]
+fn geojson_problems_are_reported_in_the_geojson_file() {
+    let spout = "features:\n  - name: spout\n    kind: fountain\n    circle: { center: [30, 70], radius: 2 }\n";
+    let poly = |props: &str, coords: &str| {
+        with_geometry(props, &format!("{{\"type\": \"Polygon\", \"coordinates\": {coords}}}"))
+    };
+    let cases: Vec<(&str, &str, String)> = vec![
+        (
+            "properties",
+            "",
+            collection(&[
+                format!(
+                    "{{\"type\": \"Feature\", \"geometry\": {{\"type\": \"Point\", \"coordinates\": {}}}}}",
+                    lonlat(50.0, 50.0)
+                ),
+                point("\"kind\": \"buoy\"", 50.0, 50.0),
+                point("\"name\": \"q\", \"kind\": \"fontain\"", 50.0, 50.0),
+                point("\"name\": 42, \"kind\": \"buoy\"", 50.0, 50.0),
+                point("\"name\": \"  \", \"kind\": \"buoy\"", 50.0, 50.0),
+                point("\"name\": \"n\"", 50.0, 50.0),
+            ]),
+        ),
+        (
+            "values",
+            "",
+            collection(&[
+                point("\"name\": \"a\", \"kind\": \"buoy\", \"radius_m\": \"big\"", 50.0, 50.0),
+                point("\"name\": \"b\", \"kind\": \"buoy\", \"radius_m\": -1", 50.0, 50.0),
+                point("\"name\": \"c\", \"kind\": \"fountain\", \"outflow\": 12", 50.0, 50.0),
+                point(
+                    "\"name\": \"d\", \"kind\": \"fountain\", \"outflow\": \"strong\"",
+                    50.0,
+                    50.0,
+                ),
+                point("\"name\": \"e\", \"kind\": \"buoy\", \"aliases\": \"x\"", 50.0, 50.0),
+                point(
+                    "\"name\": \"f\", \"kind\": \"buoy\", \"aliases\": [\"y\", 3]",
+                    50.0,
+                    50.0,
+                ),
+            ]),
+        ),
+        (
+            "geometry",
+            "",
+            collection(&[
+                "{\"type\": \"Feature\", \"properties\": {\"name\": \"a\", \"kind\": \"buoy\"}}".to_string(),
+                with_geometry(
+                    "\"name\": \"b\", \"kind\": \"obstacle\"",
+                    &format!(
+                        "{{\"type\": \"LineString\", \"coordinates\": [{}, {}]}}",
+                        lonlat(50.0, 50.0),
+                        lonlat(60.0, 60.0)
+                    ),
+                ),
+                with_geometry(
+                    "\"name\": \"c\", \"kind\": \"buoy\"",
+                    "{\"type\": \"Point\", \"coordinates\": [-80.3]}",
+                ),
+                with_geometry(
+                    "\"name\": \"d\", \"kind\": \"buoy\"",
+                    "{\"type\": \"Point\", \"coordinates\": [200.0, 25.7]}",
+                ),
+                poly(
+                    "\"name\": \"e\", \"kind\": \"island\"",
+                    &format!("[{}, {}]", square(20.0, 20.0, 10.0), square(22.0, 22.0, 2.0)),
+                ),
+                poly(
+                    "\"name\": \"f\", \"kind\": \"island\"",
+                    &format!(
+                        "[[{}, {}, {}]]",
+                        lonlat(20.0, 20.0),
+                        lonlat(30.0, 20.0),
+                        lonlat(20.0, 20.0)
+                    ),
+                ),
+                poly(
+                    "\"name\": \"g\", \"kind\": \"island\"",
+                    &format!(
+                        "[[{}, {}, {}, {}]]",
+                        lonlat(60.0, 20.0),
+                        lonlat(80.0, 40.0),
+                        lonlat(80.0, 20.0),
+                        lonlat(60.0, 40.0)
+                    ),
+                ),
+                poly(
+                    "\"name\": \"h\", \"kind\": \"island\", \"radius_m\": 3",
+                    &format!("[{}]", square(40.0, 40.0, 5.0)),
+                ),
+            ]),
+        ),
+        (
+            "duplicates",
+            spout,
+            collection(&[
+                point("\"name\": \"Spout\", \"kind\": \"fountain\"", 50.0, 50.0),
+                point("\"name\": \"marker\", \"kind\": \"buoy\"", 60.0, 50.0),
+                point(
+                    "\"name\": \"north buoy\", \"kind\": \"buoy\", \"aliases\": [\"the marker\"]",
+                    70.0,
+                    50.0,
+                ),
+            ]),
+        ),
+        (
+            "off-map",
+            "",
+            collection(&[
+                point("\"name\": \"far\", \"kind\": \"buoy\"", 700.0, 50.0),
+                poly(
+                    "\"name\": \"away\", \"kind\": \"island\"",
+                    &format!("[{}]", square(-40.0, 10.0, 5.0)),
+                ),
+            ]),
+        ),
+        (
+            "not-a-collection",
+            "",
+            point("\"name\": \"a\", \"kind\": \"buoy\"", 50.0, 50.0),
+        ),
+        (
+            "features-not-an-array",
+            "",
+            "{\"type\": \"FeatureCollection\", \"features\": {}}\n".to_string(),
+        ),
+        (
+            "json-syntax",
+            "",
+            "{\"type\": \"FeatureCollection\",\n \"features\": [\n  {\"type\": \"Feature\",}\n ]}\n".to_string(),
+        ),
+        (
+            "duplicate-key",
+            "",
+            collection(&[point(
+                "\"name\": \"a\", \"kind\": \"buoy\", \"name\": \"b\"",
+                50.0,
+                50.0,
+            )]),
+        ),
+    ];
+    let mut out = Vec::new();
+    for (name, yaml, gj) in &cases {
+        let text = match load_with_geojson(name, yaml, gj) {
+            Ok(_) => panic!("{name} should be invalid"),
+            Err(t) => t,
+        };
+        out.push(format!("===== {name}\n{text}"));
+    }
+    insta::assert_snapshot!(out.join("\n"));
+}
+
+/// What GIS tools write loads: `null` for empty attribute cells, an
+/// altitude after longitude and latitude, a byte-order mark, members the
+/// map does not use (`id`, `bbox`, `crs`), and a ring left open.
+#[test]
+fn geojson_as_gis_tools_write_it_loads() {
+    let open_ring = format!(
+        "[[{}, {}, {}]]",
+        lonlat(20.0, 20.0),
+        lonlat(30.0, 20.0),
+        lonlat(25.0, 30.0)
+    );
+    let gj = format!(
+        "\u{feff}{{\"type\": \"FeatureCollection\", \"name\": \"features\", \"crs\": {{\"type\": \"name\", \"properties\": {{\"name\": \"urn:ogc:def:crs:OGC:1.3:CRS84\"}}}},\n\"features\": [\n{},\n{},\n{}\n]}}",
+        point(
+            "\"name\": \"spout\", \"kind\": \"fountain\", \"radius_m\": 2.5, \"outflow\": null, \"aliases\": null",
+            50.0,
+            60.0
+        ),
+        with_geometry(
+            "\"name\": \"buoy 1\", \"kind\": \"buoy\", \"radius_m\": null, \"outflow\": null, \"aliases\": [\"red buoy\"], \"fid\": 7",
+            &format!(
+                "{{\"type\": \"Point\", \"coordinates\": [{}, 0.0]}}",
+                lonlat(70.0, 70.0).trim_matches(['[', ']'])
+            )
+        ),
+        with_geometry(
+            "\"name\": \"reeds\", \"kind\": \"island\", \"radius_m\": null",
+            &format!("{{\"type\": \"Polygon\", \"bbox\": [0, 0, 1, 1], \"coordinates\": {open_ring}}}")
+        ),
+    );
+    let m = load_with_geojson("gis", "", &gj).unwrap_or_else(|e| panic!("{e}"));
+    let spout = m.features.iter().find(|f| f.name == "spout").unwrap();
+    assert!(spout.shape.center().dist(Vec2::new(50.0, 60.0)) < 0.01);
+    assert_eq!(spout.outflow, 0.0);
+    let buoy = m.features.iter().find(|f| f.name == "buoy 1").unwrap();
+    assert!(buoy.shape.center().dist(Vec2::new(70.0, 70.0)) < 0.01);
+    assert!(matches!(m.lookup("red buoy"), Lookup::Feature(f) if f.name == "buoy 1"));
+    let reeds = m.features.iter().find(|f| f.name == "reeds").unwrap();
+    assert!(matches!(&reeds.shape, guidec::map::geometry::Shape::Polygon { points } if points.len() == 3));
+    assert!(!m.is_navigable(Vec2::new(25.0, 24.0)));
+}
+
+/// JSON the spanned reader refuses (here nesting deeper than its budget,
+/// in a property the map ignores) is still read, by `serde_json`; its
+/// problems are then reported at the start of the file.
+#[test]
+fn geojson_beyond_the_spanned_reader_is_read_without_spans() {
+    let deep = format!("{}1{}", "[".repeat(40), "]".repeat(40));
+    let good = collection(&[point(
+        &format!("\"name\": \"a\", \"kind\": \"buoy\", \"x\": {deep}"),
+        50.0,
+        50.0,
+    )]);
+    let m = load_with_geojson("deep-ok", "", &good).unwrap_or_else(|e| panic!("{e}"));
+    assert!(matches!(m.lookup("a"), Lookup::Feature(_)));
+    let bad = collection(&[point(
+        &format!("\"name\": \"a\", \"kind\": \"bouy\", \"x\": {deep}"),
+        50.0,
+        50.0,
+    )]);
+    let err = load_with_geojson("deep-bad", "", &bad).unwrap_err();
+    assert!(err.contains("unknown feature kind `bouy`"), "{err}");
+    assert!(err.contains("t/f.geojson:1:1"), "{err}");
+}
+
+#[test]
+fn a_missing_geojson_file_is_a_diagnostic_on_the_map_file() {
+    let dir = tmp("gj-missing");
+    std::fs::write(dir.join("map.yaml"), format!("{HEADER}{WATER}geojson: gone.geojson\n")).unwrap();
+    match Map::load(&dir) {
+        Err(MapError::Invalid {
+            diagnostics, related, ..
+        }) => {
+            assert!(related.is_empty());
+            assert_eq!(diagnostics.len(), 1);
+            assert!(
+                diagnostics[0].message.starts_with("cannot read "),
+                "{:?}",
+                diagnostics[0]
+            );
+            assert!(diagnostics[0].message.contains("gone.geojson"), "{:?}", diagnostics[0]);
+        }
+        other => panic!("{other:?}"),
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -51,14 +51,20 @@ pub(crate) fn load(name: &str) -> Result<Map, ExitCode> {
             eprintln!("error: cannot read {}: {error}", path.display());
             Err(ExitCode::from(2))
         }
-        Err(MapError::Invalid { source, diagnostics }) => {
+        Err(MapError::Invalid {
+            source,
+            diagnostics,
+            related,
+        }) => {
             let report = FileReport {
                 path: source.path,
                 text: source.text,
                 diagnostics,
             };
-            for d in &report.diagnostics {
-                eprintln!("{}", drender::human(&report, d, false));
+            for r in std::iter::once(&report).chain(&related) {
+                for d in &r.diagnostics {
+                    eprintln!("{}", drender::human(r, d, false));
+                }
             }
             Err(ExitCode::from(1))
         }

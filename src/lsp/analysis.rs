@@ -217,7 +217,12 @@ impl Analyzer {
                 let dir = dir.map(Path::to_path_buf).unwrap_or_default();
                 match Map::from_text(display, text.to_string(), dir) {
                     Ok(m) => a.map = Some(Arc::new(m)),
-                    Err(crate::map::MapError::Invalid { diagnostics, .. }) => a.diagnostics = diagnostics,
+                    Err(crate::map::MapError::Invalid {
+                        diagnostics, related, ..
+                    }) => {
+                        a.diagnostics = diagnostics;
+                        a.push_related(related);
+                    }
                     Err(e) => a.diagnostics.push(Diagnostic::new(
                         crate::diagnostic::Code::InvalidMap,
                         Span::point(0),
@@ -239,16 +244,24 @@ impl Analyzer {
                 a.diagnostics = checked.report.diagnostics;
                 a.references = checked.references;
                 a.map = checked.map;
-                for report in checked.related {
-                    if let Some(u) = uri::from_path(Path::new(&report.path)).map(|u| canonical_uri(&u)) {
-                        let index = LineIndex::new(&report.text);
-                        a.related.push(Related { uri: u, report, index });
-                    }
-                }
+                a.push_related(checked.related);
             }
         }
         a.index = LineIndex::new(&a.text);
         a
+    }
+}
+
+impl Analysis {
+    /// Files other than the document with diagnostics of their own (a map
+    /// a mission names, a GeoJSON file a map names).
+    fn push_related(&mut self, reports: Vec<FileReport>) {
+        for report in reports {
+            if let Some(u) = uri::from_path(Path::new(&report.path)).map(|u| canonical_uri(&u)) {
+                let index = LineIndex::new(&report.text);
+                self.related.push(Related { uri: u, report, index });
+            }
+        }
     }
 }
 

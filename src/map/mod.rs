@@ -10,10 +10,12 @@
 
 pub mod generate;
 pub mod geo;
+mod geojson;
 pub mod geometry;
 pub mod nav;
 pub mod render;
 
+use crate::diagnostic::render::FileReport;
 use crate::diagnostic::{Code, Diagnostic, did_you_mean};
 use crate::source::{SourceFile, Span};
 use crate::yaml::{self, YNode};
@@ -451,6 +453,9 @@ pub enum MapError {
     Invalid {
         source: SourceFile,
         diagnostics: Vec<Diagnostic>,
+        /// Problems in other files the map names (its GeoJSON), each on its
+        /// own text; the map file has a diagnostic pointing at each.
+        related: Vec<FileReport>,
     },
 }
 
@@ -458,7 +463,9 @@ impl std::fmt::Display for MapError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             MapError::Io { path, error } => write!(f, "cannot read map {}: {error}", path.display()),
-            MapError::Invalid { source, diagnostics } => {
+            MapError::Invalid {
+                source, diagnostics, ..
+            } => {
                 write!(f, "map {} is invalid", source.path)?;
                 if let Some(d) = diagnostics.first() {
                     write!(f, ": {}", d.message)?;
@@ -503,6 +510,7 @@ impl Map {
                     Span::point(0),
                     format!("map file is {} bytes; the limit is {MAX_MAP_BYTES}", bytes.len()),
                 )],
+                related: Vec::new(),
             });
         }
         let text = match String::from_utf8(bytes) {
@@ -519,6 +527,7 @@ impl Map {
                         Span::new(at, at + 1),
                         "map file is not valid UTF-8",
                     )],
+                    related: Vec::new(),
                 });
             }
         };
@@ -530,8 +539,9 @@ impl Map {
     /// point.
     pub fn from_text(path: String, text: String, dir: PathBuf) -> Result<Map, MapError> {
         let mut diags = Vec::new();
+        let mut related = Vec::new();
         let map = match yaml::parse(&text, Code::InvalidMap) {
-            Ok(root) => build(&root, &dir, &mut diags),
+            Ok(root) => build(&root, &dir, &mut diags, &mut related),
             Err(d) => {
                 diags.push(d);
                 None
@@ -546,6 +556,7 @@ impl Map {
             _ => Err(MapError::Invalid {
                 source,
                 diagnostics: diags,
+                related,
             }),
         }
     }
@@ -639,7 +650,7 @@ const FEATURE_KEYS: &[&str] = &[
     "name", "kind", "aliases", "circle", "rect", "polygon", "point", "outflow", "berth", "depth",
 ];
 
-fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>) -> Option<Map> {
+fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>, related: &mut Vec<FileReport>) -> Option<Map> {
     if root.entries().is_none() {
         diags.push(root.expected(Code::InvalidMap, "a mapping", "map"));
         return None;
@@ -739,19 +750,14 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>) -> Option<Map> {
         }
     }
     let image = root.get("image").and_then(YNode::as_str).map(|s| dir.join(s));
-    if let Some(g) = root.get("geojson") {
-        if let (Some(file), Some(origin)) = (g.as_str(), origin) {
-            features.extend(geojson_features(&dir.join(file), g, EnuFrame::new(origin), diags));
-        } else if g.as_str().is_none() {
-            diags.push(g.expected(Code::InvalidMap, "the path of a GeoJSON file", "geojson"));
-        }
-    }
-    if let (Some(size), Some(r), Some(n)) = (size_px, resolution, root.get("size_px"))
-        && r > 0.0
-        && r <= 100.0
-    {
-        let extent = Vec2::new(size.0 as f64 * r, size.1 as f64 * r);
-        if extent.x > MAX_EXTENT_M || extent.y > MAX_EXTENT_M {
+    let extent = match (size_px, resolution) {
+        (Some(size), Some(r)) if r > 0.0 && r <= 100.0 => Some(Vec2::new(size.0 as f64 * r, size.1 as f64 * r)),
+        _ => None,
+    };
+    let bounded = extent.filter(|e| e.x <= MAX_EXTENT_M && e.y <= MAX_EXTENT_M);
+    if let (Some(extent), Some(n)) = (extent, root.get("size_px")) {
+        if bounded.is_none() {
+            let (size, r) = (size_px?, resolution?);
             diags.push(
                 bad(
                     n,
@@ -765,6 +771,44 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>) -> Option<Map> {
             );
         } else {
             within_extent(root, extent, water.as_ref(), &features, diags);
+        }
+    }
+    // The GeoJSON's features are checked in their own file, against the
+    // names above and the map's extent.
+    if let Some(g) = root.get("geojson") {
+        match (g.as_str(), origin) {
+            (Some(file), Some(origin)) => {
+                let path = dir.join(file);
+                let taken: Vec<String> = features
+                    .iter()
+                    .flat_map(|f| std::iter::once(&f.name).chain(&f.aliases))
+                    .map(|n| normalize_name(n))
+                    .collect();
+                let cx = geojson::Context {
+                    frame: EnuFrame::new(origin),
+                    taken: &taken,
+                    extent: bounded,
+                    span: g.span,
+                };
+                match geojson::load(&path, &cx) {
+                    Ok(more) => features.extend(more),
+                    Err(geojson::GeoJsonError::Unreadable(why)) => {
+                        diags.push(bad(g, format!("cannot read {}: {why}", path.display())).label("this GeoJSON file"))
+                    }
+                    Err(geojson::GeoJsonError::Invalid(report)) => {
+                        let n = report.diagnostics.len();
+                        diags.push(
+                            bad(g, format!("{file} has {n} problem{}", if n == 1 { "" } else { "s" }))
+                                .label("this GeoJSON file")
+                                .help(format!("each problem is reported on {file} itself")),
+                        );
+                        related.push(report);
+                    }
+                }
+            }
+            (None, _) => diags.push(g.expected(Code::InvalidMap, "the path of a GeoJSON file", "geojson")),
+            // No valid origin: already an error, and no frame to read it in.
+            (Some(_), None) => {}
         }
     }
     let depth = match (root.get("depth"), size_px) {
@@ -898,107 +942,6 @@ fn depth_grid(node: &YNode, dir: &Path, size: (u32, u32), diags: &mut Vec<Diagno
         max_m,
         values,
     })
-}
-
-/// Features from a GeoJSON FeatureCollection (RFC 7946: WGS-84 lon/lat).
-/// Each feature needs `properties.name` and `properties.kind`; Points with
-/// `properties.radius_m` become circles. Problems are reported on the
-/// map file's `geojson:` value.
-fn geojson_features(path: &Path, at: &YNode, frame: EnuFrame, diags: &mut Vec<Diagnostic>) -> Vec<Feature> {
-    let mut out = Vec::new();
-    let fail = |diags: &mut Vec<Diagnostic>, msg: String| diags.push(bad(at, msg).label("this GeoJSON file"));
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) => {
-            fail(diags, format!("cannot read {}: {e}", path.display()));
-            return out;
-        }
-    };
-    let v: serde_json::Value = match serde_json::from_str(&text) {
-        Ok(v) => v,
-        Err(e) => {
-            fail(diags, format!("{} is not valid JSON: {e}", path.display()));
-            return out;
-        }
-    };
-    let Some(items) = v.get("features").and_then(|f| f.as_array()) else {
-        fail(diags, format!("{} is not a GeoJSON FeatureCollection", path.display()));
-        return out;
-    };
-    let local = |c: &serde_json::Value| -> Option<Vec2> {
-        let a = c.as_array()?;
-        let (lon, lat) = (a.first()?.as_f64()?, a.get(1)?.as_f64()?);
-        (lat.abs() <= 90.0 && lon.abs() <= 180.0).then(|| frame.to_local(LatLon { lat, lon }))
-    };
-    for (i, f) in items.iter().enumerate() {
-        let props = f.get("properties");
-        let name = props.and_then(|p| p.get("name")).and_then(|n| n.as_str());
-        let kind = props
-            .and_then(|p| p.get("kind"))
-            .and_then(|k| k.as_str())
-            .and_then(FeatureKind::parse);
-        let (Some(name), Some(kind)) = (name, kind) else {
-            fail(
-                diags,
-                format!("GeoJSON feature #{i} needs properties `name` and a valid `kind`"),
-            );
-            continue;
-        };
-        let geom = f.get("geometry");
-        let gtype = geom.and_then(|g| g.get("type")).and_then(|t| t.as_str());
-        let coords = geom.and_then(|g| g.get("coordinates"));
-        let shape = match (gtype, coords) {
-            (Some("Point"), Some(c)) => {
-                match (local(c), props.and_then(|p| p.get("radius_m")).and_then(|r| r.as_f64())) {
-                    (Some(center), Some(radius)) if radius > 0.0 => Some(Shape::Circle { center, radius }),
-                    (Some(at), None) => Some(Shape::Point { at }),
-                    _ => None,
-                }
-            }
-            (Some("Polygon"), Some(c)) => {
-                let ring: Option<Vec<Vec2>> = c
-                    .get(0)
-                    .and_then(|r| r.as_array())
-                    .map(|r| r.iter().filter_map(local).collect());
-                ring.map(|mut pts| {
-                    if pts.len() > 1 && pts.first() == pts.last() {
-                        pts.pop();
-                    }
-                    pts
-                })
-                .filter(|pts| pts.len() >= 3)
-                .map(|points| Shape::Polygon { points })
-            }
-            _ => None,
-        };
-        let Some(shape) = shape else {
-            fail(
-                diags,
-                format!("GeoJSON feature `{name}` needs a Point (with `radius_m` for a circle) or a Polygon geometry"),
-            );
-            continue;
-        };
-        let aliases = props
-            .and_then(|p| p.get("aliases"))
-            .and_then(|a| a.as_array())
-            .map(|a| a.iter().filter_map(|x| x.as_str().map(str::to_string)).collect())
-            .unwrap_or_default();
-        let outflow = props
-            .and_then(|p| p.get("outflow"))
-            .and_then(|o| o.as_f64())
-            .unwrap_or(0.0)
-            .clamp(0.0, 10.0);
-        out.push(Feature {
-            name: name.to_string(),
-            kind,
-            aliases,
-            shape,
-            outflow,
-            berth: None,
-            span: at.span,
-        });
-    }
-    out
 }
 
 fn feature(item: &YNode, diags: &mut Vec<Diagnostic>) -> Option<Feature> {

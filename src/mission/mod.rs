@@ -255,7 +255,11 @@ pub fn check_source(
                             )
                             .label("unreadable map"),
                         ),
-                        MapError::Invalid { source, diagnostics } => {
+                        MapError::Invalid {
+                            source,
+                            diagnostics,
+                            related: more,
+                        } => {
                             diags.push(
                                 Diagnostic::new(
                                     Code::InvalidMap,
@@ -275,6 +279,7 @@ pub fn check_source(
                                 text: source.text.clone(),
                                 diagnostics: diagnostics.clone(),
                             });
+                            related.extend(more.iter().cloned());
                         }
                     }
                 }
