@@ -857,13 +857,20 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
     let conn = link::udpin_on(socket).expect("udpin");
     let frame = lake().frame();
     let (lat, lon) = link::enu_to_e7(&frame, guidec::map::geometry::Vec2::new(60.0, 70.0));
-    // The answers, in turn: off the Earth; Null Island (a receiver glitch,
-    // claiming a 3-D fix); 1.2 km east of the map; a good fix on the lake.
+    // The answers, in turn: off the Earth; a refusal (COMMAND_ACK DENIED,
+    // no GPS_RAW_INT); Null Island (a receiver glitch, claiming a 3-D fix);
+    // 1.2 km east of the map; a good fix on the lake.
     let east = link::enu_to_e7(
         &frame,
         guidec::map::geometry::Vec2::new(lake().extent().x + 1200.0, 50.0),
     );
-    let answers = [(i32::MAX, i32::MIN), (0, 0), east, (lat, lon)];
+    let answers = [
+        Some((i32::MAX, i32::MIN)),
+        None,
+        Some((0, 0)),
+        Some(east),
+        Some((lat, lon)),
+    ];
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     let fake = std::thread::spawn(move || {
@@ -877,17 +884,23 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
         while !s.load(Ordering::Relaxed) && Instant::now() < until {
             while let Ok((_, m)) = conn.try_recv() {
                 if let MavMessage::COMMAND_LONG(c) = m {
+                    let answer = (c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE).then(|| {
+                        asked += 1;
+                        answers[(asked - 1) % answers.len()]
+                    });
                     let _ = conn.send(
                         &h,
                         &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                             command: c.command,
-                            result: MavResult::MAV_RESULT_ACCEPTED,
+                            result: if answer == Some(None) {
+                                MavResult::MAV_RESULT_DENIED
+                            } else {
+                                MavResult::MAV_RESULT_ACCEPTED
+                            },
                             ..COMMAND_ACK_DATA::DEFAULT
                         }),
                     );
-                    if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
-                        let (lat, lon) = answers[asked % answers.len()];
-                        asked += 1;
+                    if let Some(Some((lat, lon))) = answer {
                         let _ = conn.send(
                             &h,
                             &MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
@@ -925,26 +938,41 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
             std::thread::sleep(Duration::from_millis(5));
         }
     });
-    let mut t = fenced_target(port, None);
-    let pose = t.start().expect("the fourth answer is good").expect("pose");
+    let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}")).expect("address");
+    let mut o = AsvOptions::new(address, None, frame);
+    o.start_timeout = Duration::from_secs(5);
+    o.fix_area = Some((lake().bounds(), FIX_MARGIN_M));
+    o.fix_retries = 4;
+    let mut t = AsvTarget::new(o);
+    let pose = t.start().expect("the fifth answer is good").expect("pose");
     assert!(
         pose.position.dist(guidec::map::geometry::Vec2::new(60.0, 70.0)) < 0.01,
         "{pose:?}"
     );
     let s = t.step(&cmd(0.0, 0.3, true)).expect("step");
-    let g = s.gps.expect("the fourth answer again");
+    let g = s.gps.expect("the fifth answer again");
     assert!(
         g.position.dist(guidec::map::geometry::Vec2::new(60.0, 70.0)) < 0.01,
         "{g:?}"
     );
     assert!((g.sigma - 1.2).abs() < 1e-9, "HDOP 1.2 × 1 m: {g:?}");
-    assert_eq!(s.fix_refused.len(), 3, "{:?}", s.fix_refused);
+    assert_eq!(s.fix_refused.len(), 4, "{:?}", s.fix_refused);
     assert!(
         matches!(s.fix_refused[0], FixRefused::NotOnEarth { lat_deg, .. } if lat_deg > 214.0),
         "{:?}",
         s.fix_refused[0]
     );
-    for (r, far) in [(&s.fix_refused[1], 1e6), (&s.fix_refused[2], 1199.0)] {
+    assert_eq!(
+        s.fix_refused[1],
+        FixRefused::Denied {
+            result: "MAV_RESULT_DENIED".into()
+        }
+    );
+    assert_eq!(
+        s.fix_refused[1].to_string(),
+        "the vehicle refused the request (MAV_RESULT_DENIED)"
+    );
+    for (r, far) in [(&s.fix_refused[2], 1e6), (&s.fix_refused[3], 1199.0)] {
         match r {
             FixRefused::OffMap { distance_m, margin_m } => {
                 assert!(*distance_m > far && *margin_m == FIX_MARGIN_M, "{r:?}");
@@ -953,11 +981,11 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
         }
     }
     assert!(
-        s.fix_refused[2]
+        s.fix_refused[3]
             .to_string()
             .starts_with("the position is 1200 m off the map"),
         "{}",
-        s.fix_refused[2]
+        s.fix_refused[3]
     );
     assert_eq!(t.fixes_received(), 2);
     stop.store(true, Ordering::Relaxed);

@@ -16,8 +16,8 @@
 //! position (fix type 2-D or better), the position is on the Earth, and it
 //! lies within [`AsvOptions::fix_area`] (the map's box plus
 //! [`FIX_MARGIN_M`] when `guidec run` drives it). Anything else is a
-//! [`FixRefused`] in the step's [`Sensed`], and the request is retried as if
-//! no answer had come: a receiver without lock, or one that glitches to
+//! [`FixRefused`] in the step's [`Sensed`], as is a COMMAND_ACK refusing the
+//! request, and the request is retried as if no answer had come: a receiver without lock, or one that glitches to
 //! (0, 0), never moves the estimate.
 //!
 //! **Time.** Samples are timed by the vehicle (time_boot_ms), so a step is
@@ -58,6 +58,8 @@ pub const LINK_LOST_S: f64 = 1.5;
 const SAMPLE_MS: u32 = 100;
 /// The ground station's heartbeat period, in vehicle and in wall time (ms).
 const HEARTBEAT_MS: u32 = 500;
+/// COMMAND_ACKs kept for [`AsvTarget::command`] to look through.
+const MAX_ACKS: usize = 32;
 /// How far outside the map a fix may lie before it is refused (m).
 pub const FIX_MARGIN_M: f64 = 1000.0;
 /// The stated accuracy assumed for a fix that states none (m), the
@@ -449,7 +451,26 @@ impl AsvTarget {
                 }
                 Err(why) => self.refused.push(why),
             },
-            MavMessage::COMMAND_ACK(a) => self.acks.push((a.command, a.result)),
+            MavMessage::COMMAND_ACK(a) => {
+                if a.command == MavCmd::MAV_CMD_REQUEST_MESSAGE
+                    && self.want_fix
+                    && self.fix.is_none()
+                    && !matches!(
+                        a.result,
+                        MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS
+                    )
+                {
+                    self.refused.push(FixRefused::Denied {
+                        result: format!("{:?}", a.result),
+                    });
+                }
+                // Only `command` waits for acks, and it clears them first; a
+                // vehicle acking on and on between its calls costs no memory.
+                if self.acks.len() >= MAX_ACKS {
+                    self.acks.remove(0);
+                }
+                self.acks.push((a.command, a.result));
+            }
             _ => {}
         }
     }

@@ -86,6 +86,12 @@ pub enum FixRefused {
         /// Longitude as sent (degrees).
         lon_deg: f64,
     },
+    /// The vehicle answered the request with a COMMAND_ACK other than
+    /// accepted (no GPS fitted, the message not supported, …).
+    Denied {
+        /// The MAV_RESULT, as MAVLink names it.
+        result: String,
+    },
     /// A position far outside the mission's map.
     OffMap {
         /// Distance from the map's edge (m).
@@ -99,6 +105,7 @@ impl std::fmt::Display for FixRefused {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             FixRefused::NoPosition { fix_type } => write!(f, "the receiver has no position ({fix_type})"),
+            FixRefused::Denied { result } => write!(f, "the vehicle refused the request ({result})"),
             FixRefused::NotOnEarth { lat_deg, lon_deg } => {
                 write!(
                     f,
