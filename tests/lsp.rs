@@ -643,12 +643,26 @@ fn a_broken_geojson_gets_its_diagnostics_on_the_geojson_file() {
     c.open(&map_uri, "yaml", map);
     let own = c.diagnostics_where(&map_uri, |p| p["version"] == 1);
     assert_eq!(own.len(), 1, "{own:?}");
+    // The GeoJSON fixed and saved: the mission, the map and the GeoJSON
+    // file are clean again.
+    std::fs::write(
+        &gj_file,
+        "{\"type\": \"FeatureCollection\", \"features\": [\n  {\"type\": \"Feature\", \"properties\": {\"name\": \"b\", \"kind\": \"buoy\"},\n   \"geometry\": {\"type\": \"Point\", \"coordinates\": [-80.2995, 25.7004]}}\n]}\n",
+    )
+    .expect("write geojson");
+    c.notify("textDocument/didSave", json!({ "textDocument": { "uri": gj_uri } }));
+    let clean = |p: &Value| p["diagnostics"] == json!([]);
+    assert!(c.diagnostics_where(&uri, clean).is_empty());
+    assert!(c.diagnostics_where(&map_uri, clean).is_empty());
+    assert!(c.diagnostics_where(&gj_uri, clean).is_empty());
+    // And the mission can name the GeoJSON's buoy.
+    c.notify(
+        "textDocument/didChange",
+        json!({ "textDocument": { "uri": uri, "version": 2 }, "contentChanges": [{ "text": "mission: m\nmap: pond/map.yaml\ntask: Go to the b.\n" }] }),
+    );
+    assert!(c.diagnostics_where(&uri, |p| p["version"] == 2).is_empty());
     c.notify("textDocument/didClose", json!({ "textDocument": { "uri": uri } }));
     c.notify("textDocument/didClose", json!({ "textDocument": { "uri": map_uri } }));
-    assert!(
-        c.diagnostics_where(&gj_uri, |p| p["diagnostics"] == json!([]))
-            .is_empty()
-    );
     assert_eq!(c.shutdown_and_exit().code(), Some(0));
     let _ = std::fs::remove_dir_all(&dir);
 }

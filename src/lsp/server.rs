@@ -450,7 +450,8 @@ impl Server<'_> {
                     .is_some_and(|d| d.kind == DocKind::Map)
                     || uri::to_path(&p.text_document.uri)
                         .and_then(|p| p.canonicalize().ok())
-                        .is_some_and(|p| self.map_paths().contains(&p));
+                        .is_some_and(|p| self.map_paths().contains(&p))
+                    || is_geojson(p.text_document.uri.as_str());
                 if is_map {
                     self.reload_maps();
                 }
@@ -459,7 +460,7 @@ impl Server<'_> {
                 let changed_yaml = not.params.get("changes").and_then(Value::as_array).is_some_and(|cs| {
                     cs.iter()
                         .filter_map(|c| c.get("uri").and_then(Value::as_str))
-                        .any(|u| u.ends_with(".yaml") || u.ends_with(".yml"))
+                        .any(|u| u.ends_with(".yaml") || u.ends_with(".yml") || is_geojson(u))
                 });
                 if changed_yaml {
                     self.reload_maps();
@@ -486,11 +487,13 @@ impl Server<'_> {
         v
     }
 
-    /// A map changed on disk: load maps afresh and re-check every mission.
+    /// A map (or a GeoJSON file a map names) changed on disk: load maps
+    /// afresh and re-check every mission and every open map, whose
+    /// GeoJSON is read from disk.
     fn reload_maps(&mut self) {
         self.analyzer.reload_maps();
         for d in self.docs.values_mut() {
-            if d.kind.is_mission() {
+            if d.kind.is_mission() || d.kind == DocKind::Map {
                 d.dirty = true;
             }
         }
@@ -612,6 +615,13 @@ impl Server<'_> {
             }
         }
     }
+}
+
+/// Whether a URI names a file a map's `geojson:` may name (a map's
+/// features may live in one, so saving it changes the map).
+fn is_geojson(uri: &str) -> bool {
+    let u = uri.to_ascii_lowercase();
+    u.ends_with(".geojson") || u.ends_with(".json")
 }
 
 #[cfg(test)]
