@@ -661,6 +661,17 @@ fn a_broken_geojson_gets_its_diagnostics_on_the_geojson_file() {
         json!({ "textDocument": { "uri": uri, "version": 2 }, "contentChanges": [{ "text": "mission: m\nmap: pond/map.yaml\ntask: Go to the b.\n" }] }),
     );
     assert!(c.diagnostics_where(&uri, |p| p["version"] == 2).is_empty());
+    // Its definition is the feature's name in the GeoJSON file.
+    let def = c.at("textDocument/definition", &uri, 2, 16);
+    assert_eq!(def["result"][0]["uri"], json!(gj_uri), "{def}");
+    assert_eq!(
+        def["result"][0]["range"],
+        json!({ "start": { "line": 1, "character": 45 }, "end": { "line": 1, "character": 48 } }),
+        "{def}"
+    );
+    let hover = c.at("textDocument/hover", &uri, 2, 16);
+    let value = hover["result"]["contents"]["value"].as_str().unwrap_or("").to_string();
+    assert!(value.contains("f.geojson` line 2"), "{hover}");
     c.notify("textDocument/didClose", json!({ "textDocument": { "uri": uri } }));
     c.notify("textDocument/didClose", json!({ "textDocument": { "uri": map_uri } }));
     assert_eq!(c.shutdown_and_exit().code(), Some(0));

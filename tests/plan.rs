@@ -129,6 +129,48 @@ fn a_plan_is_stale_when_its_map_changed() {
     assert!(matches!(e, PlanError::Stale { .. }), "{e}");
 }
 
+/// A map's GeoJSON is part of it: a plan compiled before a GeoJSON feature
+/// moved is stale, though the map file did not change.
+#[test]
+fn a_plan_is_stale_when_its_maps_geojson_changed() {
+    let dir = std::env::temp_dir().join(format!("guidec-plan-geojson-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for e in std::fs::read_dir("maps/lake").unwrap().flatten() {
+        std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+    }
+    let lake = std::fs::read_to_string("maps/lake/map.yaml").unwrap();
+    let map_yaml = lake.replace("name: lake", "name: lake-gj") + "geojson: extra.geojson\n";
+    assert_ne!(map_yaml, lake);
+    std::fs::write(dir.join("map.yaml"), &map_yaml).unwrap();
+    let origin = guidec::map::Map::load(Path::new("maps/lake")).unwrap().frame();
+    let buoy = |x: f64| {
+        let g = origin.to_geodetic(Vec2::new(x, 60.0));
+        format!(
+            "{{\"type\": \"FeatureCollection\", \"features\": [{{\"type\": \"Feature\", \"properties\": {{\"name\": \"marker\", \"kind\": \"buoy\"}}, \"geometry\": {{\"type\": \"Point\", \"coordinates\": [{}, {}]}}}}]}}",
+            g.lon, g.lat
+        )
+    };
+    std::fs::write(dir.join("extra.geojson"), buoy(40.0)).unwrap();
+    let before = guidec::map::Map::load(&dir).unwrap();
+    let mut maps = MapCache::default();
+    let opts = CheckOptions {
+        map: Some(std::sync::Arc::new(before.clone())),
+        ..CheckOptions::default()
+    };
+    let c = mission::check_source("t.mission", b"Go to the marker.", None, &opts, &mut maps);
+    let plan = Plan::compile(c.mission.expect("the marker resolves"), &before, TsumSource::Reference);
+    plan.check_map("p.guide", &before).unwrap();
+    std::fs::write(dir.join("extra.geojson"), buoy(45.0)).unwrap();
+    let after = guidec::map::Map::load(&dir).unwrap();
+    assert_eq!(after.source.text, before.source.text);
+    let e = plan.check_map("p.guide", &after).unwrap_err();
+    assert!(matches!(e, PlanError::Stale { .. }), "{e}");
+    // A map without a GeoJSON digests as its map file alone.
+    let lake = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
+    assert_eq!(lake.digest_bytes(), lake.source.text.as_bytes());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn reference_tsum_equals_the_tolerance_where_the_task_is_decided() {
     let plan = compile_text("go to (70, 80). go around the left fountain. avoid the central fountain");

@@ -63,9 +63,10 @@ fn feature<'m>(map: &'m Map, name: &str) -> Option<&'m Feature> {
 }
 
 /// 1-based line of a byte offset in the map file, for display.
-fn map_line(map: &Map, span: Span) -> u32 {
-    let index = LineIndex::new(&map.source.text);
-    index.position(&map.source.text, span.start).line + 1
+/// The 1-based line of `f`'s name in the file that defines it.
+fn map_line(source: &crate::source::SourceFile, span: Span) -> u32 {
+    let index = LineIndex::new(&source.text);
+    index.position(&source.text, span.start).line + 1
 }
 
 /// Hover: what the landmark or region under the cursor resolved to, its
@@ -81,7 +82,8 @@ pub fn hover(a: &Analysis, offset: usize) -> Option<Hover> {
                 if !f.aliases.is_empty() {
                     md.push_str(&format!(", also: {}", f.aliases.join(", ")));
                 }
-                md.push_str(&format!(" — `{}` line {}", map.source.path, map_line(map, f.span)));
+                let source = map.source_of(f);
+                md.push_str(&format!(" — `{}` line {}", source.path, map_line(source, f.span)));
             }
         }
         md.push_str(&format!("\n\nmap `{}`: `{}`", map.name, map.source.path));
@@ -95,24 +97,24 @@ pub fn hover(a: &Analysis, offset: usize) -> Option<Hover> {
     })
 }
 
-/// Go-to-definition: the map-file entries of the features the reference
-/// under the cursor names (several for a group like "the fountains").
+/// Go-to-definition: the entries of the features the reference under the
+/// cursor names (several for a group like "the fountains"), in the map
+/// file or in the GeoJSON file that defines them.
 pub fn definition(a: &Analysis, offset: usize) -> Vec<Location> {
     let (Some(r), Some(map)) = (reference_at(a, offset), &a.map) else {
         return Vec::new();
     };
-    let Some(map_uri) =
-        uri::from_path(std::path::Path::new(&map.source.path)).map(|u| super::analysis::canonical_uri(&u))
-    else {
-        return Vec::new();
-    };
-    let index = LineIndex::new(&map.source.text);
     r.features
         .iter()
         .filter_map(|n| feature(map, n))
-        .map(|f| Location {
-            uri: map_uri.clone(),
-            range: span_range(&map.source.text, &index, f.span),
+        .filter_map(|f| {
+            let source = map.source_of(f);
+            let uri = uri::from_path(std::path::Path::new(&source.path)).map(|u| super::analysis::canonical_uri(&u))?;
+            let index = LineIndex::new(&source.text);
+            Some(Location {
+                uri,
+                range: span_range(&source.text, &index, f.span),
+            })
         })
         .collect()
 }

@@ -113,6 +113,7 @@ pub fn lake(seed: u64) -> Map {
         outflow: 0.0,
         berth: Some(round_half(berth)),
         span: Span::default(),
+        in_geojson: false,
     });
 
     let in_water_clear = |p: Vec2, r: f64| water.contains(p) && water.boundary_closest(p).0 > r;
@@ -142,6 +143,7 @@ pub fn lake(seed: u64) -> Map {
                 outflow: (rng.random_range(0.3..0.8_f64) * 10.0).round() / 10.0,
                 berth: None,
                 span: Span::default(),
+                in_geojson: false,
             });
         }
     }
@@ -174,6 +176,7 @@ pub fn lake(seed: u64) -> Map {
                 outflow: 0.0,
                 berth: None,
                 span: Span::default(),
+                in_geojson: false,
             });
             islands += 1;
         }
@@ -187,6 +190,7 @@ pub fn lake(seed: u64) -> Map {
             path: String::new(),
             text: String::new(),
         },
+        geojson: None,
         image: None,
         size_px: (SIZE_PX, SIZE_PX),
         resolution: RESOLUTION,

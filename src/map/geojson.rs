@@ -23,7 +23,7 @@ use super::geometry::{Polygon, Shape, Vec2};
 use super::{Feature, FeatureKind, MAX_MAP_BYTES, normalize_name};
 use crate::diagnostic::render::FileReport;
 use crate::diagnostic::{Code, Diagnostic, did_you_mean};
-use crate::source::Span;
+use crate::source::{SourceFile, Span};
 use crate::yaml::{self, Node, YNode};
 use std::path::Path;
 
@@ -44,13 +44,11 @@ pub(super) struct Context<'a> {
     pub taken: &'a [String],
     /// The map's extent (m), when the map's size is valid.
     pub extent: Option<Vec2>,
-    /// Where the features point for go-to-definition: the map file's
-    /// `geojson:` value.
-    pub span: Span,
 }
 
-/// Reads and checks the GeoJSON file at `path`.
-pub(super) fn load(path: &Path, cx: &Context) -> Result<Vec<Feature>, GeoJsonError> {
+/// Reads and checks the GeoJSON file at `path`: its features, and the
+/// file as read (their spans point into it).
+pub(super) fn load(path: &Path, cx: &Context) -> Result<(Vec<Feature>, SourceFile), GeoJsonError> {
     let bytes = std::fs::read(path).map_err(|e| GeoJsonError::Unreadable(e.to_string()))?;
     let display = path.display().to_string();
     let report = |text: String, diagnostics: Vec<Diagnostic>| {
@@ -89,7 +87,7 @@ pub(super) fn load(path: &Path, cx: &Context) -> Result<Vec<Feature>, GeoJsonErr
         }
     };
     if diags.is_empty() {
-        Ok(features)
+        Ok((features, SourceFile { path: display, text }))
     } else {
         Err(report(text, diags))
     }
@@ -330,6 +328,7 @@ fn feature(i: usize, item: &YNode, cx: &Context, diags: &mut Vec<Diagnostic>) ->
             None
         }
     };
+    let name_span = member(props, "name").map_or(item.span, |n| n.span);
     let name = match member(props, "name") {
         Some(n) => match n.as_str().map(str::trim) {
             Some(s) if !s.is_empty() => Some(s.to_string()),
@@ -417,7 +416,8 @@ fn feature(i: usize, item: &YNode, cx: &Context, diags: &mut Vec<Diagnostic>) ->
         shape,
         outflow,
         berth: None,
-        span: cx.span,
+        span: name_span,
+        in_geojson: true,
     })
 }
 

@@ -92,9 +92,14 @@ pub struct Feature {
     pub outflow: f64,
     /// For a dock: where a boat lies alongside (in water, next to the dock).
     pub berth: Option<Vec2>,
-    /// Span of the feature's `name` value in the map file (go-to-definition).
+    /// Span of the feature's `name` value in the map file, or in the map's
+    /// GeoJSON file when `in_geojson` (go-to-definition, hover).
     #[serde(skip)]
     pub span: Span,
+    /// Whether the feature comes from the map's GeoJSON file
+    /// ([`Map::geojson`]) rather than the map file.
+    #[serde(skip)]
+    pub in_geojson: bool,
 }
 
 /// A loaded, validated map.
@@ -105,6 +110,8 @@ pub struct Map {
     pub dir: PathBuf,
     /// The map file as read, for diagnostics and go-to-definition.
     pub source: SourceFile,
+    /// The GeoJSON file `geojson:` names, as read, when there is one.
+    pub geojson: Option<SourceFile>,
     pub image: Option<PathBuf>,
     pub size_px: (u32, u32),
     /// Metres per pixel.
@@ -180,6 +187,27 @@ pub fn normalize_name(s: &str) -> String {
 }
 
 impl Map {
+    /// The bytes a plan's map digest is taken over: the map file's text,
+    /// followed, when the map has a GeoJSON file, by a separator and that
+    /// file's text (its features are part of the map). A map without one
+    /// digests as its map file alone, as before GeoJSON counted.
+    pub fn digest_bytes(&self) -> Vec<u8> {
+        let mut b = self.source.text.as_bytes().to_vec();
+        if let Some(g) = &self.geojson {
+            b.extend_from_slice(b"\0geojson\0");
+            b.extend_from_slice(g.text.as_bytes());
+        }
+        b
+    }
+
+    /// The file `f.span` points into: the map file, or its GeoJSON.
+    pub fn source_of(&self, f: &Feature) -> &SourceFile {
+        match (&self.geojson, f.in_geojson) {
+            (Some(g), true) => g,
+            _ => &self.source,
+        }
+    }
+
     /// Width and height in metres.
     pub fn extent(&self) -> Vec2 {
         Vec2::new(
@@ -775,6 +803,7 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>, related: &mut Ve
     }
     // The GeoJSON's features are checked in their own file, against the
     // names above and the map's extent.
+    let mut geojson_source = None;
     if let Some(g) = root.get("geojson") {
         match (g.as_str(), origin) {
             (Some(file), Some(origin)) => {
@@ -788,10 +817,12 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>, related: &mut Ve
                     frame: EnuFrame::new(origin),
                     taken: &taken,
                     extent: bounded,
-                    span: g.span,
                 };
                 match geojson::load(&path, &cx) {
-                    Ok(more) => features.extend(more),
+                    Ok((more, source)) => {
+                        features.extend(more);
+                        geojson_source = Some(source);
+                    }
                     Err(geojson::GeoJsonError::Unreadable(why)) => {
                         diags.push(bad(g, format!("cannot read {}: {why}", path.display())).label("this GeoJSON file"))
                     }
@@ -822,6 +853,7 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>, related: &mut Ve
             path: String::new(),
             text: String::new(),
         },
+        geojson: geojson_source,
         image,
         size_px: size_px?,
         resolution: resolution?,
@@ -1058,5 +1090,6 @@ fn feature(item: &YNode, diags: &mut Vec<Diagnostic>) -> Option<Feature> {
         outflow,
         berth,
         span,
+        in_geojson: false,
     })
 }

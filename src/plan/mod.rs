@@ -124,7 +124,7 @@ impl Plan {
     ) -> Plan {
         let hashes = Hashes {
             mission: sha256(mission.source.text.as_bytes()),
-            map: sha256(map.source.text.as_bytes()),
+            map: sha256(&map.digest_bytes()),
             policy: mission.policy.value.clone(),
             clip,
         };
@@ -274,7 +274,7 @@ impl Plan {
     /// Checks the plan against the map it will run on: refuses a plan whose
     /// map changed since it was compiled.
     pub fn check_map(&self, path: &str, map: &Map) -> Result<(), PlanError> {
-        let now = sha256(map.source.text.as_bytes());
+        let now = sha256(&map.digest_bytes());
         if now != self.hashes.map {
             return Err(PlanError::Stale {
                 path: path.to_string(),
