@@ -17,8 +17,8 @@
 //! lies within [`AsvOptions::fix_area`] (the map's box plus
 //! [`FIX_MARGIN_M`] when `guidec run` drives it). Anything else is a
 //! [`FixRefused`] in the step's [`Sensed`], as is a COMMAND_ACK refusing the
-//! request, and the request is retried as if no answer had come: a receiver without lock, or one that glitches to
-//! (0, 0), never moves the estimate.
+//! request, and the request is retried as if no answer had come: a receiver
+//! without lock, or one that glitches to (0, 0), never moves the estimate.
 //!
 //! **Time.** Samples are timed by the vehicle (time_boot_ms), so a step is
 //! one second of vehicle time however fast the vehicle runs; lost samples
