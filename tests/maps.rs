@@ -217,6 +217,12 @@ fn map_validation_errors_are_snapshot_tested() {
                 "{HEADER}{WATER}features:\n  - name: dock\n    kind: dock\n    rect: {{ center: [50, 20], size: [4, 10], heading_deg: north }}\n  - name: fountain\n    kind: fountain\n    circle: {{ center: [50, 50], radius: 2 }}\n    outflow: strong\n"
             ),
         ),
+        (
+            "non-text-names",
+            format!(
+                "{HEADER}{WATER}features:\n  - name: 7\n    kind: buoy\n    point: [30, 30]\n  - name: buoy 8\n    kind: buoy\n    aliases: [eight, 8, [b8]]\n    point: [40, 40]\n"
+            ),
+        ),
     ];
     for (name, text) in cases {
         let r = invalid(name, &text);

@@ -976,6 +976,27 @@ fn depth_grid(node: &YNode, dir: &Path, size: (u32, u32), diags: &mut Vec<Diagno
     })
 }
 
+/// A name that YAML read as something other than text (`7`, `true`, a
+/// list): the help says how to write it as text where quoting would do.
+fn not_text(n: &YNode, what: &str) -> Diagnostic {
+    let d = Diagnostic::new(
+        Code::InvalidMap,
+        n.span,
+        format!("{what} must be text, found {}", n.node.kind()),
+    )
+    .label("not text");
+    let written = match &n.node {
+        yaml::Node::Int(i) => Some(i.to_string()),
+        yaml::Node::Float(f) => Some(f.to_string()),
+        yaml::Node::Bool(b) => Some(b.to_string()),
+        _ => None,
+    };
+    match written {
+        Some(w) => d.help(format!("quote it to make it a name: \"{w}\"")),
+        None => d.help("a name is one piece of text"),
+    }
+}
+
 fn feature(item: &YNode, diags: &mut Vec<Diagnostic>) -> Option<Feature> {
     if item.entries().is_none() {
         diags.push(item.expected(Code::InvalidMap, "a mapping", "feature"));
@@ -984,7 +1005,10 @@ fn feature(item: &YNode, diags: &mut Vec<Diagnostic>) -> Option<Feature> {
     check_keys(item, FEATURE_KEYS, diags);
     let name_node = item.get("name");
     let Some(name) = name_node.and_then(YNode::as_str) else {
-        diags.push(bad(item, "a feature needs a `name`"));
+        diags.push(match name_node {
+            Some(n) => not_text(n, "a feature's `name`"),
+            None => bad(item, "a feature needs a `name`"),
+        });
         return None;
     };
     let span = name_node.map(|n| n.span).unwrap_or(item.span);
@@ -1010,7 +1034,16 @@ fn feature(item: &YNode, diags: &mut Vec<Diagnostic>) -> Option<Feature> {
     let aliases = match item.get("aliases") {
         None => Vec::new(),
         Some(a) => match a.items() {
-            Some(list) => list.iter().filter_map(|x| x.as_str().map(str::to_string)).collect(),
+            Some(list) => list
+                .iter()
+                .filter_map(|x| match x.as_str() {
+                    Some(s) => Some(s.to_string()),
+                    None => {
+                        diags.push(not_text(x, "an alias"));
+                        None
+                    }
+                })
+                .collect(),
             None => {
                 diags.push(a.expected(Code::InvalidMap, "a list of names", "aliases"));
                 Vec::new()
