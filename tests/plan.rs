@@ -119,6 +119,98 @@ fn plans_with_consistent_digests_but_impossible_grids_are_refused() {
     good.check_map("p.guide", &map).unwrap();
 }
 
+/// The same for bodies that break the planner's own rules: each is refused
+/// with its reason instead of running. Before, a goal at 1e308 m gave a
+/// run without end and a negative GPS cost a reward of +inf.
+#[test]
+fn plans_with_consistent_digests_but_impossible_bodies_are_refused() {
+    use guidec::map::geometry::Shape;
+    use guidec::mission::ir::ObjectiveKind;
+    use guidec::plan::legs::LegKind;
+    let good = compile_text("Start at the dock, go around the left fountain, then go to (70, 80).");
+    let map = guidec::map::Map::load(Path::new("maps/lake")).unwrap();
+    let reload = |p: &Plan| Plan::from_bytes("p.guide", &p.to_bytes().unwrap());
+    assert_eq!(reload(&good).unwrap(), good);
+    type Edit = Box<dyn Fn(&mut Plan)>;
+    let edits: Vec<(&str, Edit)> = vec![
+        (
+            "leg 0 has the point (1e308, 5)",
+            Box::new(|p| {
+                if let LegKind::Goal { point, .. } = &mut p.legs[0].kind {
+                    point.x = 1e308;
+                    point.y = 5.0;
+                }
+            }),
+        ),
+        (
+            "leg 0's tolerance -1 is not in (0, 16384]",
+            Box::new(|p| {
+                if let LegKind::Goal { tolerance_m, .. } = &mut p.legs[0].kind {
+                    *tolerance_m = -1.0;
+                }
+            }),
+        ),
+        (
+            "it has 2 leg(s) for 3 objective(s)",
+            Box::new(|p| {
+                p.legs.pop();
+            }),
+        ),
+        ("leg 1 is not objective 1's", Box::new(|p| p.legs.swap(1, 2))),
+        (
+            "objective 1's span 900..950 is not in the mission text",
+            Box::new(|p| {
+                p.mission.objectives[1].span = guidec::source::Span::new(900, 950);
+                p.legs[1].span = p.mission.objectives[1].span;
+            }),
+        ),
+        (
+            "its GPS cost -5 is not in 0–1000000",
+            Box::new(|p| p.mission.localization.gps_cost = -5.0),
+        ),
+        (
+            "objective 1 has a polygon of 2 point(s)",
+            Box::new(|p| {
+                if let ObjectiveKind::Circumnavigate { around, .. } = &mut p.mission.objectives[1].kind {
+                    around.shape = Shape::Polygon {
+                        points: vec![Vec2::new(1.0, 1.0), Vec2::new(2.0, 2.0)],
+                    };
+                }
+            }),
+        ),
+        (
+            "objective 1's radius 0 is not in (0, 16384]",
+            Box::new(|p| {
+                if let ObjectiveKind::Circumnavigate { around, .. } = &mut p.mission.objectives[1].kind {
+                    around.shape = Shape::Circle {
+                        center: Vec2::new(28.0, 62.0),
+                        radius: 0.0,
+                    };
+                }
+            }),
+        ),
+    ];
+    for (says, edit) in &edits {
+        let mut bad = good.clone();
+        edit(&mut bad);
+        assert_ne!(bad, good, "{says}: the edit changed nothing");
+        let e = reload(&bad).unwrap_err();
+        assert!(matches!(e, PlanError::Corrupt { .. }), "{says}: {e}");
+        assert!(e.to_string().contains(says), "{says}: {e}");
+    }
+    // A leg off the map loads (the body alone cannot tell) but does not run
+    // on the lake.
+    let mut off = good.clone();
+    off.legs[2].approach.push(Vec2::new(300.0, 50.0));
+    let off = reload(&off).unwrap();
+    let e = off.check_map("p.guide", &map).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("leg 2 runs through (300.0, 50.0), off map `lake` (112 x 112 m)"),
+        "{e}"
+    );
+}
+
 #[test]
 fn a_plan_is_stale_when_its_map_changed() {
     let plan = compile_text("go to (70, 80)");

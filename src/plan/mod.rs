@@ -9,6 +9,7 @@
 //! edited plan is refused with a message saying what is wrong.
 
 pub mod legs;
+mod validate;
 
 use crate::map::Map;
 use crate::map::geometry::Vec2;
@@ -260,6 +261,7 @@ impl Plan {
         if plan.tsum.values.iter().any(|v| !v.is_finite()) {
             return Err(corrupt("the TSUM holds non-finite values".into()));
         }
+        validate::body(&plan).map_err(|why| corrupt(format!("the plan body is inconsistent: {why}")))?;
         Ok(plan)
     }
 
@@ -292,6 +294,10 @@ impl Plan {
                 ),
             });
         }
+        validate::on_map(self, map).map_err(|why| PlanError::Corrupt {
+            path: path.to_string(),
+            why,
+        })?;
         Ok(())
     }
 }
