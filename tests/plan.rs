@@ -165,6 +165,15 @@ fn plans_with_consistent_digests_but_impossible_bodies_are_refused() {
             }),
         ),
         (
+            "constraint 0's time limit 1e9 s is not in (0, 86400]",
+            Box::new(|p| {
+                p.mission.constraints.push(guidec::mission::ir::Constraint {
+                    kind: guidec::mission::ir::ConstraintKind::TimeLimit { seconds: 1e9 },
+                    span: p.mission.task.span,
+                })
+            }),
+        ),
+        (
             "its GPS cost -5 is not in 0–1000000",
             Box::new(|p| p.mission.localization.gps_cost = -5.0),
         ),

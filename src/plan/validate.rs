@@ -28,6 +28,8 @@ const MAX_COORD_M: f64 = 4.0 * MAX_EXTENT_M;
 const MAX_DISTANCE_M: f64 = 4.0 * MAX_EXTENT_M;
 /// The GPS cost's range, as the mission language accepts it.
 const MAX_GPS_COST: f64 = 1e6;
+/// The longest time limit the mission language accepts (s): a day.
+const MAX_TIME_LIMIT_S: f64 = 86_400.0;
 /// How far a leg's point may lie outside the map's box (m): the planner's
 /// points lie on it, up to rounding.
 const ON_MAP_SLACK_M: f64 = 1.0;
@@ -151,8 +153,11 @@ fn mission(m: &Mission) -> Result<(), String> {
                 }
             }
             ConstraintKind::TimeLimit { seconds } => {
-                if !(seconds.is_finite() && *seconds > 0.0 && *seconds <= 1e7) {
-                    return Err(format!("{what}'s time limit {} s is not in (0, 1e7]", n(*seconds)));
+                if !(seconds.is_finite() && *seconds > 0.0 && *seconds <= MAX_TIME_LIMIT_S) {
+                    return Err(format!(
+                        "{what}'s time limit {} s is not in (0, {MAX_TIME_LIMIT_S}]",
+                        n(*seconds)
+                    ));
                 }
             }
         }
