@@ -69,19 +69,12 @@ fn lines(path: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-#[test]
-fn a_signed_paper_mission_runs_on_the_vehicle_and_every_fix_served_is_in_the_log() {
-    let dir = tmp("signed");
-    let key = dir.join("key");
-    std::fs::write(&key, "correct horse battery staple\n").unwrap();
-    let port = free_port();
-    let vlog = dir.join("vehicle.jsonl");
-    let v = vehicle(port, &key, &vlog);
-    let out = dir.join("run");
-    let run = Command::new(env!("CARGO_BIN_EXE_guidec"))
-        // the link and the fix accounting are under test here, so a
-        // deterministic controller drives (the learned policies are scored
-        // by `guidec eval`)
+/// `guidec run` of the fig3 mission on the boat at `port`, signed with
+/// `key`, outputs in `out`. The link and the fix accounting are under test
+/// here, so a deterministic controller drives (the learned policies are
+/// scored by `guidec eval`).
+fn run_fig3(port: u16, key: &Path, out: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_guidec"))
         .args([
             "run",
             "missions/paper/fig3-fountains.yaml",
@@ -92,11 +85,34 @@ fn a_signed_paper_mission_runs_on_the_vehicle_and_every_fix_served_is_in_the_log
             "tracker",
         ])
         .args(["--link", &format!("udpout:127.0.0.1:{port}"), "--signing-key"])
-        .arg(&key)
+        .arg(key)
         .arg("--out")
-        .arg(&out)
+        .arg(out)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+/// The exact fixes a run's log records: the steps with one, and the start
+/// fix.
+fn fixes_in(log: &[serde_json::Value]) -> usize {
+    log.iter().filter(|l| l["fix"] == true).count()
+        + log
+            .iter()
+            .flat_map(|l| l["events"].as_array().cloned().unwrap_or_default())
+            .filter(|e| e["kind"] == "start_fix")
+            .count()
+}
+
+#[test]
+fn a_signed_paper_mission_runs_on_the_vehicle_and_every_fix_served_is_in_the_log() {
+    let dir = tmp("signed");
+    let key = dir.join("key");
+    std::fs::write(&key, "correct horse battery staple\n").unwrap();
+    let port = free_port();
+    let vlog = dir.join("vehicle.jsonl");
+    let v = vehicle(port, &key, &vlog);
+    let out = dir.join("run");
+    let run = run_fig3(port, &key, &out);
     drop(v);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert_eq!(run.status.code(), Some(0), "{stderr}");
@@ -106,12 +122,7 @@ fn a_signed_paper_mission_runs_on_the_vehicle_and_every_fix_served_is_in_the_log
     assert_eq!(summary["success"], true, "{summary}");
     let log = lines(&out.join("log.jsonl"));
     assert!(log.iter().all(|l| l.get("truth").is_none()), "a boat has no truth");
-    let in_log = log.iter().filter(|l| l["fix"] == true).count()
-        + log
-            .iter()
-            .flat_map(|l| l["events"].as_array().cloned().unwrap_or_default())
-            .filter(|e| e["kind"] == "start_fix")
-            .count();
+    let in_log = fixes_in(&log);
     let served = lines(&vlog).iter().filter(|l| l.get("fix").is_some()).count();
     assert!(served > 1, "the mission needs fixes");
     assert_eq!(served, in_log, "every fix the vehicle served is in the run log");
@@ -132,22 +143,7 @@ fn a_gps_outage_costs_fixes_not_the_run_and_the_log_says_why() {
     let vlog = dir.join("vehicle.jsonl");
     let v = vehicle_with(port, &key, &vlog, &["--gps-outage", "10..40"]);
     let out = dir.join("run");
-    let run = Command::new(env!("CARGO_BIN_EXE_guidec"))
-        .args([
-            "run",
-            "missions/paper/fig3-fountains.yaml",
-            "--target",
-            "asv",
-            "-q",
-            "--policy",
-            "tracker",
-        ])
-        .args(["--link", &format!("udpout:127.0.0.1:{port}"), "--signing-key"])
-        .arg(&key)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let run = run_fig3(port, &key, &out);
     drop(v);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(
@@ -177,12 +173,7 @@ fn a_gps_outage_costs_fixes_not_the_run_and_the_log_says_why() {
     );
     // The fixes the vehicle did serve are still exactly those in the log.
     let served = vehicle_log.iter().filter(|l| l.get("fix").is_some()).count();
-    let in_log = log.iter().filter(|l| l["fix"] == true).count()
-        + log
-            .iter()
-            .flat_map(|l| l["events"].as_array().cloned().unwrap_or_default())
-            .filter(|e| e["kind"] == "start_fix")
-            .count();
+    let in_log = fixes_in(&log);
     assert_eq!(served, in_log);
     let _ = std::fs::remove_dir_all(&dir);
 }

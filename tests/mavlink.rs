@@ -10,7 +10,7 @@ use guidec::exec::target::{Command, FixRefused, LinkState, Sensed, Target, Targe
 use guidec::exec::vehicle::{self, Vehicle, VehicleOptions, VehicleStats};
 use guidec::map::Map;
 use guidec::world::{Action, wrap_pi};
-use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, MavMessage, MavType};
+use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavType};
 use mavlink::{MavConnection, MavHeader, SigningConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -102,6 +102,16 @@ fn target(port: u16, key: Option<[u8; 32]>) -> AsvTarget {
     let mut o = AsvOptions::new(address, key, lake().frame());
     o.start_timeout = Duration::from_secs(5);
     AsvTarget::new(o)
+}
+
+/// The HEARTBEAT a Rover in GUIDED sends (for the hand-written vehicles).
+fn rover_guided_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 15,
+        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        ..HEARTBEAT_DATA::DEFAULT
+    })
 }
 
 fn cmd(throttle: f64, heading: f64, fix: bool) -> Command {
@@ -605,7 +615,7 @@ fn the_vehicle_binary_serves_a_short_unsigned_run() {
 #[test]
 fn odd_vehicle_messages_never_panic_the_target() {
     use mavlink::dialects::ardupilotmega::{
-        ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, GpsFixType, MavAutopilot, MavResult, VFR_HUD_DATA,
+        ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, GpsFixType, MavResult, VFR_HUD_DATA,
     };
     let good = link::enu_to_e7(&lake().frame(), guidec::map::geometry::Vec2::new(50.0, 50.0));
     let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
@@ -683,15 +693,7 @@ fn odd_vehicle_messages_never_panic_the_target() {
                 }),
             );
             if k.is_multiple_of(10) {
-                let _ = conn.send(
-                    &h,
-                    &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                        custom_mode: 15,
-                        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
-                        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                        ..HEARTBEAT_DATA::DEFAULT
-                    }),
-                );
+                let _ = conn.send(&h, &rover_guided_heartbeat());
             }
             std::thread::sleep(Duration::from_millis(2));
         }
@@ -849,9 +851,7 @@ fn a_receiver_without_lock_at_the_start_is_a_start_error_that_says_so() {
 
 #[test]
 fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
-    use mavlink::dialects::ardupilotmega::{
-        ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, GpsFixType, MavAutopilot, MavResult,
-    };
+    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, GpsFixType, MavResult};
     let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
     let port = socket.local_addr().expect("addr").port();
     let conn = link::udpin_on(socket).expect("udpin");
@@ -925,15 +925,7 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
                 }),
             );
             if k.is_multiple_of(5) {
-                let _ = conn.send(
-                    &h,
-                    &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                        custom_mode: 15,
-                        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
-                        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                        ..HEARTBEAT_DATA::DEFAULT
-                    }),
-                );
+                let _ = conn.send(&h, &rover_guided_heartbeat());
             }
             std::thread::sleep(Duration::from_millis(5));
         }

@@ -20,9 +20,9 @@
 
 use super::geo::{EnuFrame, LatLon};
 use super::geometry::{Polygon, Shape, Vec2};
-use super::{Feature, FeatureKind, MAX_MAP_BYTES, normalize_name};
+use super::{Feature, FeatureKind, MAX_MAP_BYTES, normalize_name, unknown_kind};
 use crate::diagnostic::render::FileReport;
-use crate::diagnostic::{Code, Diagnostic, did_you_mean};
+use crate::diagnostic::{Code, Diagnostic};
 use crate::source::{SourceFile, Span};
 use crate::yaml::{self, Node, YNode};
 use std::path::Path;
@@ -354,13 +354,7 @@ fn feature(i: usize, item: &YNode, cx: &Context, diags: &mut Vec<Diagnostic>) ->
         Some(k) => match k.as_str().and_then(FeatureKind::parse) {
             Some(kind) => Some(kind),
             None => {
-                let given = k.as_str().unwrap_or("");
-                let names: Vec<&str> = FeatureKind::ALL.iter().map(|k| k.as_str()).collect();
-                diags.push(
-                    bad(k, format!("unknown feature kind `{given}`"))
-                        .help(format!("kinds are {}", names.join(", ")))
-                        .suggest(did_you_mean(given, names.iter().copied())),
-                );
+                diags.push(unknown_kind(k));
                 None
             }
         },

@@ -976,6 +976,16 @@ fn depth_grid(node: &YNode, dir: &Path, size: (u32, u32), diags: &mut Vec<Diagno
     })
 }
 
+/// A `kind` that is none of [`FeatureKind::ALL`], with the kinds and the
+/// nearest of them (the map file's features and the GeoJSON's alike).
+fn unknown_kind(k: &YNode) -> Diagnostic {
+    let given = k.as_str().unwrap_or("");
+    let names: Vec<&str> = FeatureKind::ALL.iter().map(|k| k.as_str()).collect();
+    bad(k, format!("unknown feature kind `{given}`"))
+        .help(format!("kinds are {}", names.join(", ")))
+        .suggest(did_you_mean(given, names.iter().copied()))
+}
+
 /// A name that YAML read as something other than text (`7`, `true`, a
 /// list): the help says how to write it as text where quoting would do.
 fn not_text(n: &YNode, what: &str) -> Diagnostic {
@@ -1016,13 +1026,7 @@ fn feature(item: &YNode, diags: &mut Vec<Diagnostic>) -> Option<Feature> {
         Some(k) => match k.as_str().and_then(FeatureKind::parse) {
             Some(kind) => kind,
             None => {
-                let given = k.as_str().unwrap_or("");
-                let names: Vec<&str> = FeatureKind::ALL.iter().map(|k| k.as_str()).collect();
-                diags.push(
-                    bad(k, format!("unknown feature kind `{given}`"))
-                        .help(format!("kinds are {}", names.join(", ")))
-                        .suggest(did_you_mean(given, names.iter().copied())),
-                );
+                diags.push(unknown_kind(k));
                 return None;
             }
         },
