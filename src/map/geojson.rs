@@ -20,7 +20,7 @@
 
 use super::geo::{EnuFrame, LatLon};
 use super::geometry::{Polygon, Shape, Vec2};
-use super::{Feature, FeatureKind, MAX_MAP_BYTES, normalize_name, unknown_kind};
+use super::{Feature, FeatureKind, MAX_MAP_BYTES, normalize_name, reaches_map, unknown_kind};
 use crate::diagnostic::render::FileReport;
 use crate::diagnostic::{Code, Diagnostic};
 use crate::source::{SourceFile, Span};
@@ -519,8 +519,7 @@ fn shape(item: &YNode, who: &str, radius: Option<&YNode>, cx: &Context, diags: &
     };
     if let Some(extent) = cx.extent {
         let b = shape.bbox();
-        let reaches = b.max.x >= 0.0 && b.max.y >= 0.0 && b.min.x <= extent.x && b.min.y <= extent.y;
-        if !reaches {
+        if !reaches_map(&b, extent) {
             let message = match shape {
                 Shape::Point { at } => format!("{who} at ({:.1}, {:.1}) m is off the map", at.x, at.y),
                 _ => format!(

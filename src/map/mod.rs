@@ -901,7 +901,7 @@ fn within_extent(
     }
     for f in features {
         let b = f.shape.bbox();
-        let reaches = b.max.x >= 0.0 && b.max.y >= 0.0 && b.min.x <= extent.x && b.min.y <= extent.y;
+        let reaches = reaches_map(&b, extent);
         let (message, help) = match (&f.shape, f.berth) {
             (Shape::Point { at }, _) if !reaches => (
                 format!("feature `{}` at ({}, {}) is off the map", f.name, at.x, at.y),
@@ -926,6 +926,13 @@ fn within_extent(
                 .help(help),
         );
     }
+}
+
+/// Whether a feature with bounding box `b` reaches onto a map of `extent`
+/// (one cut by the edge does; the map file's features and the GeoJSON's
+/// alike).
+fn reaches_map(b: &Aabb, extent: Vec2) -> bool {
+    b.max.x >= 0.0 && b.max.y >= 0.0 && b.min.x <= extent.x && b.min.y <= extent.y
 }
 
 fn depth_grid(node: &YNode, dir: &Path, size: (u32, u32), diags: &mut Vec<Diagnostic>) -> Option<DepthGrid> {
