@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
 use std::str::FromStr;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
@@ -674,6 +674,145 @@ fn a_broken_geojson_gets_its_diagnostics_on_the_geojson_file() {
     assert!(value.contains("f.geojson` line 2"), "{hover}");
     c.notify("textDocument/didClose", json!({ "textDocument": { "uri": uri } }));
     c.notify("textDocument/didClose", json!({ "textDocument": { "uri": map_uri } }));
+    assert_eq!(c.shutdown_and_exit().code(), Some(0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+const POND_MAP: &str = "name: pond\nsize_px: [224, 224]\nresolution: 0.5\norigin: { lat: 25.7, lon: -80.3 }\n\
+                        water: [[10, 10], [100, 10], [100, 100], [10, 100]]\ngeojson: f.geojson\n";
+
+/// The pond's GeoJSON: one feature named `b` of the given kind, after
+/// `lead` (blank lines move it down).
+fn pond_geojson(lead: &str, kind: &str) -> String {
+    format!(
+        "{lead}{{\"type\": \"FeatureCollection\", \"features\": [\n  {{\"type\": \"Feature\", \"properties\": {{\"name\": \"b\", \"kind\": \"{kind}\"}},\n   \"geometry\": {{\"type\": \"Point\", \"coordinates\": [-80.2995, 25.7004]}}}}\n]}}\n"
+    )
+}
+
+/// A pond map with a GeoJSON file in a fresh folder; returns the folder.
+fn pond(name: &str, geojson_kind: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("guidec-lsp-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("pond")).expect("temp dir");
+    let dir = dir.canonicalize().expect("canonical");
+    std::fs::write(dir.join("pond/map.yaml"), POND_MAP).expect("write map");
+    std::fs::write(dir.join("pond/f.geojson"), pond_geojson("", geojson_kind)).expect("write geojson");
+    dir
+}
+
+fn change(c: &mut Client, uri: &str, version: i32, text: &str) {
+    c.notify(
+        "textDocument/didChange",
+        json!({ "textDocument": { "uri": uri, "version": version }, "contentChanges": [{ "text": text }] }),
+    );
+}
+
+#[test]
+fn missions_are_checked_against_the_open_map_and_geojson_buffers() {
+    let dir = pond("buffers", "buoy");
+    let gj_file = dir.join("pond/f.geojson");
+    let on_disk = std::fs::read_to_string(&gj_file).expect("read");
+    let mut c = Client::initialized();
+    let uri = uri_of(&dir.join("m.yaml"));
+    c.open(&uri, "yaml", "mission: m\nmap: pond/map.yaml\ntask: Go to the b.\n");
+    assert!(c.diagnostics(&uri).is_empty());
+    let clean = |p: &Value| p["diagnostics"] == json!([]);
+    let broken = |p: &Value| p["diagnostics"] != json!([]);
+
+    // The GeoJSON open, then broken in the editor but not saved: the
+    // GeoJSON's own diagnostics follow its buffer, with its version, and
+    // the mission's map is the one the editor shows.
+    let gj_uri = uri_of(&gj_file);
+    c.open(&gj_uri, "json", &on_disk);
+    assert!(c.diagnostics_where(&gj_uri, |p| p["version"] == 1).is_empty());
+    change(&mut c, &gj_uri, 2, &pond_geojson("", "bouy"));
+    let on_gj = c.diagnostics_where(&gj_uri, |p| p["version"] == 2);
+    assert_eq!(on_gj.len(), 1, "{on_gj:?}");
+    assert!(
+        on_gj[0]["message"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("unknown feature kind `bouy`")),
+        "{on_gj:?}"
+    );
+    assert_eq!(
+        on_gj[0]["range"],
+        json!({ "start": { "line": 1, "character": 58 }, "end": { "line": 1, "character": 64 } })
+    );
+    let own = c.diagnostics_where(&uri, broken);
+    assert_eq!(own[0]["code"], json!("invalid-map"), "{own:?}");
+    assert_eq!(
+        std::fs::read_to_string(&gj_file).expect("read"),
+        on_disk,
+        "nothing was saved"
+    );
+
+    // Mended in the buffer, two lines lower: clean without a save, and the
+    // definition of `b` is where the buffer has it.
+    change(&mut c, &gj_uri, 3, &pond_geojson("\n\n", "buoy"));
+    assert!(c.diagnostics_where(&gj_uri, |p| p["version"] == 3).is_empty());
+    assert!(c.diagnostics_where(&uri, clean).is_empty());
+    let def = c.at("textDocument/definition", &uri, 2, 16);
+    assert_eq!(def["result"][0]["uri"], json!(gj_uri), "{def}");
+    assert_eq!(
+        def["result"][0]["range"]["start"],
+        json!({ "line": 3, "character": 45 }),
+        "{def}"
+    );
+
+    // Closed without saving: the mission is checked against the disk
+    // again, where `b` is two lines higher.
+    c.notify("textDocument/didClose", json!({ "textDocument": { "uri": gj_uri } }));
+    assert!(c.diagnostics_where(&gj_uri, clean).is_empty());
+    let def = c.at("textDocument/definition", &uri, 2, 16);
+    assert_eq!(
+        def["result"][0]["range"]["start"],
+        json!({ "line": 1, "character": 45 }),
+        "{def}"
+    );
+
+    // The map file's buffer: a feature added there, unsaved, can be named
+    // by the mission; closing the map without saving takes it away.
+    change(&mut c, &uri, 2, "mission: m\nmap: pond/map.yaml\ntask: Go to the c.\n");
+    let own = c.diagnostics_where(&uri, |p| p["version"] == 2);
+    assert_eq!(own[0]["code"], json!("unknown-landmark"), "{own:?}");
+    let map_uri = uri_of(&dir.join("pond/map.yaml"));
+    c.open(&map_uri, "yaml", POND_MAP);
+    assert!(c.diagnostics_where(&map_uri, |p| p["version"] == 1).is_empty());
+    let with_c = format!("{POND_MAP}features:\n  - name: c\n    kind: buoy\n    point: [50, 50]\n");
+    change(&mut c, &map_uri, 2, &with_c);
+    assert!(c.diagnostics_where(&map_uri, |p| p["version"] == 2).is_empty());
+    assert!(c.diagnostics_where(&uri, clean).is_empty());
+    c.notify("textDocument/didClose", json!({ "textDocument": { "uri": map_uri } }));
+    let own = c.diagnostics_where(&uri, broken);
+    assert_eq!(own[0]["code"], json!("unknown-landmark"), "{own:?}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("pond/map.yaml")).expect("read"),
+        POND_MAP
+    );
+    assert_eq!(c.shutdown_and_exit().code(), Some(0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_open_geojson_is_checked_by_the_map_in_its_folder() {
+    // Nothing else open: the map beside it checks it.
+    let dir = pond("alone", "bouy");
+    let gj_file = dir.join("pond/f.geojson");
+    let mut c = Client::initialized();
+    let gj_uri = uri_of(&gj_file);
+    c.open(&gj_uri, "json", &pond_geojson("", "bouy"));
+    let on_gj = c.diagnostics_where(&gj_uri, |p| p["version"] == 1);
+    assert_eq!(on_gj.len(), 1, "{on_gj:?}");
+    assert_eq!(on_gj[0]["code"], json!("invalid-map"), "{on_gj:?}");
+    // Mended in the editor and saved: clean.
+    std::fs::write(&gj_file, pond_geojson("", "buoy")).expect("write");
+    change(&mut c, &gj_uri, 2, &pond_geojson("", "buoy"));
+    c.notify("textDocument/didSave", json!({ "textDocument": { "uri": gj_uri } }));
+    assert!(c.diagnostics_where(&gj_uri, |p| p["version"] == 2).is_empty());
+    // A GeoJSON no known map names has nothing to be checked against.
+    let lone = uri_of(&dir.join("lone.geojson"));
+    c.open(&lone, "json", "{ not json");
+    assert!(c.diagnostics_where(&lone, |p| p["version"] == 1).is_empty());
     assert_eq!(c.shutdown_and_exit().code(), Some(0));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,5 +1,6 @@
 //! Analysis of one open document: the front end's [`check_source`] (or the
-//! map loader, for a map file) run on the editor's text, and the conversion
+//! map loader, for a map file or a map's GeoJSON file) run on the editor's
+//! text, and the conversion
 //! of its diagnostics to LSP diagnostics. This is what the server runs after
 //! every change, and what `benches/lsp.rs` measures.
 //!
@@ -8,11 +9,15 @@
 //! and every label with a text becomes `relatedInformation` pointing into
 //! the same document. Byte spans become UTF-16 ranges through
 //! [`LineIndex`] only ([`span_range`]).
+//!
+//! Maps are read through the [`Overlay`] of the open map and GeoJSON
+//! buffers, so a mission is checked against the map as the editor shows
+//! it, unsaved edits included.
 
 use super::uri;
 use crate::diagnostic::render::FileReport;
 use crate::diagnostic::{Diagnostic, Severity};
-use crate::map::Map;
+use crate::map::{Map, MapError, Overlay};
 use crate::mission::resolve::Reference;
 use crate::mission::{self, CheckOptions, MapCache};
 use crate::source::{LineIndex, Span};
@@ -32,6 +37,9 @@ pub enum DocKind {
     PlainMission,
     /// A map file (`map.yaml`, or a file some open mission uses as its map).
     Map,
+    /// A map's GeoJSON file (`.geojson`, or a `.json` file a map names):
+    /// checked through the map that names it.
+    GeoJson,
     /// Anything else: no diagnostics, no features.
     Other,
 }
@@ -49,6 +57,8 @@ impl DocKind {
         }
         if name == "map.yaml" || name == "map.yml" {
             DocKind::Map
+        } else if name.ends_with(".geojson") {
+            DocKind::GeoJson
         } else if name.ends_with(".yaml") || name.ends_with(".yml") {
             DocKind::YamlMission
         } else if name.ends_with(".mission") || language_id == "mission" || language_id == "guidec-mission" {
@@ -60,6 +70,12 @@ impl DocKind {
 
     pub fn is_mission(self) -> bool {
         matches!(self, DocKind::YamlMission | DocKind::PlainMission)
+    }
+
+    /// Whether the document's text is part of a map (maps are read through
+    /// the overlay of these documents).
+    pub fn is_map_part(self) -> bool {
+        matches!(self, DocKind::Map | DocKind::GeoJson)
     }
 }
 
@@ -165,7 +181,19 @@ impl Analyzer {
 
     /// Forgets every loaded map (after a map file changed on disk).
     pub fn reload_maps(&mut self) {
-        self.maps = MapCache::default();
+        self.maps.clear();
+    }
+
+    /// Reads maps through `overlay` (the open map and GeoJSON buffers)
+    /// from now on. Returns whether it changed, and with it every map.
+    pub fn set_overlay(&mut self, overlay: Overlay) -> bool {
+        self.maps.set_overlay(overlay)
+    }
+
+    /// Whether some map seen so far names the file at `path` as its
+    /// GeoJSON.
+    pub fn is_named_geojson(&self, path: &Path) -> bool {
+        !self.maps.maps_naming(path).is_empty()
     }
 
     /// The check options for a document in `dir`: the `maps/` folder of the
@@ -215,7 +243,11 @@ impl Analyzer {
             DocKind::Map => {
                 a.text = text.to_string();
                 let dir = dir.map(Path::to_path_buf).unwrap_or_default();
-                match Map::from_text(display, text.to_string(), dir) {
+                let loaded = Map::from_text_with(display, text.to_string(), dir, self.maps.overlay());
+                if let Some(p) = &fs_path {
+                    self.maps.note(p, loaded.as_ref());
+                }
+                match loaded {
                     Ok(m) => a.map = Some(Arc::new(m)),
                     Err(crate::map::MapError::Invalid {
                         diagnostics, related, ..
@@ -228,6 +260,12 @@ impl Analyzer {
                         Span::point(0),
                         e.to_string(),
                     )),
+                }
+            }
+            DocKind::GeoJson => {
+                a.text = text.to_string();
+                if let Some(p) = &fs_path {
+                    a.diagnostics = self.geojson_diagnostics(p, text);
                 }
             }
             DocKind::YamlMission | DocKind::PlainMission => {
@@ -249,6 +287,46 @@ impl Analyzer {
         }
         a.index = LineIndex::new(&a.text);
         a
+    }
+}
+
+impl Analyzer {
+    /// The problems of the GeoJSON file at `path`, whose text is `text`:
+    /// those the map that names it finds, where one is found (the map file
+    /// in its folder, then any map seen to name it). The GeoJSON's checks
+    /// need the map's frame, extent and feature names, so a GeoJSON file no
+    /// map is known to name has none.
+    fn geojson_diagnostics(&mut self, path: &Path, text: &str) -> Vec<Diagnostic> {
+        let canon = |p: &Path| p.canonicalize().unwrap_or_else(|_| p.to_path_buf());
+        let me = canon(path);
+        let mut candidates: Vec<PathBuf> = ["map.yaml", "map.yml"]
+            .iter()
+            .filter_map(|n| path.parent().map(|d| d.join(n)))
+            .filter(|m| m.is_file())
+            .collect();
+        candidates.extend(self.maps.maps_naming(path).iter().cloned());
+        for m in candidates {
+            match self.maps.load(&m) {
+                Ok(map) if map.geojson.as_ref().is_some_and(|g| canon(Path::new(&g.path)) == me) => {
+                    return Vec::new();
+                }
+                Err(e) => {
+                    if let MapError::Invalid { related, .. } = &*e
+                        && let Some(r) = related.iter().find(|r| canon(Path::new(&r.path)) == me)
+                    {
+                        // Read through the overlay, so the same text; a
+                        // report on other text would put its spans wrong.
+                        return if r.text == text {
+                            r.diagnostics.clone()
+                        } else {
+                            Vec::new()
+                        };
+                    }
+                }
+                Ok(_) => {}
+            }
+        }
+        Vec::new()
     }
 }
 

@@ -2,7 +2,9 @@
 //!
 //! Diagnostics on open and change for `.yaml`/`.yml` and `.mission`
 //! documents (the same codes, messages, severities and help lines as
-//! `guidec check`; a broken map's diagnostics on the map file), hover on a
+//! `guidec check`; a broken map's diagnostics on the map file, a broken
+//! GeoJSON's on the GeoJSON file; maps read through the editor's open map
+//! and GeoJSON buffers), hover on a
 //! landmark or region (what it resolved to), completion of verbs, the map's
 //! names and aliases and region phrases, go-to-definition into the map file,
 //! and "did you mean" quick fixes. See `docs/editors.md` for wiring it into
@@ -21,7 +23,7 @@
 //!
 //! **Architecture invariant:** only this module knows about LSP and
 //! JSON-RPC; it calls the front end through [`crate::mission::check_source`]
-//! and [`crate::map::Map::from_text`] like every other client. Byte spans
+//! and [`crate::map::Map::from_text_with`] like every other client. Byte spans
 //! become UTF-16 positions only through [`crate::source::LineIndex`].
 
 pub mod analysis;

@@ -12,6 +12,9 @@
 //! marks the document dirty; dirty documents are analysed and their
 //! diagnostics published when no message is waiting (so a burst of
 //! keystrokes costs one analysis), or earlier when a request needs them.
+//! Before each round the open map and GeoJSON buffers become the overlay
+//! maps are read through (`sync_overlay`); when it changed, every mission
+//! and map part is analysed again.
 //!
 //! **Invariant: client input never takes the server down.** Every request
 //! and notification handler runs under `catch_unwind`; a failing request is
@@ -21,6 +24,7 @@
 use super::analysis::{Analysis, Analyzer, DocKind, Settings, canonical_uri, position_offset};
 use super::features;
 use super::uri;
+use crate::map::Overlay;
 use crate::source::{LineIndex, Span};
 use lsp_server::{Connection, ErrorCode, Message, Notification, Request, RequestId, Response};
 use lsp_types::notification::{self as n, Notification as _};
@@ -373,12 +377,8 @@ impl Server<'_> {
     /// changed since); `None` for a document that is not open.
     fn current(&mut self, uri: &Uri) -> Option<&Analysis> {
         if self.docs.get(uri).is_some_and(|d| d.dirty) {
-            self.analyze(uri);
-            self.reclassify();
-            if self.docs.get(uri).is_some_and(|d| d.dirty) {
-                self.analyze(uri);
-            }
-            self.sync_related();
+            // All of them: a change to a map buffer changes the missions.
+            self.flush();
         }
         self.docs.get(uri).and_then(|d| d.analysis.as_ref())
     }
@@ -436,8 +436,12 @@ impl Server<'_> {
                         });
                     }
                     // A broken map that was open may now need its
-                    // diagnostics from the missions that use it.
-                    self.sync_related();
+                    // diagnostics from the missions that use it: once they
+                    // are checked against the disk, for a map part (its
+                    // buffer leaves the overlay, and the flush re-checks).
+                    if !doc.kind.is_map_part() {
+                        self.sync_related();
+                    }
                 }
             }
             n::DidSaveTextDocument::METHOD => {
@@ -447,7 +451,7 @@ impl Server<'_> {
                 let is_map = self
                     .docs
                     .get(&p.text_document.uri)
-                    .is_some_and(|d| d.kind == DocKind::Map)
+                    .is_some_and(|d| d.kind.is_map_part())
                     || uri::to_path(&p.text_document.uri)
                         .and_then(|p| p.canonicalize().ok())
                         .is_some_and(|p| self.map_paths().contains(&p))
@@ -488,14 +492,34 @@ impl Server<'_> {
     }
 
     /// A map (or a GeoJSON file a map names) changed on disk: load maps
-    /// afresh and re-check every mission and every open map, whose
-    /// GeoJSON is read from disk.
+    /// afresh and re-check every mission and every open map part.
     fn reload_maps(&mut self) {
         self.analyzer.reload_maps();
+        self.recheck_map_users();
+    }
+
+    fn recheck_map_users(&mut self) {
         for d in self.docs.values_mut() {
-            if d.kind.is_mission() || d.kind == DocKind::Map {
+            if d.kind.is_mission() || d.kind.is_map_part() {
                 d.dirty = true;
             }
+        }
+    }
+
+    /// Maps are read through the open map and GeoJSON buffers: when one of
+    /// them changed (or opened, or closed), every mission and map part is
+    /// checked again.
+    fn sync_overlay(&mut self) {
+        let mut overlay = Overlay::default();
+        for d in self.docs.values() {
+            if d.kind.is_map_part()
+                && let Some(p) = uri::to_path(&d.canonical)
+            {
+                overlay.insert(&p, d.text.clone());
+            }
+        }
+        if self.analyzer.set_overlay(overlay) {
+            self.recheck_map_users();
         }
     }
 
@@ -530,9 +554,10 @@ impl Server<'_> {
     /// Analyses every dirty document.
     fn flush(&mut self) {
         let mut any = false;
-        // Two rounds: a YAML file that turned out to be a map is analysed
-        // again as one.
-        for _ in 0..2 {
+        // A YAML file that turned out to be a map is analysed again as one,
+        // and then the missions through its buffer.
+        for _ in 0..3 {
+            self.sync_overlay();
             let dirty: Vec<Uri> = self
                 .docs
                 .iter()
@@ -554,12 +579,18 @@ impl Server<'_> {
     }
 
     /// An open YAML document that an open mission uses as its map is a map
-    /// document from now on.
+    /// document from now on, and an open `.json` document a map names as
+    /// its GeoJSON is a GeoJSON document.
     fn reclassify(&mut self) {
         let maps = self.map_paths();
         for d in self.docs.values_mut() {
-            if d.kind == DocKind::YamlMission && uri::to_path(&d.canonical).is_some_and(|p| maps.contains(&p)) {
+            let Some(p) = uri::to_path(&d.canonical) else { continue };
+            if d.kind == DocKind::YamlMission && maps.contains(&p) {
                 d.kind = DocKind::Map;
+                d.dirty = true;
+            } else if d.kind == DocKind::Other && is_geojson(d.canonical.as_str()) && self.analyzer.is_named_geojson(&p)
+            {
+                d.kind = DocKind::GeoJson;
                 d.dirty = true;
             }
         }

@@ -20,7 +20,7 @@
 
 use super::geo::{EnuFrame, LatLon};
 use super::geometry::{Polygon, Shape, Vec2};
-use super::{Feature, FeatureKind, MAX_MAP_BYTES, normalize_name, reaches_map, unknown_kind};
+use super::{Feature, FeatureKind, MAX_MAP_BYTES, Overlay, normalize_name, reaches_map, unknown_kind};
 use crate::diagnostic::render::FileReport;
 use crate::diagnostic::{Code, Diagnostic};
 use crate::source::{SourceFile, Span};
@@ -44,12 +44,17 @@ pub(super) struct Context<'a> {
     pub taken: &'a [String],
     /// The map's extent (m), when the map's size is valid.
     pub extent: Option<Vec2>,
+    /// Where the file is read from (an editor's buffer, or the disk).
+    pub files: &'a Overlay,
 }
 
 /// Reads and checks the GeoJSON file at `path`: its features, and the
 /// file as read (their spans point into it).
 pub(super) fn load(path: &Path, cx: &Context) -> Result<(Vec<Feature>, SourceFile), GeoJsonError> {
-    let bytes = std::fs::read(path).map_err(|e| GeoJsonError::Unreadable(e.to_string()))?;
+    let bytes = cx
+        .files
+        .read(path)
+        .map_err(|e| GeoJsonError::Unreadable(e.to_string()))?;
     let display = path.display().to_string();
     let report = |text: String, diagnostics: Vec<Diagnostic>| {
         GeoJsonError::Invalid(FileReport {

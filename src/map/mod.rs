@@ -22,7 +22,44 @@ use crate::yaml::{self, YNode};
 use geo::{EnuFrame, LatLon};
 use geometry::{Aabb, Polygon, Shape, Vec2};
 use serde::Serialize;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+
+/// Texts that stand in for files on disk: what an editor holds for the map
+/// files and GeoJSON files it has open, unsaved edits included. A map read
+/// through an overlay sees those texts; every other file (and every file,
+/// through the empty overlay the command line uses) is read from disk.
+/// Keyed by canonical path.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Overlay {
+    files: HashMap<PathBuf, String>,
+}
+
+impl Overlay {
+    /// The key of `path`: its canonical form where it exists.
+    fn key(path: &Path) -> PathBuf {
+        path.canonicalize().unwrap_or_else(|_| path.to_path_buf())
+    }
+
+    /// Stands `text` in for the file at `path`.
+    pub fn insert(&mut self, path: &Path, text: String) {
+        self.files.insert(Self::key(path), text);
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.files.is_empty()
+    }
+
+    /// The bytes of the file at `path`: its overlay text, or the disk's.
+    pub fn read(&self, path: &Path) -> std::io::Result<Vec<u8>> {
+        if !self.files.is_empty()
+            && let Some(t) = self.files.get(&Self::key(path))
+        {
+            return Ok(t.as_bytes().to_vec());
+        }
+        std::fs::read(path)
+    }
+}
 
 /// What a feature is; decides how the resolver and the simulator treat it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, serde::Deserialize)]
@@ -517,12 +554,18 @@ pub const MAX_EXTENT_M: f64 = 4096.0;
 impl Map {
     /// Loads `map.yaml` (or a folder containing it).
     pub fn load(path: &Path) -> Result<Map, MapError> {
+        Map::load_with(path, &Overlay::default())
+    }
+
+    /// Loads `map.yaml` (or a folder containing it), reading it and its
+    /// GeoJSON file through `files`.
+    pub fn load_with(path: &Path, files: &Overlay) -> Result<Map, MapError> {
         let file = if path.is_dir() {
             path.join("map.yaml")
         } else {
             path.to_path_buf()
         };
-        let bytes = std::fs::read(&file).map_err(|e| MapError::Io {
+        let bytes = files.read(&file).map_err(|e| MapError::Io {
             path: file.clone(),
             error: e.to_string(),
         })?;
@@ -560,16 +603,21 @@ impl Map {
             }
         };
         let dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
-        Map::from_text(display, text, dir)
+        Map::from_text_with(display, text, dir, files)
     }
 
     /// Parses and validates map text. `dir` is where relative image paths
     /// point.
     pub fn from_text(path: String, text: String, dir: PathBuf) -> Result<Map, MapError> {
+        Map::from_text_with(path, text, dir, &Overlay::default())
+    }
+
+    /// [`Map::from_text`], reading the map's GeoJSON file through `files`.
+    pub fn from_text_with(path: String, text: String, dir: PathBuf, files: &Overlay) -> Result<Map, MapError> {
         let mut diags = Vec::new();
         let mut related = Vec::new();
         let map = match yaml::parse(&text, Code::InvalidMap) {
-            Ok(root) => build(&root, &dir, &mut diags, &mut related),
+            Ok(root) => build(&root, &dir, files, &mut diags, &mut related),
             Err(d) => {
                 diags.push(d);
                 None
@@ -678,7 +726,13 @@ const FEATURE_KEYS: &[&str] = &[
     "name", "kind", "aliases", "circle", "rect", "polygon", "point", "outflow", "berth", "depth",
 ];
 
-fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>, related: &mut Vec<FileReport>) -> Option<Map> {
+fn build(
+    root: &YNode,
+    dir: &Path,
+    files: &Overlay,
+    diags: &mut Vec<Diagnostic>,
+    related: &mut Vec<FileReport>,
+) -> Option<Map> {
     if root.entries().is_none() {
         diags.push(root.expected(Code::InvalidMap, "a mapping", "map"));
         return None;
@@ -817,6 +871,7 @@ fn build(root: &YNode, dir: &Path, diags: &mut Vec<Diagnostic>, related: &mut Ve
                     frame: EnuFrame::new(origin),
                     taken: &taken,
                     extent: bounded,
+                    files,
                 };
                 match geojson::load(&path, &cx) {
                     Ok((more, source)) => {

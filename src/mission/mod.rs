@@ -49,18 +49,83 @@ impl Default for CheckOptions {
 }
 
 /// Loaded maps by file path, so checking a folder loads each map once.
+///
+/// Maps are read through the cache's [`map::Overlay`] (empty, so from
+/// disk, except in the language server, which puts its open map and
+/// GeoJSON buffers there). The cache also remembers which map files name
+/// which GeoJSON file, across [`MapCache::clear`], so an editor can find
+/// the map that checks an open GeoJSON file.
 #[derive(Default)]
 pub struct MapCache {
     maps: HashMap<PathBuf, Result<Arc<Map>, Arc<MapError>>>,
+    overlay: map::Overlay,
+    /// Canonical GeoJSON path → canonical paths of map files naming it.
+    owners: HashMap<PathBuf, Vec<PathBuf>>,
+}
+
+fn canonical(p: &Path) -> PathBuf {
+    p.canonicalize().unwrap_or_else(|_| p.to_path_buf())
 }
 
 impl MapCache {
     pub fn load(&mut self, file: &Path) -> Result<Arc<Map>, Arc<MapError>> {
-        let key = file.canonicalize().unwrap_or_else(|_| file.to_path_buf());
-        self.maps
-            .entry(key)
-            .or_insert_with(|| Map::load(file).map(Arc::new).map_err(Arc::new))
-            .clone()
+        let key = canonical(file);
+        if let Some(r) = self.maps.get(&key) {
+            return r.clone();
+        }
+        let r = Map::load_with(file, &self.overlay).map(Arc::new).map_err(Arc::new);
+        let map_file = if file.is_dir() {
+            file.join("map.yaml")
+        } else {
+            file.to_path_buf()
+        };
+        self.note(&map_file, r.as_deref().map_err(|e| &**e));
+        self.maps.insert(key, r.clone());
+        r
+    }
+
+    /// The texts maps are read through.
+    pub fn overlay(&self) -> &map::Overlay {
+        &self.overlay
+    }
+
+    /// Reads maps through `overlay` from now on; forgets the loaded maps
+    /// when it differs from the one before. Returns whether it did.
+    pub fn set_overlay(&mut self, overlay: map::Overlay) -> bool {
+        if overlay == self.overlay {
+            return false;
+        }
+        self.overlay = overlay;
+        self.clear();
+        true
+    }
+
+    /// Forgets every loaded map (a file changed on disk).
+    pub fn clear(&mut self) {
+        self.maps.clear();
+    }
+
+    /// Records which GeoJSON file the map file `map_file` names, from the
+    /// result of loading it.
+    pub fn note(&mut self, map_file: &Path, loaded: Result<&Map, &MapError>) {
+        let geojson = match loaded {
+            Ok(m) => m.geojson.as_ref().map(|g| PathBuf::from(&g.path)),
+            // A map's related reports are its GeoJSON file's.
+            Err(MapError::Invalid { related, .. }) => related.first().map(|r| PathBuf::from(&r.path)),
+            Err(_) => None,
+        };
+        if let Some(g) = geojson {
+            let owners = self.owners.entry(canonical(&g)).or_default();
+            let m = canonical(map_file);
+            if !owners.contains(&m) {
+                owners.push(m);
+            }
+        }
+    }
+
+    /// Map files seen to name the GeoJSON file at `geojson`.
+    pub fn maps_naming(&self, geojson: &Path) -> &[PathBuf] {
+        self.owners.get(&canonical(geojson)).map_or(&[], Vec::as_slice)
     }
 }
 
