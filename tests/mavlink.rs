@@ -10,7 +10,10 @@ use guidec::exec::target::{Command, FixRefused, LinkState, Sensed, Target, Targe
 use guidec::exec::vehicle::{self, Vehicle, VehicleOptions, VehicleStats};
 use guidec::map::Map;
 use guidec::world::{Action, wrap_pi};
-use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavType};
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavResult,
+    MavType,
+};
 use mavlink::{MavConnection, MavHeader, SigningConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -719,7 +722,7 @@ fn odd_vehicle_messages_never_panic_the_target() {
         );
         assert_eq!(g.sigma, 0.5, "{g:?}");
         assert!(
-            matches!(s.fix_refused[..], [FixRefused::NotOnEarth { .. }]),
+            matches!(s.fix_refused.recent()[..], [FixRefused::NotOnEarth { .. }]),
             "{:?}",
             s.fix_refused
         );
@@ -784,7 +787,7 @@ fn a_receiver_without_lock_is_no_fix_and_the_run_goes_on_through_the_outage() {
         let s = t
             .step(&cmd(0.0, pose.heading, true))
             .expect("a step through the outage");
-        for r in &s.fix_refused {
+        for r in s.fix_refused.recent() {
             assert_eq!(
                 r,
                 &FixRefused::NoPosition {
@@ -792,7 +795,7 @@ fn a_receiver_without_lock_is_no_fix_and_the_run_goes_on_through_the_outage() {
                 }
             );
         }
-        refused += s.fix_refused.len();
+        refused += s.fix_refused.total();
         match s.gps {
             Some(g) => {
                 assert!(lake().bounds().contains(g.position), "{g:?}");
@@ -849,31 +852,30 @@ fn a_receiver_without_lock_at_the_start_is_a_start_error_that_says_so() {
     assert_eq!(stats.fixes_served, 0);
 }
 
-#[test]
-fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
-    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, GpsFixType, MavResult};
-    let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
-    let port = socket.local_addr().expect("addr").port();
-    let conn = link::udpin_on(socket).expect("udpin");
-    let frame = lake().frame();
-    let (lat, lon) = link::enu_to_e7(&frame, guidec::map::geometry::Vec2::new(60.0, 70.0));
-    // The answers, in turn: off the Earth; a refusal (COMMAND_ACK DENIED,
-    // no GPS_RAW_INT); Null Island (a receiver glitch, claiming a 3-D fix);
-    // 1.2 km east of the map; a good fix on the lake.
-    let east = link::enu_to_e7(
-        &frame,
-        guidec::map::geometry::Vec2::new(lake().extent().x + 1200.0, 50.0),
-    );
-    let answers = [
-        Some((i32::MAX, i32::MIN)),
-        None,
-        Some((0, 0)),
-        Some(east),
-        Some((lat, lon)),
-    ];
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    let fake = std::thread::spawn(move || {
+/// How a fake vehicle answers one request for a GPS_RAW_INT: its
+/// COMMAND_ACK's result, then these GPS_RAW_INTs.
+type Answer = (MavResult, Vec<GPS_RAW_INT_DATA>);
+
+fn gps_at(lat: i32, lon: i32, fix_type: GpsFixType) -> GPS_RAW_INT_DATA {
+    GPS_RAW_INT_DATA {
+        lat,
+        lon,
+        eph: 120,
+        fix_type,
+        ..GPS_RAW_INT_DATA::DEFAULT
+    }
+}
+
+/// A fake vehicle on `conn` for up to 8 s (or until `stop`): ATTITUDE
+/// every 100 ms of its clock, a Rover heartbeat every 500 ms, and the
+/// n-th request for a fix answered with `answers[(n - 1) % len]`.
+fn answering_vehicle(
+    conn: mavlink::Connection<MavMessage>,
+    answers: Vec<Answer>,
+    stop: Arc<AtomicBool>,
+) -> JoinHandle<()> {
+    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, COMMAND_ACK_DATA};
+    std::thread::spawn(move || {
         let h = MavHeader {
             system_id: 1,
             component_id: 1,
@@ -881,36 +883,23 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
         };
         let (mut t_ms, mut k, mut asked) = (1000u32, 0u32, 0usize);
         let until = Instant::now() + Duration::from_secs(8);
-        while !s.load(Ordering::Relaxed) && Instant::now() < until {
+        while !stop.load(Ordering::Relaxed) && Instant::now() < until {
             while let Ok((_, m)) = conn.try_recv() {
                 if let MavMessage::COMMAND_LONG(c) = m {
                     let answer = (c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE).then(|| {
                         asked += 1;
-                        answers[(asked - 1) % answers.len()]
+                        &answers[(asked - 1) % answers.len()]
                     });
                     let _ = conn.send(
                         &h,
                         &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                             command: c.command,
-                            result: if answer == Some(None) {
-                                MavResult::MAV_RESULT_DENIED
-                            } else {
-                                MavResult::MAV_RESULT_ACCEPTED
-                            },
+                            result: answer.map_or(MavResult::MAV_RESULT_ACCEPTED, |a| a.0),
                             ..COMMAND_ACK_DATA::DEFAULT
                         }),
                     );
-                    if let Some(Some((lat, lon))) = answer {
-                        let _ = conn.send(
-                            &h,
-                            &MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
-                                lat,
-                                lon,
-                                eph: 120,
-                                fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
-                                ..GPS_RAW_INT_DATA::DEFAULT
-                            }),
-                        );
+                    for g in answer.map_or(&[][..], |a| &a.1[..]) {
+                        let _ = conn.send(&h, &MavMessage::GPS_RAW_INT(g.clone()));
                     }
                 }
             }
@@ -929,7 +918,38 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-    });
+    })
+}
+
+#[test]
+fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
+    let port = socket.local_addr().expect("addr").port();
+    let conn = link::udpin_on(socket).expect("udpin");
+    let frame = lake().frame();
+    let (lat, lon) = link::enu_to_e7(&frame, guidec::map::geometry::Vec2::new(60.0, 70.0));
+    // The answers, in turn: off the Earth; a refusal (COMMAND_ACK DENIED,
+    // no GPS_RAW_INT); Null Island (a receiver glitch, claiming a 3-D fix);
+    // 1.2 km east of the map; a good fix on the lake.
+    let east = link::enu_to_e7(
+        &frame,
+        guidec::map::geometry::Vec2::new(lake().extent().x + 1200.0, 50.0),
+    );
+    let fix3 = |(lat, lon): (i32, i32)| {
+        (
+            MavResult::MAV_RESULT_ACCEPTED,
+            vec![gps_at(lat, lon, GpsFixType::GPS_FIX_TYPE_3D_FIX)],
+        )
+    };
+    let answers = vec![
+        fix3((i32::MAX, i32::MIN)),
+        (MavResult::MAV_RESULT_DENIED, Vec::new()),
+        fix3((0, 0)),
+        fix3(east),
+        fix3((lat, lon)),
+    ];
+    let stop = Arc::new(AtomicBool::new(false));
+    let fake = answering_vehicle(conn, answers, stop.clone());
     let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}")).expect("address");
     let mut o = AsvOptions::new(address, None, frame);
     o.start_timeout = Duration::from_secs(5);
@@ -948,23 +968,23 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
         "{g:?}"
     );
     assert!((g.sigma - 1.2).abs() < 1e-9, "HDOP 1.2 × 1 m: {g:?}");
-    assert_eq!(s.fix_refused.len(), 4, "{:?}", s.fix_refused);
+    assert_eq!(s.fix_refused.total(), 4, "{:?}", s.fix_refused);
     assert!(
-        matches!(s.fix_refused[0], FixRefused::NotOnEarth { lat_deg, .. } if lat_deg > 214.0),
+        matches!(s.fix_refused.recent()[0], FixRefused::NotOnEarth { lat_deg, .. } if lat_deg > 214.0),
         "{:?}",
-        s.fix_refused[0]
+        s.fix_refused.recent()[0]
     );
     assert_eq!(
-        s.fix_refused[1],
+        s.fix_refused.recent()[1],
         FixRefused::Denied {
             result: "MAV_RESULT_DENIED".into()
         }
     );
     assert_eq!(
-        s.fix_refused[1].to_string(),
+        s.fix_refused.recent()[1].to_string(),
         "the vehicle refused the request (MAV_RESULT_DENIED)"
     );
-    for (r, far) in [(&s.fix_refused[2], 1e6), (&s.fix_refused[3], 1199.0)] {
+    for (r, far) in [(&s.fix_refused.recent()[2], 1e6), (&s.fix_refused.recent()[3], 1199.0)] {
         match r {
             FixRefused::OffMap { distance_m, margin_m } => {
                 assert!(*distance_m > far && *margin_m == FIX_MARGIN_M, "{r:?}");
@@ -973,13 +993,56 @@ fn fixes_off_the_earth_or_far_off_the_map_never_reach_the_estimate() {
         }
     }
     assert!(
-        s.fix_refused[3]
+        s.fix_refused.recent()[3]
             .to_string()
             .starts_with("the position is 1200 m off the map"),
         "{}",
-        s.fix_refused[3]
+        s.fix_refused.recent()[3]
     );
     assert_eq!(t.fixes_received(), 2);
+    stop.store(true, Ordering::Relaxed);
+    fake.join().expect("fake vehicle");
+}
+
+#[test]
+fn a_flood_of_answers_without_lock_is_counted_and_only_the_last_few_are_kept() {
+    use guidec::exec::target::Refusals;
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
+    let port = socket.local_addr().expect("addr").port();
+    let conn = link::udpin_on(socket).expect("udpin");
+    let frame = lake().frame();
+    let (lat, lon) = link::enu_to_e7(&frame, guidec::map::geometry::Vec2::new(60.0, 70.0));
+    let good = (
+        MavResult::MAV_RESULT_ACCEPTED,
+        vec![gps_at(lat, lon, GpsFixType::GPS_FIX_TYPE_3D_FIX)],
+    );
+    // Every other request is answered by 300 GPS_RAW_INTs without lock.
+    let flood = (
+        MavResult::MAV_RESULT_ACCEPTED,
+        vec![gps_at(0, 0, GpsFixType::GPS_FIX_TYPE_NO_FIX); 300],
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    let fake = answering_vehicle(conn, vec![good, flood], stop.clone());
+    let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}")).expect("address");
+    let mut o = AsvOptions::new(address, None, frame);
+    o.start_timeout = Duration::from_secs(5);
+    o.fix_area = Some((lake().bounds(), FIX_MARGIN_M));
+    o.fix_retries = 4;
+    let mut t = AsvTarget::new(o);
+    t.start().expect("the first answer is good").expect("pose");
+    let s = t.step(&cmd(0.0, 0.3, true)).expect("step");
+    assert!(s.gps.is_some(), "the third answer is good");
+    // Loopback keeps them all; a few lost would still be a flood.
+    assert!(s.fix_refused.total() >= 200, "{}", s.fix_refused.total());
+    assert_eq!(s.fix_refused.recent().len(), Refusals::KEPT);
+    assert!(
+        s.fix_refused
+            .recent()
+            .iter()
+            .all(|r| matches!(r, FixRefused::NoPosition { fix_type } if fix_type == "GPS_FIX_TYPE_NO_FIX")),
+        "{:?}",
+        s.fix_refused
+    );
     stop.store(true, Ordering::Relaxed);
     fake.join().expect("fake vehicle");
 }

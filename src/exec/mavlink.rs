@@ -38,7 +38,7 @@ use super::link::{
     self, GCS_COMPONENT, GCS_SYSTEM, GPS_RAW_INT_ID, LinkAddress, MODE_GUIDED, MODE_HOLD, MavConn, VEHICLE_COMPONENT,
     VEHICLE_SYSTEM,
 };
-use super::target::{Command, FixRefused, LinkState, Sensed, Target, TargetError, VehicleMode};
+use super::target::{Command, FixRefused, LinkState, Refusals, Sensed, Target, TargetError, VehicleMode};
 use crate::map::geo::EnuFrame;
 use crate::map::geometry::Aabb;
 use crate::world::sensors::{GpsFix, ImuSample};
@@ -138,7 +138,7 @@ pub struct AsvTarget {
     want_fix: bool,
     fix: Option<GpsFix>,
     /// Answers refused since the last step began.
-    refused: Vec<FixRefused>,
+    refused: Refusals,
     fix_requests: u64,
     fixes_received: u64,
     last_heading_sp: f64,
@@ -167,7 +167,7 @@ impl AsvTarget {
             acks: Vec::new(),
             want_fix: false,
             fix: None,
-            refused: Vec::new(),
+            refused: Refusals::default(),
             fix_requests: 0,
             fixes_received: 0,
             last_heading_sp: 0.0,
@@ -600,7 +600,7 @@ impl AsvTarget {
             return Err(TargetError::Start(match self.refused.last() {
                 Some(why) => format!(
                     "no usable GPS fix for the start pose: {} answer(s) refused, the last because {why}",
-                    self.refused.len()
+                    self.refused.total()
                 ),
                 None => "the vehicle answered no request for a GPS fix".into(),
             }));

@@ -432,7 +432,7 @@ impl<'a> Session<'a> {
             let message = match sensed.fix_refused.last() {
                 Some(why) => format!(
                     "an exact fix was requested but no answer was usable: {} refused, the last because {why}",
-                    sensed.fix_refused.len()
+                    sensed.fix_refused.total()
                 ),
                 None => "an exact fix was requested but none arrived".into(),
             };

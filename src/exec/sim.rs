@@ -1,7 +1,7 @@
 //! The `sim` target: the world of [`crate::world`] in-process, stepped as
 //! fast as the CPU allows or paced to real time.
 
-use super::target::{Command, LinkState, Sensed, Target, TargetError, VehicleMode};
+use super::target::{Command, LinkState, Refusals, Sensed, Target, TargetError, VehicleMode};
 use crate::map::Map;
 use crate::world::{Action, Pose, World, WorldConfig};
 use std::time::{Duration, Instant};
@@ -72,7 +72,7 @@ impl Target for SimTarget {
                 VehicleMode::Guided
             },
             link: LinkState::Ok,
-            fix_refused: Vec::new(),
+            fix_refused: Refusals::default(),
         })
     }
 

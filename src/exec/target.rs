@@ -64,8 +64,53 @@ pub struct Sensed {
     /// Link health.
     pub link: LinkState,
     /// Answers to the step's fix requests that could not be used as an
-    /// exact fix, oldest first (empty when none came or all were good).
-    pub fix_refused: Vec<FixRefused>,
+    /// exact fix (none when none came or all were good).
+    pub fix_refused: Refusals,
+}
+
+/// The answers one step refused: how many, and the last
+/// [`Refusals::KEPT`] of them, oldest first. Bounded, so a vehicle that
+/// floods bad answers costs no memory.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Refusals {
+    recent: Vec<FixRefused>,
+    total: usize,
+}
+
+impl Refusals {
+    /// How many refusals are kept.
+    pub const KEPT: usize = 32;
+
+    pub fn push(&mut self, why: FixRefused) {
+        if self.recent.len() >= Self::KEPT {
+            self.recent.remove(0);
+        }
+        self.recent.push(why);
+        self.total += 1;
+    }
+
+    /// The last [`Refusals::KEPT`] refusals, oldest first.
+    pub fn recent(&self) -> &[FixRefused] {
+        &self.recent
+    }
+
+    pub fn last(&self) -> Option<&FixRefused> {
+        self.recent.last()
+    }
+
+    /// How many answers were refused, kept or not.
+    pub fn total(&self) -> usize {
+        self.total
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.total == 0
+    }
+
+    pub fn clear(&mut self) {
+        self.recent.clear();
+        self.total = 0;
+    }
 }
 
 /// A GPS answer the target would not hand the estimator as an exact fix.
@@ -148,4 +193,32 @@ pub trait Target {
     fn step(&mut self, cmd: &Command) -> Result<Sensed, TargetError>;
     /// Stops the vehicle (throttle 0, hold) at the end of a run or on abort.
     fn stop(&mut self) -> Result<(), TargetError>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refusals_count_all_and_keep_the_last_few() {
+        let mut r = Refusals::default();
+        assert!(r.is_empty() && r.last().is_none());
+        for i in 0..100 {
+            r.push(FixRefused::NoPosition {
+                fix_type: format!("T{i}"),
+            });
+        }
+        assert_eq!(r.total(), 100);
+        assert_eq!(r.recent().len(), Refusals::KEPT);
+        let first = 100 - Refusals::KEPT;
+        assert_eq!(
+            r.recent()[0],
+            FixRefused::NoPosition {
+                fix_type: format!("T{first}")
+            }
+        );
+        assert_eq!(r.last(), Some(&FixRefused::NoPosition { fix_type: "T99".into() }));
+        r.clear();
+        assert!(r.is_empty() && r.recent().is_empty() && r.total() == 0);
+    }
 }
