@@ -249,3 +249,100 @@ fn asv_runs_refuse_bad_links_and_missing_keys() {
     assert!(err.contains("udpin"), "{err}");
     let _ = std::fs::remove_dir_all(tmp("bad"));
 }
+
+/// A fig3 run (tracker) against a vehicle whose 5th fix is reported 40 m
+/// east of the boat, with `extra` run flags: the run's log, its summary,
+/// and where the 5th fix was reported and where the boat was.
+fn fig3_with_a_glitch(name: &str, extra: &[&str]) -> (Vec<serde_json::Value>, serde_json::Value, [f64; 2], [f64; 2]) {
+    let dir = tmp(name);
+    let key = dir.join("key");
+    std::fs::write(&key, "a glitchy passphrase\n").unwrap();
+    let port = free_port();
+    let vlog = dir.join("vehicle.jsonl");
+    let v = vehicle_with(port, &key, &vlog, &["--gps-glitch", "5@40,0"]);
+    let out = dir.join("run");
+    let run = Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args(["run", "missions/paper/fig3-fountains.yaml", "--target", "asv", "-q"])
+        .args(["--policy", "tracker", "--link", &format!("udpout:127.0.0.1:{port}")])
+        .arg("--signing-key")
+        .arg(&key)
+        .arg("--out")
+        .arg(&out)
+        .args(extra)
+        .output()
+        .unwrap();
+    drop(v);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(matches!(run.status.code(), Some(0 | 1)), "the run ends: {stderr}");
+    let log = lines(&out.join("log.jsonl"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let vehicle_log = lines(&vlog);
+    let glitch = vehicle_log
+        .iter()
+        .find(|l| l.get("glitch").is_some())
+        .expect("the vehicle served a 5th fix");
+    assert_eq!(glitch["fix"], 5);
+    let reported = [glitch["x"].as_f64().unwrap(), glitch["y"].as_f64().unwrap()];
+    let boat = [reported[0] - 40.0, reported[1]];
+    // Every fix served is in the log, the gated one included.
+    assert_eq!(
+        vehicle_log.iter().filter(|l| l.get("fix").is_some()).count(),
+        fixes_in(&log)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    (log, summary, reported, boat)
+}
+
+/// The decision at which the n-th exact fix (counting the start fix as the
+/// first) arrived.
+fn line_of_fix(log: &[serde_json::Value], n: usize) -> &serde_json::Value {
+    log.iter()
+        .filter(|l| l["fix"] == true)
+        .nth(n - 2)
+        .expect("that many fixes")
+}
+
+#[test]
+fn on_a_boat_a_fix_40_m_off_is_gated_and_the_estimate_stays_put() {
+    let dist = |l: &serde_json::Value, p: [f64; 2]| {
+        (l["estimate"]["x"].as_f64().unwrap() - p[0]).hypot(l["estimate"]["y"].as_f64().unwrap() - p[1])
+    };
+    let (log, summary, reported, boat) = fig3_with_a_glitch("gated", &[]);
+    let events: Vec<&serde_json::Value> = log
+        .iter()
+        .flat_map(|l| l["events"].as_array().into_iter().flatten())
+        .filter(|e| e["kind"] == "fix_gated" || e["kind"] == "estimate_reset")
+        .collect();
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert_eq!(events[0]["kind"], "fix_gated");
+    let at = events[0]["at"].as_array().unwrap();
+    assert!(
+        (at[0].as_f64().unwrap() - reported[0]).hypot(at[1].as_f64().unwrap() - reported[1]) < 0.05,
+        "{at:?} against {reported:?}"
+    );
+    let message = events[0]["message"].as_str().unwrap();
+    let off: f64 = message
+        .strip_prefix("a fix ")
+        .and_then(|m| m.split(' ').next())
+        .and_then(|d| d.parse().ok())
+        .unwrap_or_else(|| panic!("{message}"));
+    assert!((35.0..45.0).contains(&off), "{message}");
+    assert!(message.contains(" m from the estimate was not applied"), "{message}");
+    assert_eq!(summary["fixes_gated"], 1, "{summary}");
+    let line = line_of_fix(&log, 5);
+    assert!(
+        line["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "fix_gated")
+    );
+    assert!(dist(line, boat) < 5.0, "the estimate stays with the boat: {line}");
+
+    // Without the gate the same fix drags the estimate off the boat.
+    let (log, summary, _, boat) = fig3_with_a_glitch("ungated", &["--no-fix-gate"]);
+    assert!(summary.get("fixes_gated").is_none(), "{summary}");
+    let line = line_of_fix(&log, 5);
+    assert!(dist(line, boat) > 10.0, "{line}");
+}

@@ -264,8 +264,14 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
 fn flag_values_that_cannot_run_are_usage_errors() {
     let dir = std::env::temp_dir().join(format!("guidec-counts-{}", std::process::id()));
     let out = dir.to_string_lossy().into_owned();
-    let cases: [(&[&str], &str); 14] = [
+    let cases: [(&[&str], &str); 17] = [
         (&["run", "missions/paper/avoid.yaml", "--max-time=-5"], "--max-time"),
+        (&["run", "missions/paper/avoid.yaml", "--fix-gate", "0"], "--fix-gate"),
+        (&["run", "missions/paper/avoid.yaml", "--fix-gate", "nan"], "--fix-gate"),
+        (
+            &["run", "missions/paper/avoid.yaml", "--fix-gate", "20", "--no-fix-gate"],
+            "--fix-gate",
+        ),
         (&["run", "missions/paper/avoid.yaml", "--max-time", "nan"], "--max-time"),
         (&["run", "missions/paper/avoid.yaml", "--max-time", "inf"], "--max-time"),
         (

@@ -61,6 +61,7 @@ impl Sitl {
             key,
             duration_s: Some(600.0),
             gps_outages,
+            gps_glitches: Vec::new(),
         };
         let mut v = Vehicle::new(&map, start, 3, conn, options, Some(&log)).expect("vehicle");
         let stop = Arc::new(AtomicBool::new(false));
@@ -746,6 +747,7 @@ fn the_same_run_works_over_tcp() {
             key: Some(KEY),
             duration_s: Some(120.0),
             gps_outages: Vec::new(),
+            gps_glitches: Vec::new(),
         };
         let mut v = Vehicle::new(&map, start, 5, conn, options, None).map_err(|e| e.to_string())?;
         v.run(&s).map_err(|e| e.to_string())

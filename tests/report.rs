@@ -158,6 +158,7 @@ fn summary(plan: &Plan, lines: &[LogLine]) -> Summary {
         tcr: met as f64 / criteria.len() as f64,
         reward: -1.2,
         fixes: 1,
+        fixes_gated: 0,
         collisions: 1,
         impacts: 0,
         decisions: lines.len() as u64,

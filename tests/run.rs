@@ -550,3 +550,110 @@ fn a_loop_from_a_random_start_begins_at_its_nearest_point() {
     assert!(out.summary.success, "{:#?}", out.completion.verdicts);
     assert!(out.summary.decisions < 60, "{} decisions", out.summary.decisions);
 }
+
+/// The simulator, with the fixes of some decisions moved by an offset (a
+/// receiver's multipath or glitch).
+struct Glitchy {
+    inner: SimTarget,
+    decision: usize,
+    offsets: Vec<(usize, guidec::map::geometry::Vec2)>,
+}
+
+impl exec::target::Target for Glitchy {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+    fn start(&mut self) -> Result<Option<guidec::world::Pose>, exec::target::TargetError> {
+        self.inner.start()
+    }
+    fn step(&mut self, cmd: &exec::target::Command) -> Result<exec::target::Sensed, exec::target::TargetError> {
+        let mut s = self.inner.step(cmd)?;
+        if let Some(g) = &mut s.gps
+            && let Some((_, off)) = self.offsets.iter().find(|(d, _)| *d == self.decision)
+        {
+            g.position = g.position + *off;
+        }
+        self.decision += 1;
+        Ok(s)
+    }
+    fn stop(&mut self) -> Result<(), exec::target::TargetError> {
+        self.inner.stop()
+    }
+}
+
+/// 30 decisions toward (90, 50) in calm water with a fix every decision,
+/// some of them off by `offsets`: per decision, the estimate's distance
+/// from the truth and whether a fix was gated; and the fixes gated in all.
+fn glitchy_run(gate: Option<f64>, offsets: Vec<(usize, guidec::map::geometry::Vec2)>) -> (Vec<(f64, bool)>, u64) {
+    let (plan, map) = plan_of_task("glitchy-gps", "Start at (40, 50). Go to (90, 50).");
+    let inner = SimTarget::new(&map, plan.start_pose(&map), 5, WorldConfig::calm(), false).unwrap();
+    let mut target = Glitchy {
+        inner,
+        decision: 0,
+        offsets,
+    };
+    let opts = RunOptions {
+        seed: 5,
+        max_time_s: Some(30.0),
+        fix_gate: gate,
+        ..RunOptions::default()
+    };
+    let mut s = exec::Session::start(&plan, &map, &mut target, &opts).unwrap();
+    let mut out = Vec::new();
+    while let Some(o) = s.observe() {
+        let a = Action::new(30.0, o.estimate.pose.heading + o.theta_goal, true);
+        let Some(info) = s.step(a) else { break };
+        let t = info.line.truth.unwrap();
+        let e = info.line.estimate;
+        let gated = info.line.events.iter().any(|e| e.kind == EventKind::FixGated);
+        out.push(((e.x - t.x).hypot(e.y - t.y), gated));
+    }
+    let gated = s.fixes_gated();
+    (out, gated)
+}
+
+#[test]
+fn the_fix_gate_keeps_a_lone_outlier_from_the_estimate_and_resets_it_to_two_that_agree() {
+    use guidec::map::geometry::Vec2;
+    let gate = Some(exec::FIX_GATE_NIS);
+    let east = Vec2::new(40.0, 0.0);
+    let north = Vec2::new(0.0, 40.0);
+    let worst = |r: &[(f64, bool)]| r.iter().map(|x| x.0).fold(0.0, f64::max);
+    let gated_at = |r: &[(f64, bool)]| {
+        r.iter()
+            .enumerate()
+            .filter(|(_, x)| x.1)
+            .map(|(i, _)| i)
+            .collect::<Vec<_>>()
+    };
+
+    // Honest fixes all pass the gate.
+    let (r, n) = glitchy_run(gate, Vec::new());
+    assert!(r.len() >= 20, "{} decisions", r.len());
+    assert_eq!(n, 0);
+    assert!(worst(&r) < 2.0, "{r:?}");
+
+    // Without the gate one fix 40 m off drags the estimate over 10 m.
+    let (r, n) = glitchy_run(None, vec![(10, east)]);
+    assert_eq!(n, 0);
+    assert!(r[10].0 > 10.0, "{:?}", r[10]);
+
+    // With it the fix is taken but not applied.
+    let (r, n) = glitchy_run(gate, vec![(10, east)]);
+    assert_eq!((n, gated_at(&r)), (1, vec![10]));
+    assert!(worst(&r) < 2.0, "{r:?}");
+
+    // Two in a row that disagree with each other: neither is applied.
+    let (r, n) = glitchy_run(gate, vec![(10, east), (11, north)]);
+    assert_eq!((n, gated_at(&r)), (2, vec![10, 11]));
+    assert!(worst(&r) < 2.0, "{r:?}");
+
+    // Two in a row that agree: the estimate is what is off, as far as the
+    // executor can tell, so the position is reset to the second. Then the
+    // honest fix is off from that, and the one after it agrees with it:
+    // reset again, to the truth.
+    let (r, n) = glitchy_run(gate, vec![(10, east), (11, east)]);
+    assert_eq!((n, gated_at(&r)), (2, vec![10, 12]));
+    assert!(r[11].0 > 38.0, "{:?}", r[11]);
+    assert!(r[13..].iter().all(|x| x.0 < 2.0), "{r:?}");
+}

@@ -74,6 +74,14 @@ pub struct RunArgs {
     /// vehicle (wall time; default 10).
     #[arg(long, value_parser = positive_seconds)]
     pub abort_after: Option<f64>,
+    /// Innovation gate on exact fixes, as a NIS: a fix that disagrees with
+    /// the estimate beyond it is not applied unless the next one agrees
+    /// with it (default: 27.63 for `--target asv`, off in the simulator).
+    #[arg(long, value_parser = positive_nis, conflicts_with = "no_fix_gate")]
+    pub fix_gate: Option<f64>,
+    /// Apply every fix the vehicle gives, however far from the estimate.
+    #[arg(long)]
+    pub no_fix_gate: bool,
     /// Start pose X,Y[,HEADING_DEG] for the simulator (default: the
     /// mission's start, else the most open water).
     #[arg(long)]
@@ -232,6 +240,24 @@ fn positive_seconds(s: &str) -> Result<f64, String> {
     }
 }
 
+fn positive_nis(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(v) => Err(format!("{v} is not a positive NIS (27.63 is a one-in-a-million gate)")),
+        Err(_) => Err(format!("`{s}` is not a number")),
+    }
+}
+
+/// The fix gate of a run: the flag's, else the target's default.
+fn fix_gate(args: &RunArgs) -> Option<f64> {
+    match (args.fix_gate, args.no_fix_gate, args.target) {
+        (_, true, _) => None,
+        (Some(g), false, _) => Some(g),
+        (None, false, TargetKind::Asv) => Some(exec::FIX_GATE_NIS),
+        (None, false, TargetKind::Sim) => None,
+    }
+}
+
 pub fn run(args: &RunArgs) -> ExitCode {
     let prepared = match prepare(args) {
         Ok(p) => p,
@@ -282,6 +308,7 @@ pub fn run(args: &RunArgs) -> ExitCode {
         seed: args.seed,
         start,
         max_time_s: args.max_time,
+        fix_gate: fix_gate(args),
         ..RunOptions::default()
     };
     let budget = opts
@@ -379,7 +406,7 @@ pub(crate) fn finish(
         }
         let s = &out.summary;
         println!(
-            "{}: {} on {} with {} — TCR {:.0} %, {} fix(es), {} collision(s) ({} at {} m/s or more), reward {:.1}, {:.0} s ({:.2} s wall); outputs in {}",
+            "{}: {} on {} with {} — TCR {:.0} %, {} fix(es){}, {} collision(s) ({} at {} m/s or more), reward {:.1}, {:.0} s ({:.2} s wall); outputs in {}",
             s.mission,
             if s.success {
                 "met"
@@ -392,6 +419,11 @@ pub(crate) fn finish(
             s.policy,
             s.tcr * 100.0,
             s.fixes,
+            if s.fixes_gated > 0 {
+                format!(" ({} gated)", s.fixes_gated)
+            } else {
+                String::new()
+            },
             s.collisions,
             s.impacts,
             crate::world::collision::TOUCH_SPEED_M_S,

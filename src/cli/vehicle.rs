@@ -3,6 +3,7 @@
 
 use crate::exec::link::{self, LinkAddress};
 use crate::exec::vehicle::{self, Vehicle, VehicleOptions};
+use crate::map::geometry::Vec2;
 use crate::world::Pose;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -45,6 +46,23 @@ pub struct VehicleArgs {
     /// lock and answers fix requests with NO_FIX; may be repeated.
     #[arg(long = "gps-outage", value_name = "FROM..TO")]
     pub gps_outages: Vec<String>,
+    /// Report the N-th fix served (from 1) moved by DX,DY metres (east,
+    /// north), as multipath does; may be repeated.
+    #[arg(long = "gps-glitch", value_name = "N@DX,DY")]
+    pub gps_glitches: Vec<String>,
+}
+
+/// Parses `N@DX,DY` (the N-th fix, from 1; an offset in metres of at most
+/// 10 km).
+pub fn parse_glitch(s: &str) -> Result<(u64, Vec2), String> {
+    let bad = || format!("--gps-glitch `{s}`: expected N@DX,DY (the N-th fix from 1, metres east and north)");
+    let (n, off) = s.split_once('@').ok_or_else(bad)?;
+    let (dx, dy) = off.split_once(',').ok_or_else(bad)?;
+    let num = |p: &str| p.trim().parse::<f64>().ok().filter(|x| x.is_finite());
+    match (n.trim().parse::<u64>().ok(), num(dx), num(dy)) {
+        (Some(n), Some(dx), Some(dy)) if n >= 1 && dx.hypot(dy) <= 10_000.0 => Ok((n, Vec2::new(dx, dy))),
+        _ => Err(bad()),
+    }
 }
 
 /// Parses `FROM..TO` (seconds of vehicle time, FROM ≥ 0, TO > FROM).
@@ -126,11 +144,19 @@ pub fn run(args: &VehicleArgs) -> ExitCode {
             Err(e) => return fail(e),
         }
     }
+    let mut gps_glitches = Vec::new();
+    for s in &args.gps_glitches {
+        match parse_glitch(s) {
+            Ok(g) => gps_glitches.push(g),
+            Err(e) => return fail(e),
+        }
+    }
     let options = VehicleOptions {
         speedup: args.speedup,
         key,
         duration_s: args.duration,
         gps_outages,
+        gps_glitches,
     };
     let mut v = match Vehicle::new(&map, start, args.seed, conn, options, args.log.as_deref()) {
         Ok(v) => v,
@@ -178,6 +204,16 @@ mod tests {
         assert!(parse_start("1,x").unwrap_err().contains("`x` is not a number"));
         assert!(parse_start("1,2,3,4").is_err());
         assert!(parse_start("1,inf").is_err());
+    }
+
+    #[test]
+    fn glitches_parse_or_say_why_not() {
+        assert_eq!(parse_glitch("5@40,0"), Ok((5, Vec2::new(40.0, 0.0))));
+        assert_eq!(parse_glitch(" 12 @ -3.5 , 20 "), Ok((12, Vec2::new(-3.5, 20.0))));
+        for bad in ["0@1,1", "5", "5@40", "x@1,2", "5@1,NaN", "5@1e9,0", "-1@1,1", "5@1,2,3"] {
+            let e = parse_glitch(bad).unwrap_err();
+            assert!(e.contains(bad) && e.contains("N@DX,DY"), "{e}");
+        }
     }
 
     #[test]

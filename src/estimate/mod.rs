@@ -200,6 +200,43 @@ pub fn propagate(p: &Covariance, g: [f64; 7]) -> Covariance {
     a
 }
 
+/// A GPS fix's innovation: the fix minus the estimated position, and its
+/// covariance (the position's plus the fix's noise), from
+/// [`Ekf::gps_innovation`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Innovation {
+    /// Fix − estimate (m).
+    pub nu: Vec2,
+    /// Its covariance `[xx, xy, yy]` (m²).
+    pub s: [f64; 3],
+}
+
+impl Innovation {
+    /// The normalised innovation squared νᵀS⁻¹ν: χ²₂-distributed for a
+    /// consistent filter and an honest fix. Infinite for a non-finite
+    /// innovation or a covariance that is not positive definite.
+    pub fn nis(&self) -> f64 {
+        let [a, b, c] = self.s;
+        let det = a * c - b * b;
+        if !self.nu.is_finite() || !det.is_finite() || det <= 0.0 || a <= 0.0 {
+            return f64::INFINITY;
+        }
+        let (x, y) = (self.nu.x, self.nu.y);
+        (c * x * x - 2.0 * b * x * y + a * y * y) / det
+    }
+
+    /// The difference of two innovations, with the sum of their
+    /// covariances: its NIS says whether two fixes that disagree with the
+    /// estimate agree with each other (the estimate moved off, rather than
+    /// the receiver).
+    pub fn minus(&self, other: &Innovation) -> Innovation {
+        Innovation {
+            nu: self.nu - other.nu,
+            s: [self.s[0] + other.s[0], self.s[1] + other.s[1], self.s[2] + other.s[2]],
+        }
+    }
+}
+
 /// The extended Kalman filter.
 #[derive(Clone, Debug)]
 pub struct Ekf {
@@ -343,6 +380,23 @@ impl Ekf {
         (c * ex * ex - 2.0 * b * ex * ey + a * ey * ey) / det
     }
 
+    /// The innovation of a GPS fix at `z` whose stated accuracy is `sigma`
+    /// (m, one axis): the fix minus the estimate, with the position's
+    /// covariance plus the fix noise, the larger of the filter's `r_gps` and
+    /// `sigma`² per axis. Reading it changes nothing.
+    pub fn gps_innovation(&self, z: Vec2, sigma: f64) -> Innovation {
+        let stated = if sigma.is_finite() && sigma > 0.0 {
+            sigma * sigma
+        } else {
+            0.0
+        };
+        let r = self.r_gps.max(stated);
+        Innovation {
+            nu: Vec2::new(z.x - self.x[IX], z.y - self.x[IY]),
+            s: [self.p[(IX, IX)] + r, self.p[(IX, IY)], self.p[(IY, IY)] + r],
+        }
+    }
+
     /// Propagates the state and covariance by `dt` seconds.
     pub fn predict(&mut self, dt: f64) {
         if dt.is_nan() || dt <= 0.0 || dt.is_infinite() {
@@ -400,6 +454,35 @@ impl Ekf {
         self.x = x;
         self.x[IPSI] = wrap_pi(self.x[IPSI]);
         self.p = 0.5 * (p + p.transpose());
+        true
+    }
+
+    /// Puts the position at a fix `z` (stated accuracy `sigma`, m per axis),
+    /// forgetting what the filter believed about it: the position's
+    /// variance becomes the fix noise (the larger of `r_gps` and `sigma`²),
+    /// its correlations with the rest of the state zero, and the drift term
+    /// zero. For when the estimate, not the fix, is known to be wrong; a
+    /// non-finite fix changes nothing.
+    pub fn reset_position(&mut self, z: Vec2, sigma: f64) -> bool {
+        if !z.is_finite() {
+            return false;
+        }
+        let stated = if sigma.is_finite() && sigma > 0.0 {
+            sigma * sigma
+        } else {
+            0.0
+        };
+        let r = self.r_gps.max(stated);
+        self.x[IX] = z.x;
+        self.x[IY] = z.y;
+        for i in [IX, IY] {
+            for j in 0..self.p.ncols() {
+                self.p[(i, j)] = 0.0;
+                self.p[(j, i)] = 0.0;
+            }
+            self.p[(i, i)] = r;
+        }
+        self.drift = 0.0;
         true
     }
 

@@ -196,3 +196,84 @@ fn consistency_report() {
         );
     }
 }
+
+#[test]
+fn the_innovation_nis_on_hand_checked_values() {
+    let nis = |nu: (f64, f64), s: [f64; 3]| {
+        Innovation {
+            nu: Vec2::new(nu.0, nu.1),
+            s,
+        }
+        .nis()
+    };
+    // Uncorrelated: 3²/4 + 4²/4.
+    assert!((nis((3.0, 4.0), [4.0, 0.0, 4.0]) - 6.25).abs() < 1e-12);
+    // S = [[2, 1], [1, 2]], S⁻¹ = [[2, -1], [-1, 2]] / 3: νᵀS⁻¹ν for ν = (1, 0)
+    // is 2/3 and for (1, 1) is 2/3 too.
+    assert!((nis((1.0, 0.0), [2.0, 1.0, 2.0]) - 2.0 / 3.0).abs() < 1e-12);
+    assert!((nis((1.0, 1.0), [2.0, 1.0, 2.0]) - 2.0 / 3.0).abs() < 1e-12);
+    // Degenerate or not positive definite: infinite, never "within".
+    assert_eq!(nis((1.0, 0.0), [1.0, 1.0, 1.0]), f64::INFINITY);
+    assert_eq!(nis((1.0, 0.0), [-1.0, 0.0, -1.0]), f64::INFINITY);
+    assert_eq!(nis((f64::NAN, 0.0), [1.0, 0.0, 1.0]), f64::INFINITY);
+    // The difference of two: the ν's subtract, the S's add.
+    let a = Innovation {
+        nu: Vec2::new(40.0, 1.0),
+        s: [1.0, 0.1, 2.0],
+    };
+    let b = Innovation {
+        nu: Vec2::new(39.0, 0.0),
+        s: [0.5, 0.0, 0.5],
+    };
+    let d = a.minus(&b);
+    assert_eq!(d.nu, Vec2::new(1.0, 1.0));
+    assert_eq!(d.s, [1.5, 0.1, 2.5]);
+}
+
+#[test]
+fn a_gps_innovation_uses_the_larger_noise_and_changes_nothing() {
+    let mut ekf = Ekf::new(Pose::new(10.0, 20.0, 0.0), EkfConfig::DEFAULT);
+    for _ in 0..30 {
+        ekf.predict(0.1);
+    }
+    let before = ekf.clone();
+    let p = *ekf.covariance();
+    let r = EkfConfig::DEFAULT.r_gps.powi(2);
+    let inn = ekf.gps_innovation(Vec2::new(13.0, 16.0), 0.1);
+    assert_eq!(inn.nu, Vec2::new(3.0, -4.0));
+    assert_eq!(inn.s, [p[(IX, IX)] + r, p[(IX, IY)], p[(IY, IY)] + r]);
+    // A receiver that states 2 m: its noise, 4 m², is the larger.
+    let inn = ekf.gps_innovation(Vec2::new(13.0, 16.0), 2.0);
+    assert_eq!(inn.s, [p[(IX, IX)] + 4.0, p[(IX, IY)], p[(IY, IY)] + 4.0]);
+    assert_eq!(ekf.mean(), before.mean());
+    assert_eq!(ekf.covariance(), before.covariance());
+}
+
+#[test]
+fn a_position_reset_puts_the_estimate_on_the_fix_and_forgets_its_correlations() {
+    let mut ekf = Ekf::new(Pose::new(10.0, 20.0, 0.5), EkfConfig::DEFAULT);
+    for k in 0..100 {
+        ekf.predict(0.1);
+        ekf.update_heading(0.5 + 0.001 * k as f64);
+        ekf.update_water_speed(1.0);
+    }
+    assert!(ekf.drift() > 0.0 && ekf.covariance()[(IX, IPSI)] != 0.0);
+    let heading = ekf.mean()[IPSI];
+    assert!(
+        !ekf.reset_position(Vec2::new(f64::NAN, 0.0), 1.0),
+        "a non-finite fix is refused"
+    );
+    assert!(ekf.reset_position(Vec2::new(50.0, 60.0), 1.5));
+    assert_eq!((ekf.mean()[IX], ekf.mean()[IY]), (50.0, 60.0));
+    assert_eq!(ekf.mean()[IPSI], heading, "the rest of the state is kept");
+    let p = ekf.covariance();
+    for i in [IX, IY] {
+        for j in 0..5 {
+            let want = if i == j { 2.25 } else { 0.0 };
+            assert_eq!((p[(i, j)], p[(j, i)]), (want, want), "({i}, {j})");
+        }
+    }
+    assert_eq!(ekf.drift(), 0.0);
+    // The next fix there is well within any gate.
+    assert!(ekf.gps_innovation(Vec2::new(50.5, 60.0), 1.5).nis() < 1.0);
+}

@@ -19,7 +19,7 @@ pub mod sim;
 pub mod target;
 pub mod vehicle;
 
-use crate::estimate::{Ekf, EkfConfig};
+use crate::estimate::{Ekf, EkfConfig, Innovation};
 use crate::map::Map;
 use crate::map::geometry::Vec2;
 use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind};
@@ -42,6 +42,24 @@ pub const EXIT_UNMET: u8 = 1;
 pub const EXIT_BAD_INPUT: u8 = 2;
 pub const EXIT_ABORTED: u8 = 3;
 
+/// The fix gate `guidec run --target asv` uses: a fix whose normalised
+/// innovation squared exceeds it disagrees with the estimate more than an
+/// honest fix does once in a million times (χ²₂). In the full Table I
+/// evaluation (every method, 50 trials, the lake and 20 generated lakes:
+/// 149 909 fixes) the largest was 24.5.
+pub const FIX_GATE_NIS: f64 = 27.63;
+
+/// What the fix gate does with a fix.
+enum Gate {
+    /// Apply it (within the gate, or no gate).
+    Apply,
+    /// Put the position at it: it and the gated fix before it agree with
+    /// each other and not with the estimate (the message says so).
+    Reset(String),
+    /// Keep it from the estimate (the message says why).
+    Keep(String),
+}
+
 /// Settings of one run.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -60,6 +78,13 @@ pub struct RunOptions {
     /// A goal leg ends when the estimate is within this fraction of the
     /// goal's tolerance ([`crate::policy::observation::GOAL_AIM`]).
     pub goal_aim: f64,
+    /// Innovation gate on exact fixes (a NIS; `None`: every fix is
+    /// applied). A fix beyond it is taken, and paid for, but not applied,
+    /// unless the fix before it was gated too and the two agree with each
+    /// other: then the estimate is what moved off, and its position is
+    /// reset to the second ([`Ekf::reset_position`]). Off in the simulator, whose receiver has no outliers;
+    /// [`FIX_GATE_NIS`] on a boat, where multipath and glitches do.
+    pub fix_gate: Option<f64>,
 }
 
 impl Default for RunOptions {
@@ -72,6 +97,7 @@ impl Default for RunOptions {
             shield: ShieldConfig::default(),
             ekf: EkfConfig::DEFAULT,
             goal_aim: crate::policy::observation::GOAL_AIM,
+            fix_gate: None,
         }
     }
 }
@@ -182,6 +208,10 @@ pub struct Session<'a> {
     monitor: Monitor<'a>,
     gps_cost: f64,
     fixes: u64,
+    /// Fixes the gate kept from the estimate.
+    fixes_gated: u64,
+    /// The last fix's innovation, when the gate kept it from the estimate.
+    gated: Option<Innovation>,
     collisions: u64,
     impacts: u64,
     reward_sum: f64,
@@ -298,6 +328,8 @@ impl<'a> Session<'a> {
             legs_met: 0,
             gps_cost,
             fixes: 0,
+            fixes_gated: 0,
+            gated: None,
             collisions: 0,
             impacts: 0,
             reward_sum: 0.0,
@@ -385,6 +417,41 @@ impl<'a> Session<'a> {
         self.fixes
     }
 
+    /// Of those, the fixes the gate kept from the estimate.
+    pub fn fixes_gated(&self) -> u64 {
+        self.fixes_gated
+    }
+
+    /// The innovation gate ([`RunOptions::fix_gate`]) on a fix at `z`
+    /// (stated accuracy `sigma`).
+    fn gate(&mut self, z: Vec2, sigma: f64) -> Gate {
+        let Some(gate) = self.opts.fix_gate else {
+            return Gate::Apply;
+        };
+        let inn = self.ekf.gps_innovation(z, sigma);
+        let nis = inn.nis();
+        let before = self.gated.take();
+        if nis <= gate {
+            return Gate::Apply;
+        }
+        let off = inn.nu.x.hypot(inn.nu.y);
+        if let Some(prev) = before
+            && inn.minus(&prev).nis() <= gate
+        {
+            return Gate::Reset(format!(
+                "the position was reset to a fix {off:.1} m from the estimate: it and the fix before it disagree \
+                 with the estimate (NIS {nis:.0}, gate {gate:.1}) and agree with each other"
+            ));
+        }
+        self.gated = Some(inn);
+        self.fixes_gated += 1;
+        Gate::Keep(format!(
+            "a fix {off:.1} m from the estimate was not applied: its innovation (NIS {nis:.0}) is beyond the gate \
+             ({gate:.1}); the next fix is applied if it agrees with the estimate, and resets it if it agrees with \
+             this one"
+        ))
+    }
+
     /// One decision: `proposed` goes through the shield to the target, the
     /// estimator takes what it sensed, the monitor judges, the reward is
     /// computed. Call [`Session::observe`] first; stepping a finished run
@@ -426,8 +493,27 @@ impl<'a> Session<'a> {
         }
         let fix = sensed.gps.is_some();
         if let Some(g) = sensed.gps {
-            self.ekf.update_gps(g.position);
             self.fixes += 1;
+            match self.gate(g.position, g.sigma) {
+                Gate::Apply => {
+                    self.ekf.update_gps(g.position);
+                }
+                Gate::Reset(message) => {
+                    self.ekf.reset_position(g.position, g.sigma);
+                    events.push(Event {
+                        kind: EventKind::EstimateReset,
+                        message,
+                        span: None,
+                        at: Some([g.position.x, g.position.y]),
+                    });
+                }
+                Gate::Keep(message) => events.push(Event {
+                    kind: EventKind::FixGated,
+                    message,
+                    span: None,
+                    at: Some([g.position.x, g.position.y]),
+                }),
+            }
         } else if cmd.action.exact_fix && !matches!(sensed.link, LinkState::Lost { .. }) {
             let message = match sensed.fix_refused.last() {
                 Some(why) => format!(
@@ -618,6 +704,7 @@ impl<'a> Session<'a> {
             tcr: completion.tcr,
             reward: self.reward_sum,
             fixes: self.fixes,
+            fixes_gated: self.fixes_gated,
             collisions: self.collisions,
             impacts: self.impacts,
             decisions: self.decisions,

@@ -24,6 +24,7 @@ use super::link::{
 };
 use crate::map::Map;
 use crate::map::geo::EnuFrame;
+use crate::map::geometry::Vec2;
 use crate::world::{Action, Pose, THROTTLE_MAX, World, wrap_2pi};
 use mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AttitudeTargetTypemask, COMMAND_ACK_DATA, COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType,
@@ -57,6 +58,10 @@ pub struct VehicleOptions {
     /// no lock: a fix request is answered with a GPS_RAW_INT of fix type
     /// NO_FIX and no position, as a real receiver answers under a bridge.
     pub gps_outages: Vec<(f64, f64)>,
+    /// Fixes reported off where the boat is, as multipath or a receiver
+    /// glitch reports them: the n-th fix served (counting from 1) is sent
+    /// moved by the offset (m east, m north).
+    pub gps_glitches: Vec<(u64, Vec2)>,
 }
 
 /// What a finished vehicle run did.
@@ -144,6 +149,16 @@ impl Vehicle {
         {
             return Err(VehicleError::Setup(format!(
                 "GPS outage {from}..{to} must run from a time ≥ 0 s to a later one"
+            )));
+        }
+        if let Some(&(n, off)) = options
+            .gps_glitches
+            .iter()
+            .find(|&&(n, off)| n == 0 || !off.is_finite() || off.x.hypot(off.y) > 10_000.0)
+        {
+            return Err(VehicleError::Setup(format!(
+                "GPS glitch {n}@{},{} must name a fix from 1 on and an offset of at most 10 km",
+                off.x, off.y
             )));
         }
         let world = World::new(map, start, seed).map_err(|e| VehicleError::Setup(e.to_string()))?;
@@ -411,10 +426,17 @@ impl Vehicle {
                 ..GPS_RAW_INT_DATA::DEFAULT
             }));
         }
-        let fix = self.world.gps_fix();
-        let (lat, lon) = link::enu_to_e7(&self.frame, fix.position);
+        let mut fix = self.world.gps_fix();
         let n = self.world.gps_fixes();
-        self.log_line(json!({"t": fix.t, "fix": n, "x": fix.position.x, "y": fix.position.y, "sigma": fix.sigma}));
+        match self.options.gps_glitches.iter().find(|(k, _)| *k == n) {
+            Some(&(_, off)) => {
+                fix.position = fix.position + off;
+                self.log_line(json!({"t": fix.t, "fix": n, "x": fix.position.x, "y": fix.position.y, "sigma": fix.sigma, "glitch": [off.x, off.y]}));
+            }
+            None => self
+                .log_line(json!({"t": fix.t, "fix": n, "x": fix.position.x, "y": fix.position.y, "sigma": fix.sigma})),
+        }
+        let (lat, lon) = link::enu_to_e7(&self.frame, fix.position);
         // A fix sent before the answer to the next request is counted served.
         self.send(&MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
             time_usec: (fix.t * 1e6).round() as u64,

@@ -238,6 +238,8 @@ fn event_badge(kind: EventKind) -> (&'static str, &'static str) {
         EventKind::Shield => ("shield", "event"),
         EventKind::ForcedFix => ("forced fix", "event"),
         EventKind::FixLost => ("fix lost", "bad"),
+        EventKind::FixGated => ("fix gated", "bad"),
+        EventKind::EstimateReset => ("estimate reset", "event"),
         EventKind::LinkLost => ("link lost", "bad"),
         EventKind::LinkRestored => ("link restored", "good"),
         EventKind::ModeChange => ("mode change", "event"),

@@ -63,6 +63,11 @@ pub enum EventKind {
     ForcedFix,
     /// A fix was requested but did not arrive.
     FixLost,
+    /// A fix arrived but the innovation gate kept it from the estimate.
+    FixGated,
+    /// Two fixes in a row disagreed with the estimate and agreed with each
+    /// other: the position was reset to the second.
+    EstimateReset,
     /// The link went quiet / came back.
     LinkLost,
     LinkRestored,
@@ -173,6 +178,10 @@ pub struct Summary {
     pub reward: f64,
     /// Exact fixes that arrived.
     pub fixes: u64,
+    /// Of those, the fixes the innovation gate kept from the estimate
+    /// (omitted when none).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub fixes_gated: u64,
     /// Collisions that began.
     pub collisions: u64,
     /// Of those, the impacts: contacts at
@@ -191,4 +200,8 @@ pub struct Summary {
     pub exit_code: u8,
     /// One verdict per objective and constraint, objectives first.
     pub criteria: Vec<crate::world::completion::Verdict>,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
