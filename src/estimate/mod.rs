@@ -385,12 +385,7 @@ impl Ekf {
     /// covariance plus the fix noise, the larger of the filter's `r_gps` and
     /// `sigma`² per axis. Reading it changes nothing.
     pub fn gps_innovation(&self, z: Vec2, sigma: f64) -> Innovation {
-        let stated = if sigma.is_finite() && sigma > 0.0 {
-            sigma * sigma
-        } else {
-            0.0
-        };
-        let r = self.r_gps.max(stated);
+        let r = self.fix_noise(sigma);
         Innovation {
             nu: Vec2::new(z.x - self.x[IX], z.y - self.x[IY]),
             s: [self.p[(IX, IX)] + r, self.p[(IX, IY)], self.p[(IY, IY)] + r],
@@ -467,12 +462,7 @@ impl Ekf {
         if !z.is_finite() {
             return false;
         }
-        let stated = if sigma.is_finite() && sigma > 0.0 {
-            sigma * sigma
-        } else {
-            0.0
-        };
-        let r = self.r_gps.max(stated);
+        let r = self.fix_noise(sigma);
         self.x[IX] = z.x;
         self.x[IY] = z.y;
         for i in [IX, IY] {
@@ -514,14 +504,37 @@ impl Ekf {
     /// Updates with a GPS position fix (noise `r_gps` per axis) and removes
     /// the drift it observes.
     pub fn update_gps(&mut self, z: Vec2) -> bool {
+        self.update_gps_with(z, self.r_gps)
+    }
+
+    /// Updates with a GPS fix whose receiver states `sigma` (m per axis):
+    /// its noise is the larger of `r_gps` and `sigma`², so a receiver that
+    /// says it is worse than the filter assumes is believed, and one that
+    /// says it is better is not. The simulator's fixes state `r_gps`'s own
+    /// 0.5 m, so for them this is [`Ekf::update_gps`] to the bit.
+    pub fn update_gps_fix(&mut self, z: Vec2, sigma: f64) -> bool {
+        self.update_gps_with(z, self.fix_noise(sigma))
+    }
+
+    /// The noise variance per axis of a fix that states `sigma`.
+    fn fix_noise(&self, sigma: f64) -> f64 {
+        let stated = if sigma.is_finite() && sigma > 0.0 {
+            sigma * sigma
+        } else {
+            0.0
+        };
+        self.r_gps.max(stated)
+    }
+
+    fn update_gps_with(&mut self, z: Vec2, r: f64) -> bool {
         if !z.is_finite() {
             return false;
         }
         let prior = 0.5 * (self.p[(IX, IX)] + self.p[(IY, IY)]);
-        let okx = self.update_component(IX, z.x - self.x[IX], self.r_gps);
-        let oky = self.update_component(IY, z.y - self.x[IY], self.r_gps);
+        let okx = self.update_component(IX, z.x - self.x[IX], r);
+        let oky = self.update_component(IY, z.y - self.x[IY], r);
         if okx || oky {
-            let k = if prior > 0.0 { prior / (prior + self.r_gps) } else { 0.0 };
+            let k = if prior > 0.0 { prior / (prior + r) } else { 0.0 };
             self.drift *= 1.0 - k;
         }
         okx && oky

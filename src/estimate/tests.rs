@@ -277,3 +277,33 @@ fn a_position_reset_puts_the_estimate_on_the_fix_and_forgets_its_correlations() 
     // The next fix there is well within any gate.
     assert!(ekf.gps_innovation(Vec2::new(50.5, 60.0), 1.5).nis() < 1.0);
 }
+
+#[test]
+fn a_fix_stating_its_accuracy_is_weighed_by_it_and_the_simulators_is_the_plain_update() {
+    let mut ekf = Ekf::new(Pose::new(10.0, 20.0, 0.4), EkfConfig::DEFAULT);
+    for k in 0..60 {
+        ekf.predict(0.1);
+        ekf.update_heading(0.4 + 0.001 * k as f64);
+        ekf.update_water_speed(1.0);
+    }
+    let z = Vec2::new(12.0, 21.0);
+    let mut plain = ekf.clone();
+    plain.update_gps(z);
+    // The simulator states 0.5 m, the filter's own r_gps; a receiver that
+    // claims better (RTK's 2 cm) is held to it: both are the plain update,
+    // to the bit.
+    for sigma in [0.5, 0.02, 0.0, f64::NAN] {
+        let mut e = ekf.clone();
+        e.update_gps_fix(z, sigma);
+        assert_eq!(e.mean(), plain.mean(), "σ = {sigma}");
+        assert_eq!(e.covariance(), plain.covariance(), "σ = {sigma}");
+        assert_eq!(e.drift(), plain.drift(), "σ = {sigma}");
+    }
+    // One that states 2 m moves the estimate less and leaves it less sure.
+    let mut coarse = ekf.clone();
+    coarse.update_gps_fix(z, 2.0);
+    let moved = |e: &Ekf| (e.mean()[IX] - ekf.mean()[IX]).hypot(e.mean()[IY] - ekf.mean()[IY]);
+    assert!(moved(&coarse) < 0.8 * moved(&plain), "{} vs {}", moved(&coarse), moved(&plain));
+    assert!(coarse.r95() > 1.3 * plain.r95(), "{} vs {}", coarse.r95(), plain.r95());
+    assert!(coarse.drift() > plain.drift());
+}

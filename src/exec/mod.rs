@@ -496,7 +496,7 @@ impl<'a> Session<'a> {
             self.fixes += 1;
             match self.gate(g.position, g.sigma) {
                 Gate::Apply => {
-                    self.ekf.update_gps(g.position);
+                    self.ekf.update_gps_fix(g.position, g.sigma);
                 }
                 Gate::Reset(message) => {
                     self.ekf.reset_position(g.position, g.sigma);
