@@ -277,6 +277,12 @@ fn fig3_with_a_glitch(name: &str, extra: &[&str]) -> (Vec<serde_json::Value>, se
     let log = lines(&out.join("log.jsonl"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let report = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert_eq!(
+        report.contains("kept from the estimate by the gate"),
+        summary.get("fixes_gated").is_some(),
+        "the report says what the summary says"
+    );
     let vehicle_log = lines(&vlog);
     let glitch = vehicle_log
         .iter()

@@ -303,7 +303,12 @@ fn a_fix_stating_its_accuracy_is_weighed_by_it_and_the_simulators_is_the_plain_u
     let mut coarse = ekf.clone();
     coarse.update_gps_fix(z, 2.0);
     let moved = |e: &Ekf| (e.mean()[IX] - ekf.mean()[IX]).hypot(e.mean()[IY] - ekf.mean()[IY]);
-    assert!(moved(&coarse) < 0.8 * moved(&plain), "{} vs {}", moved(&coarse), moved(&plain));
+    assert!(
+        moved(&coarse) < 0.8 * moved(&plain),
+        "{} vs {}",
+        moved(&coarse),
+        moved(&plain)
+    );
     assert!(coarse.r95() > 1.3 * plain.r95(), "{} vs {}", coarse.r95(), plain.r95());
     assert!(coarse.drift() > plain.drift());
 }

@@ -355,7 +355,15 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
         ),
     );
     stat(&mut h, "reward", num(summary.reward, 2));
-    stat(&mut h, "exact fixes", summary.fixes.to_string());
+    let fixes = if summary.fixes_gated > 0 {
+        format!(
+            "{} ({} kept from the estimate by the gate)",
+            summary.fixes, summary.fixes_gated
+        )
+    } else {
+        summary.fixes.to_string()
+    };
+    stat(&mut h, "exact fixes", fixes);
     stat(
         &mut h,
         "collisions",
