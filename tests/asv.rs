@@ -352,3 +352,90 @@ fn on_a_boat_a_fix_40_m_off_is_gated_and_the_estimate_stays_put() {
     let line = line_of_fix(&log, 5);
     assert!(dist(line, boat) > 10.0, "{line}");
 }
+
+#[test]
+fn a_pilot_switching_the_boat_to_manual_aborts_the_run_and_guidec_lets_go() {
+    use guidec::exec::link::{LinkAddress, read_key};
+    use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, MavMessage, MavType};
+    use mavlink::{MavConnection, MavHeader, SigningConfig};
+    let dir = tmp("pilot");
+    let key = dir.join("key");
+    std::fs::write(&key, "the pilot's passphrase\n").unwrap();
+    let port = free_port();
+    let vlog = dir.join("vehicle.jsonl");
+    let v = vehicle(port, &key, &vlog);
+    let out = dir.join("run");
+    let mut run = Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args(["run", "missions/paper/multi-goal.yaml", "--target", "asv", "-q"])
+        .args(["--link", &format!("udpout:127.0.0.1:{port}"), "--signing-key"])
+        .arg(&key)
+        .arg("--out")
+        .arg(&out)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let log = out.join("log.jsonl");
+    for _ in 0..100 {
+        std::thread::sleep(Duration::from_millis(100));
+        if std::fs::read_to_string(&log).map(|t| t.lines().count()).unwrap_or(0) >= 5 {
+            break;
+        }
+    }
+    // The pilot's ground station (signed with the same key) says MANUAL.
+    let mut pilot = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}"))
+        .unwrap()
+        .open()
+        .unwrap();
+    pilot.setup_signing(Some(SigningConfig::new(read_key(&key).unwrap(), 2, true, false)));
+    let h = MavHeader {
+        system_id: 255,
+        component_id: 191,
+        sequence: 0,
+    };
+    for _ in 0..3 {
+        let _ = pilot.send(
+            &h,
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                mavtype: MavType::MAV_TYPE_GCS,
+                ..HEARTBEAT_DATA::DEFAULT
+            }),
+        );
+        let _ = pilot.send(
+            &h,
+            &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                command: MavCmd::MAV_CMD_DO_SET_MODE,
+                param1: 1.0,
+                param2: 0.0,
+                target_system: 1,
+                target_component: 1,
+                ..COMMAND_LONG_DATA::DEFAULT
+            }),
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let status = run.wait().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    drop(v);
+    assert_eq!(status.code(), Some(3), "a take-over aborts the run");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let ended = summary["ended"].as_str().unwrap();
+    assert!(
+        ended.starts_with("aborted: taken over: the vehicle is in MANUAL"),
+        "{summary}"
+    );
+    let last = lines(&log).pop().unwrap();
+    assert!(
+        last["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "abort" && e["message"].as_str().unwrap().contains("taken over")),
+        "{last}"
+    );
+    // The last mode the boat was put in is the pilot's: guidec let go.
+    let vehicle_log = lines(&vlog);
+    let last_mode = vehicle_log.iter().rev().find(|l| l["command"] == "mode").unwrap();
+    assert_eq!(last_mode["mode"], "manual", "{last_mode}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -11,8 +11,8 @@ use guidec::exec::vehicle::{self, Vehicle, VehicleOptions, VehicleStats};
 use guidec::map::Map;
 use guidec::world::{Action, wrap_pi};
 use mavlink::dialects::ardupilotmega::{
-    COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavResult,
-    MavType,
+    COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag,
+    MavResult, MavType,
 };
 use mavlink::{MavConnection, MavHeader, SigningConfig};
 use rand::{Rng, SeedableRng};
@@ -108,12 +108,16 @@ fn target(port: u16, key: Option<[u8; 32]>) -> AsvTarget {
     AsvTarget::new(o)
 }
 
-/// The HEARTBEAT a Rover in GUIDED sends (for the hand-written vehicles).
+/// The HEARTBEAT an armed Rover in GUIDED sends (for the hand-written
+/// vehicles).
 fn rover_guided_heartbeat() -> MavMessage {
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         custom_mode: 15,
         mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
         autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+            | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED,
         ..HEARTBEAT_DATA::DEFAULT
     })
 }
@@ -183,9 +187,10 @@ fn clean_link_streams_samples_follows_heading_and_every_fix_is_served_once() {
     assert_eq!(t.fixes_received(), stats.fixes_served);
     assert!(log.iter().any(|l| l["command"] == "arm" && l["armed"] == true));
     assert!(log.iter().any(|l| l["command"] == "mode" && l["mode"] == "guided"));
-    assert!(
-        log.iter().any(|l| l["command"] == "mode" && l["mode"] == "hold"),
-        "stop() holds"
+    assert_eq!(
+        log.iter().rfind(|l| l["command"] == "mode").map(|l| l["mode"].clone()),
+        Some(serde_json::json!("hold")),
+        "stop() holds, and nothing puts the vehicle back in GUIDED after it"
     );
     assert!(log.iter().any(|l| l["command"] == "setpoint"
         && l["obeyed"] == true
@@ -428,6 +433,12 @@ fn rogue(port: u16, key: Option<[u8; 32]>) -> mavlink::Connection<MavMessage> {
 }
 
 fn send_arm(c: &mavlink::Connection<MavMessage>) {
+    send_command(c, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0);
+}
+
+/// A heartbeat and a command from another ground station (system 255),
+/// three times.
+fn send_command(c: &mavlink::Connection<MavMessage>, command: MavCmd, param1: f32, param2: f32) {
     let h = MavHeader {
         system_id: 255,
         component_id: 190,
@@ -437,16 +448,17 @@ fn send_arm(c: &mavlink::Connection<MavMessage>) {
         mavtype: MavType::MAV_TYPE_GCS,
         ..HEARTBEAT_DATA::DEFAULT
     });
-    let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        param1: 1.0,
+    let cmd = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command,
+        param1,
+        param2,
         target_system: 1,
         target_component: 1,
         ..COMMAND_LONG_DATA::DEFAULT
     });
     for _ in 0..3 {
         c.send(&h, &hb).expect("send");
-        c.send(&h, &arm).expect("send");
+        c.send(&h, &cmd).expect("send");
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -1047,4 +1059,61 @@ fn a_flood_of_answers_without_lock_is_counted_and_only_the_last_few_are_kept() {
     );
     stop.store(true, Ordering::Relaxed);
     fake.join().expect("fake vehicle");
+}
+
+/// A pilot (another ground station) switches the boat to MANUAL, or
+/// disarms it, mid-run: the next step is a take-over error that names it,
+/// and the target neither fights for the vehicle (no GUIDED restore) nor
+/// puts it in HOLD at the stop.
+#[test]
+fn a_pilot_taking_over_ends_the_run_and_the_target_lets_go() {
+    for (what, command, p1, p2, names) in [
+        (
+            "manual",
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            1.0,
+            0.0,
+            "in MANUAL (not GUIDED)",
+        ),
+        ("disarm", MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 0.0, "disarmed"),
+    ] {
+        let sitl = Sitl::spawn(Some(KEY), 20.0, &format!("takeover-{what}.jsonl"));
+        let mut t = target(sitl.port, Some(KEY));
+        t.start().expect("start");
+        for _ in 0..3 {
+            t.step(&cmd(30.0, 0.5, false)).expect("a step before the take-over");
+        }
+        send_command(&rogue(sitl.port, Some(KEY)), command, p1, p2);
+        let mut ended = None;
+        for _ in 0..10 {
+            match t.step(&cmd(30.0, 0.5, false)) {
+                Ok(_) => {}
+                Err(e) => {
+                    ended = Some(e);
+                    break;
+                }
+            }
+        }
+        let e = ended.unwrap_or_else(|| panic!("{what}: ten steps after the take-over went on"));
+        assert!(matches!(e, TargetError::Override(_)), "{what}: {e}");
+        assert!(
+            e.to_string().starts_with("taken over: ") && e.to_string().contains(names),
+            "{e}"
+        );
+        assert_eq!(t.overridden(), Some(e.to_string().trim_start_matches("taken over: ")));
+        // Later steps say the same, without sending anything.
+        assert!(matches!(t.step(&cmd(30.0, 0.5, false)), Err(TargetError::Override(_))));
+        t.stop().expect("stopping a vehicle someone else has is no error");
+        std::thread::sleep(Duration::from_millis(300));
+        let (_, log) = sitl.finish();
+        let taken = log
+            .iter()
+            .rposition(|l| l["command"] == "mode" || l["command"] == "arm")
+            .expect("the take-over command is in the vehicle's log");
+        let last = &log[taken];
+        assert!(
+            (what == "manual" && last["mode"] == "manual") || (what == "disarm" && last["armed"] == false),
+            "{what}: the last mode or arm command obeyed is the pilot's: {last}"
+        );
+    }
 }

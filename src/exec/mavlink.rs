@@ -29,10 +29,20 @@
 //! **Heartbeats and failsafe.** The ground station sends its HEARTBEAT at
 //! every decision and again every 0.5 s of vehicle or wall time, whichever
 //! comes first, repeating the setpoint with it. When the vehicle reports HOLD
-//! (its GCS failsafe), or its clock jumped by more than the failsafe timeout
-//! (so none of our heartbeats got through), the target sends a heartbeat and
-//! puts it back in GUIDED once the link is back, and reports the step's mode
-//! as [`VehicleMode::Hold`].
+//! (its GCS failsafe), the target sends a heartbeat and puts it back in
+//! GUIDED once the link is back (again after 0.3 s of wall or 0.5 s of
+//! vehicle time, whichever comes first), and reports the step's mode as
+//! [`VehicleMode::Hold`]. A jump in the vehicle's clock longer than the
+//! failsafe timeout (none of our heartbeats got through) is reported as
+//! HOLD too, but GUIDED is asked back only once a heartbeat says HOLD: in
+//! the gap someone else may have taken the vehicle.
+//!
+//! **Take-over.** HOLD is taken for the vehicle's own failsafe and undone;
+//! any other mode, or a disarmed vehicle, in [`OVERRIDE_BEATS`] heartbeats
+//! in a row is someone else's decision (a pilot's RC switch, another ground
+//! station, the vehicle's battery failsafe going to RTL): the step is a
+//! [`TargetError::Override`] naming the mode, and from then on the target
+//! sends no setpoint, no mode change and no HOLD at the stop.
 
 use super::link::{
     self, GCS_COMPONENT, GCS_SYSTEM, GPS_RAW_INT_ID, LinkAddress, MODE_GUIDED, MODE_HOLD, MavConn, VEHICLE_COMPONENT,
@@ -133,7 +143,8 @@ pub struct AsvTarget {
     last_hb_wall: Option<Instant>,
     last_hb_ms: u32,
     setpoint: Option<(f32, f32)>,
-    restore_sent: Option<Instant>,
+    /// When GUIDED was last asked back (wall time, vehicle time in ms).
+    restore_sent: Option<(Instant, u32)>,
     acks: Vec<(MavCmd, MavResult)>,
     want_fix: bool,
     fix: Option<GpsFix>,
@@ -142,6 +153,41 @@ pub struct AsvTarget {
     fix_requests: u64,
     fixes_received: u64,
     last_heading_sp: f64,
+    /// Between a successful start and the stop: the target has the vehicle.
+    driving: bool,
+    /// Heartbeats in a row, while driving, of a vehicle disarmed or in a
+    /// mode other than GUIDED and HOLD, and the last of them (mode, armed).
+    foreign_beats: u32,
+    foreign: Option<(u32, bool)>,
+    /// Why the target let go of the vehicle, once someone else took it.
+    overridden: Option<String>,
+}
+
+/// Heartbeats in a row that show the vehicle disarmed or in another mode
+/// before the target counts it as taken over (one may be stale, sent
+/// before a mode change it then acked).
+pub const OVERRIDE_BEATS: u32 = 2;
+
+/// ArduPilot Rover's name for a custom mode.
+pub fn rover_mode_name(mode: u32) -> String {
+    let name = match mode {
+        0 => "MANUAL",
+        1 => "ACRO",
+        3 => "STEERING",
+        4 => "HOLD",
+        5 => "LOITER",
+        6 => "FOLLOW",
+        7 => "SIMPLE",
+        8 => "DOCK",
+        9 => "CIRCLE",
+        10 => "AUTO",
+        11 => "RTL",
+        12 => "SMART_RTL",
+        15 => "GUIDED",
+        16 => "INITIALISING",
+        other => return format!("mode {other}"),
+    };
+    name.to_string()
 }
 
 impl AsvTarget {
@@ -171,7 +217,17 @@ impl AsvTarget {
             fix_requests: 0,
             fixes_received: 0,
             last_heading_sp: 0.0,
+            driving: false,
+            foreign_beats: 0,
+            foreign: None,
+            overridden: None,
         }
+    }
+
+    /// Why the target let go of the vehicle mid-run (a pilot or another
+    /// ground station took it over), if it did.
+    pub fn overridden(&self) -> Option<&str> {
+        self.overridden.as_deref()
     }
 
     /// Fix requests sent (MAV_CMD_REQUEST_MESSAGE for GPS_RAW_INT), the
@@ -330,6 +386,31 @@ impl AsvTarget {
     }
 
     fn check_abort(&mut self) -> Result<(), TargetError> {
+        if let Some(why) = &self.overridden {
+            return Err(TargetError::Override(why.clone()));
+        }
+        if self.driving
+            && self.foreign_beats >= OVERRIDE_BEATS
+            && let Some((mode, armed)) = self.foreign
+        {
+            // Someone else has the vehicle: stop sending it anything, and
+            // do not take it back (no GUIDED restore, no HOLD at the stop).
+            let why = if armed {
+                format!(
+                    "the vehicle is in {} (not GUIDED): a pilot or another ground station took it over",
+                    rover_mode_name(mode)
+                )
+            } else {
+                format!(
+                    "the vehicle disarmed (in {}): a pilot, another ground station or its own safety did it",
+                    rover_mode_name(mode)
+                )
+            };
+            self.setpoint = None;
+            self.driving = false;
+            self.overridden = Some(why.clone());
+            return Err(TargetError::Override(why));
+        }
         let silence = self.last_heard.elapsed().as_secs_f64();
         self.max_silence = self.max_silence.max(silence);
         if silence >= self.options.abort_timeout.as_secs_f64() {
@@ -387,15 +468,18 @@ impl AsvTarget {
         if self.mode == Some(MODE_HOLD)
             && self.setpoint.is_some()
             && link_up
-            && self
-                .restore_sent
-                .is_none_or(|t| t.elapsed() >= Duration::from_millis(300))
+            && self.restore_sent.is_none_or(|(wall, ms)| {
+                // Again after 0.3 s of wall time or 0.5 s of the vehicle's,
+                // whichever comes first (a fast vehicle must not wait long).
+                wall.elapsed() >= Duration::from_millis(300)
+                    || self.last_sample_ms.unwrap_or(0).saturating_sub(ms) >= 500
+            })
         {
             // A heartbeat first: the mode change must not meet a failsafe
             // that still sees the ground station as gone.
             self.heartbeat()?;
             self.command_long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, MODE_GUIDED as f32, 0)?;
-            self.restore_sent = Some(Instant::now());
+            self.restore_sent = Some((Instant::now(), self.last_sample_ms.unwrap_or(0)));
         }
         Ok(())
     }
@@ -411,6 +495,15 @@ impl AsvTarget {
                 if hb.custom_mode == MODE_HOLD {
                     self.hold_seen = true;
                 }
+                let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                if self.driving {
+                    if armed && (hb.custom_mode == MODE_GUIDED || hb.custom_mode == MODE_HOLD) {
+                        self.foreign_beats = 0;
+                    } else {
+                        self.foreign_beats += 1;
+                        self.foreign = Some((hb.custom_mode, armed));
+                    }
+                }
             }
             MavMessage::VFR_HUD(v) if v.airspeed.is_finite() => self.speed = f64::from(v.airspeed),
             MavMessage::ATTITUDE(a) => {
@@ -424,14 +517,15 @@ impl AsvTarget {
                 }
                 // A gap in the vehicle's clock longer than its failsafe timeout
                 // means our heartbeats did not get through either: it is in
-                // HOLD (or about to say so), so restore GUIDED without waiting
-                // for its next heartbeat.
+                // HOLD, or about to say so, and the step reports it. GUIDED
+                // is restored once a heartbeat says HOLD, never on the guess:
+                // in the gap someone else may have taken the vehicle (a
+                // pilot's MANUAL), and a restore would take it back.
                 if self
                     .last_sample_ms
                     .is_some_and(|t| f64::from(a.time_boot_ms.saturating_sub(t)) / 1000.0 > link::FAILSAFE_TIMEOUT_S)
                     && self.setpoint.is_some()
                 {
-                    self.mode = Some(MODE_HOLD);
                     self.hold_seen = true;
                 }
                 let heading = link::ned_yaw_to_enu_heading(f64::from(a.yaw));
@@ -618,11 +712,16 @@ impl AsvTarget {
         self.step_end_ms = self.t0_ms;
         self.pending.clear();
         self.last_heading_sp = wrap_2pi(heading);
+        self.driving = true;
+        self.foreign_beats = 0;
         Ok(Pose::new(fix.position.x, fix.position.y, heading))
     }
 
     fn step_inner(&mut self, cmd: &Command) -> Result<Sensed, TargetError> {
         self.conn()?;
+        if let Some(why) = &self.overridden {
+            return Err(TargetError::Override(why.clone()));
+        }
         let a: Action = cmd.action.sanitized(self.last_heading_sp);
         self.last_heading_sp = a.heading;
         let thrust = if cmd.hold { 0.0 } else { a.throttle / THROTTLE_MAX };
@@ -687,12 +786,17 @@ impl AsvTarget {
     }
 
     fn stop_inner(&mut self) -> Result<(), TargetError> {
-        if self.conn.is_none() {
+        self.driving = false;
+        // A vehicle someone else took over is theirs: no setpoint, no HOLD.
+        if self.conn.is_none() || self.overridden.is_some() {
             return Ok(());
         }
         self.setpoint = Some((link::enu_heading_to_ned_yaw(self.last_heading_sp) as f32, 0.0));
         self.send_setpoint()?;
-        // HOLD, not a restore target any more.
+        // HOLD, not a restore target any more: with no setpoint the pump
+        // does not put the vehicle back in GUIDED when its heartbeat says
+        // HOLD while the ack is awaited.
+        self.setpoint = None;
         let r = self.command(
             MavCmd::MAV_CMD_DO_SET_MODE,
             1.0,
@@ -700,7 +804,6 @@ impl AsvTarget {
             3,
             Duration::from_millis(300),
         );
-        self.setpoint = None;
         match r {
             Ok(MavResult::MAV_RESULT_ACCEPTED) => {
                 self.mode = Some(MODE_HOLD);

@@ -174,6 +174,10 @@ pub enum TargetError {
     /// The link is gone for longer than the abort timeout.
     #[error("link lost: {0}")]
     LinkLost(String),
+    /// Someone else has the vehicle (a pilot switched its mode, it
+    /// disarmed): the target let go of it and will not take it back.
+    #[error("taken over: {0}")]
+    Override(String),
     /// Anything else on the way.
     #[error("{0}")]
     Io(String),
