@@ -1,8 +1,10 @@
 //! `guidec run --target asv` against `guidec vehicle` over loopback UDP,
 //! both as the user runs them: a signed run of a paper mission, the fixes
 //! the vehicle served against the run's log, and a vehicle that dies
-//! mid-run (the run aborts cleanly with exit 3), and a receiver that loses
-//! its lock for a while (the run goes on, and says why no fix came). Link
+//! mid-run (the run aborts cleanly with exit 3), a receiver that loses
+//! its lock for a while (the run goes on, and says why no fix came), a fix
+//! reported 40 m off (gated), and a pilot switching the boat to MANUAL
+//! (the run aborts and guidec lets go). Link
 //! faults between the two are tested at the target level in
 //! `tests/mavlink.rs`.
 
