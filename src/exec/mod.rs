@@ -82,8 +82,9 @@ pub struct RunOptions {
     /// applied). A fix beyond it is taken, and paid for, but not applied,
     /// unless the fix before it was gated too and the two agree with each
     /// other: then the estimate is what moved off, and its position is
-    /// reset to the second ([`Ekf::reset_position`]). Off in the simulator, whose receiver has no outliers;
-    /// [`FIX_GATE_NIS`] on a boat, where multipath and glitches do.
+    /// reset to the second ([`Ekf::reset_position`]). Off in the
+    /// simulator, whose receiver has no outliers; [`FIX_GATE_NIS`] on a
+    /// boat, where multipath and glitches do.
     pub fix_gate: Option<f64>,
 }
 
