@@ -180,6 +180,31 @@ fn a_gps_outage_costs_fixes_not_the_run_and_the_log_says_why() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `guidec run` of the multi-goal paper mission on the vehicle at `port`,
+/// in the background.
+fn spawn_multi_goal(port: u16, key: &Path, out: &Path, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_guidec"))
+        .args(["run", "missions/paper/multi-goal.yaml", "--target", "asv", "-q"])
+        .args(["--link", &format!("udpout:127.0.0.1:{port}"), "--signing-key"])
+        .arg(key)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits (up to 10 s) until the run's log has `n` decisions.
+fn wait_for_decisions(log: &Path, n: usize) {
+    for _ in 0..100 {
+        std::thread::sleep(Duration::from_millis(100));
+        if std::fs::read_to_string(log).map(|t| t.lines().count()).unwrap_or(0) >= n {
+            break;
+        }
+    }
+}
+
 #[test]
 fn a_vehicle_that_dies_mid_run_aborts_the_run_cleanly() {
     let dir = tmp("dies");
@@ -188,29 +213,10 @@ fn a_vehicle_that_dies_mid_run_aborts_the_run_cleanly() {
     let port = free_port();
     let mut v = vehicle(port, &key, &dir.join("vehicle.jsonl"));
     let out = dir.join("run");
-    let mut run = Command::new(env!("CARGO_BIN_EXE_guidec"))
-        .args(["run", "missions/paper/multi-goal.yaml", "--target", "asv", "-q"])
-        .args([
-            "--link",
-            &format!("udpout:127.0.0.1:{port}"),
-            "--abort-after",
-            "2",
-            "--signing-key",
-        ])
-        .arg(&key)
-        .arg("--out")
-        .arg(&out)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut run = spawn_multi_goal(port, &key, &out, &["--abort-after", "2"]);
     // let it get going, then kill the boat
     let log = out.join("log.jsonl");
-    for _ in 0..100 {
-        std::thread::sleep(Duration::from_millis(100));
-        if std::fs::read_to_string(&log).map(|t| t.lines().count()).unwrap_or(0) >= 5 {
-            break;
-        }
-    }
+    wait_for_decisions(&log, 5);
     let _ = v.0.kill();
     let _ = v.0.wait();
     let status = run.wait().unwrap();
@@ -367,22 +373,9 @@ fn a_pilot_switching_the_boat_to_manual_aborts_the_run_and_guidec_lets_go() {
     let vlog = dir.join("vehicle.jsonl");
     let v = vehicle(port, &key, &vlog);
     let out = dir.join("run");
-    let mut run = Command::new(env!("CARGO_BIN_EXE_guidec"))
-        .args(["run", "missions/paper/multi-goal.yaml", "--target", "asv", "-q"])
-        .args(["--link", &format!("udpout:127.0.0.1:{port}"), "--signing-key"])
-        .arg(&key)
-        .arg("--out")
-        .arg(&out)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut run = spawn_multi_goal(port, &key, &out, &[]);
     let log = out.join("log.jsonl");
-    for _ in 0..100 {
-        std::thread::sleep(Duration::from_millis(100));
-        if std::fs::read_to_string(&log).map(|t| t.lines().count()).unwrap_or(0) >= 5 {
-            break;
-        }
-    }
+    wait_for_decisions(&log, 5);
     // The pilot's ground station (signed with the same key) says MANUAL.
     let mut pilot = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}"))
         .unwrap()

@@ -291,14 +291,25 @@ fn leaving_a_path_corridor_is_charged_once_per_leg() {
     );
 }
 
-/// A simulator whose water-speed sensor reads `scale` × the truth, so the
-/// estimate runs behind (< 1) or ahead (> 1) of the boat.
-struct SpeedBias {
+/// The simulator with what each decision sensed tampered with by `tamper`
+/// (called with the decision's index, from 0).
+struct Tampered<F: FnMut(usize, &mut exec::target::Sensed)> {
     inner: SimTarget,
-    scale: f64,
+    decision: usize,
+    tamper: F,
 }
 
-impl exec::target::Target for SpeedBias {
+impl<F: FnMut(usize, &mut exec::target::Sensed)> Tampered<F> {
+    fn new(inner: SimTarget, tamper: F) -> Self {
+        Tampered {
+            inner,
+            decision: 0,
+            tamper,
+        }
+    }
+}
+
+impl<F: FnMut(usize, &mut exec::target::Sensed)> exec::target::Target for Tampered<F> {
     fn name(&self) -> &'static str {
         "sim"
     }
@@ -307,9 +318,8 @@ impl exec::target::Target for SpeedBias {
     }
     fn step(&mut self, cmd: &exec::target::Command) -> Result<exec::target::Sensed, exec::target::TargetError> {
         let mut s = self.inner.step(cmd)?;
-        for m in &mut s.samples {
-            m.water_speed *= self.scale;
-        }
+        (self.tamper)(self.decision, &mut s);
+        self.decision += 1;
         Ok(s)
     }
     fn stop(&mut self) -> Result<(), exec::target::TargetError> {
@@ -339,7 +349,13 @@ fn goal_bonus_run(scale: f64) -> (Option<usize>, Option<usize>, Vec<(usize, usiz
         panic!("the waypoint mission's first leg is a goal");
     };
     let inner = SimTarget::new(&map, plan.start_pose(&map), 3, WorldConfig::calm(), false).unwrap();
-    let mut target = SpeedBias { inner, scale };
+    // the water-speed sensor reads `scale` × the truth, so the estimate
+    // runs behind (< 1) or ahead (> 1) of the boat
+    let mut target = Tampered::new(inner, |_, s| {
+        for m in &mut s.samples {
+            m.water_speed *= scale;
+        }
+    });
     let opts = RunOptions {
         seed: 3,
         max_time_s: Some(400.0),
@@ -551,47 +567,21 @@ fn a_loop_from_a_random_start_begins_at_its_nearest_point() {
     assert!(out.summary.decisions < 60, "{} decisions", out.summary.decisions);
 }
 
-/// The simulator, with the fixes of some decisions moved by an offset (a
-/// receiver's multipath or glitch).
-struct Glitchy {
-    inner: SimTarget,
-    decision: usize,
-    offsets: Vec<(usize, guidec::map::geometry::Vec2)>,
-}
-
-impl exec::target::Target for Glitchy {
-    fn name(&self) -> &'static str {
-        "sim"
-    }
-    fn start(&mut self) -> Result<Option<guidec::world::Pose>, exec::target::TargetError> {
-        self.inner.start()
-    }
-    fn step(&mut self, cmd: &exec::target::Command) -> Result<exec::target::Sensed, exec::target::TargetError> {
-        let mut s = self.inner.step(cmd)?;
-        if let Some(g) = &mut s.gps
-            && let Some((_, off)) = self.offsets.iter().find(|(d, _)| *d == self.decision)
-        {
-            g.position = g.position + *off;
-        }
-        self.decision += 1;
-        Ok(s)
-    }
-    fn stop(&mut self) -> Result<(), exec::target::TargetError> {
-        self.inner.stop()
-    }
-}
-
 /// 30 decisions toward (90, 50) in calm water with a fix every decision,
 /// some of them off by `offsets`: per decision, the estimate's distance
 /// from the truth and whether a fix was gated; and the fixes gated in all.
 fn glitchy_run(gate: Option<f64>, offsets: Vec<(usize, guidec::map::geometry::Vec2)>) -> (Vec<(f64, bool)>, u64) {
     let (plan, map) = plan_of_task("glitchy-gps", "Start at (40, 50). Go to (90, 50).");
     let inner = SimTarget::new(&map, plan.start_pose(&map), 5, WorldConfig::calm(), false).unwrap();
-    let mut target = Glitchy {
-        inner,
-        decision: 0,
-        offsets,
-    };
+    // the fixes of some decisions moved by an offset (a receiver's
+    // multipath or glitch)
+    let mut target = Tampered::new(inner, |decision, s| {
+        if let Some(g) = &mut s.gps
+            && let Some((_, off)) = offsets.iter().find(|(d, _)| *d == decision)
+        {
+            g.position = g.position + *off;
+        }
+    });
     let opts = RunOptions {
         seed: 5,
         max_time_s: Some(30.0),
