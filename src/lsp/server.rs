@@ -80,6 +80,8 @@ struct Server<'c> {
     /// Diagnostics last published for files that are not open (a broken
     /// map a mission uses).
     related: HashMap<Uri, Vec<lsp_types::Diagnostic>>,
+    /// A map or GeoJSON document closed since the overlay was last built.
+    map_part_closed: bool,
 }
 
 /// The capabilities announced in the `initialize` response.
@@ -177,6 +179,7 @@ pub fn serve(conn: &Connection) -> u8 {
         analyzer: Analyzer::new(settings),
         shut_down: false,
         related: HashMap::new(),
+        map_part_closed: false,
     };
     server.run()
 }
@@ -439,7 +442,9 @@ impl Server<'_> {
                     // diagnostics from the missions that use it: once they
                     // are checked against the disk, for a map part (its
                     // buffer leaves the overlay, and the flush re-checks).
-                    if !doc.kind.is_map_part() {
+                    if doc.kind.is_map_part() {
+                        self.map_part_closed = true;
+                    } else {
                         self.sync_related();
                     }
                 }
@@ -510,6 +515,10 @@ impl Server<'_> {
     /// them changed (or opened, or closed), every mission and map part is
     /// checked again.
     fn sync_overlay(&mut self) {
+        // Only a map part that changed (it is dirty) or closed can change it.
+        if !std::mem::take(&mut self.map_part_closed) && !self.docs.values().any(|d| d.dirty && d.kind.is_map_part()) {
+            return;
+        }
         let mut overlay = Overlay::default();
         for d in self.docs.values() {
             if d.kind.is_map_part()
