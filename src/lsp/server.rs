@@ -12,9 +12,10 @@
 //! marks the document dirty; dirty documents are analysed and their
 //! diagnostics published when no message is waiting (so a burst of
 //! keystrokes costs one analysis), or earlier when a request needs them.
-//! Before each round the open map and GeoJSON buffers become the overlay
-//! maps are read through (`sync_overlay`); when it changed, every mission
-//! and map part is analysed again.
+//! Before each round, once a map or GeoJSON document changed or closed, the
+//! open map and GeoJSON buffers become the overlay maps are read through
+//! (`sync_overlay`); when it changed, every mission and map part is
+//! analysed again.
 //!
 //! **Invariant: client input never takes the server down.** Every request
 //! and notification handler runs under `catch_unwind`; a failing request is
