@@ -148,6 +148,21 @@ impl Client {
         v["params"]["diagnostics"].as_array().cloned().unwrap_or_default()
     }
 
+    /// The last diagnostics published for `uri` among the messages already
+    /// received (all of them, once a later request has been answered),
+    /// taking every publish for it out of the inbox.
+    fn last_diagnostics(&mut self, uri: &str) -> Option<Vec<Value>> {
+        let mut last = None;
+        self.inbox.retain(|v| {
+            let mine = v["method"] == "textDocument/publishDiagnostics" && v["params"]["uri"] == uri;
+            if mine {
+                last = v["params"]["diagnostics"].as_array().cloned();
+            }
+            !mine
+        });
+        last
+    }
+
     fn open(&mut self, uri: &str, language: &str, text: &str) {
         self.notify(
             "textDocument/didOpen",
@@ -885,4 +900,134 @@ fn exit_without_shutdown_is_exit_code_1() {
     // Closing stdin without shutdown counts as exit without shutdown too.
     let mut c = Client::initialized();
     assert_eq!(c.wait_exit().code(), Some(1));
+}
+
+/// Random edits to an open map and its open GeoJSON, with a mission open
+/// that uses them: the server never fails, and at the end every document's
+/// diagnostics are what a fresh analysis through the same buffers gives.
+#[test]
+fn random_edits_to_open_map_and_geojson_buffers_do_not_crash_the_server() {
+    const PIECES: &[&str] = &[
+        "{",
+        "}",
+        "[",
+        "]",
+        ",",
+        ":",
+        "\"",
+        "\n",
+        "  - ",
+        "name: b\n",
+        "kind: buoy",
+        "\"kind\": \"dock\"",
+        "999",
+        "-80.3",
+        "25.7",
+        "1e308",
+        "null",
+        "true",
+        "🚤",
+        "geojson: f.geojson\n",
+        "features:\n",
+        "\"coordinates\": [",
+        "\"type\": \"Polygon\"",
+        "radius_m",
+        "",
+        "日本",
+        "\t",
+    ];
+    let dir = pond("random", "buoy");
+    let mut c = Client::initialized();
+    let mission = uri_of(&dir.join("m.yaml"));
+    let mission_text = "mission: m\nmap: pond/map.yaml\ntask: Go to the b, then go to (50, 50).\n";
+    c.open(&mission, "yaml", mission_text);
+    let files = [dir.join("pond/map.yaml"), dir.join("pond/f.geojson")];
+    let uris = [uri_of(&files[0]), uri_of(&files[1])];
+    let originals = [POND_MAP.to_string(), pond_geojson("", "buoy")];
+    let mut texts = originals.clone();
+    c.open(&uris[0], "yaml", &texts[0]);
+    c.open(&uris[1], "json", &texts[1]);
+    let mut versions = [1, 1];
+    let mut rng = ChaCha8Rng::seed_from_u64(0x6d61_7073);
+    let mut valid_maps = 0;
+    for step in 0..1000 {
+        let which = rng.random_range(0..2);
+        let text = &mut texts[which];
+        // Now and then back to the file as saved (an undo), so edits are
+        // often a few keystrokes away from a valid map.
+        let undo = rng.random_bool(0.4);
+        if undo {
+            *text = originals[which].clone();
+        }
+        let mut insert = String::new();
+        for _ in 0..rng.random_range(0..3) {
+            insert.push_str(PIECES[rng.random_range(0..PIECES.len())]);
+        }
+        // A replacement of a few bytes at a character boundary.
+        let mut at = rng.random_range(0..=text.len());
+        while !text.is_char_boundary(at) {
+            at -= 1;
+        }
+        let mut end = (at + rng.random_range(0..4)).min(text.len());
+        while !text.is_char_boundary(end) {
+            end += 1;
+        }
+        if !undo {
+            text.replace_range(at..end, &insert);
+        }
+        versions[which] += 1;
+        change(&mut c, &uris[which], versions[which], text);
+        if step % 10 == 0 {
+            for method in [
+                "textDocument/hover",
+                "textDocument/definition",
+                "textDocument/completion",
+            ] {
+                let resp = c.at(method, &mission, 2, 16);
+                assert!(resp.get("error").is_none(), "{method} after edit {step}: {resp}");
+            }
+            // The hover on `b` says where the buoy is while the map holds.
+            if c.at("textDocument/hover", &mission, 2, 16)["result"].is_object() {
+                valid_maps += 1;
+            }
+        }
+    }
+    assert!(
+        (10..90).contains(&valid_maps),
+        "{valid_maps} of 100 probes found the map valid: the edits should break it often, not always"
+    );
+    let hover = c.at("textDocument/hover", &mission, 2, 16);
+    assert!(hover.get("error").is_none(), "{hover}");
+    // A fresh analyzer reading maps through the same two buffers.
+    let mut fresh = Analyzer::new(Settings::default());
+    let mut overlay = guidec::map::Overlay::default();
+    overlay.insert(&files[0], texts[0].clone());
+    overlay.insert(&files[1], texts[1].clone());
+    fresh.set_overlay(overlay);
+    let mut want_of = |uri: &str, text: &str, kind| {
+        let parsed = lsp_types::Uri::from_str(uri).expect("uri");
+        serde_json::to_value(fresh.analyze(&parsed, text, kind).lsp_diagnostics()).expect("json")
+    };
+    // Every document's last publish (the mission's version stays 1: the
+    // maps' edits re-check it) is the fresh analysis of its text. The
+    // hover above was answered after every change was analysed, so those
+    // publishes came before its answer.
+    let got = c.last_diagnostics(&mission).expect("the mission was published");
+    assert_eq!(
+        Value::Array(got),
+        want_of(&mission, mission_text, DocKind::YamlMission),
+        "map: {:?}",
+        texts
+    );
+    for (i, kind) in [DocKind::Map, DocKind::GeoJson].into_iter().enumerate() {
+        let got = c.last_diagnostics(&uris[i]).expect("published");
+        assert_eq!(
+            Value::Array(got),
+            want_of(&uris[i], &texts[i], kind),
+            "text: {:?}",
+            texts[i]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(c.shutdown_and_exit().code(), Some(0));
 }

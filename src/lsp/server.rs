@@ -380,8 +380,9 @@ impl Server<'_> {
     /// The analysis of the document's current text (analysing it now if it
     /// changed since); `None` for a document that is not open.
     fn current(&mut self, uri: &Uri) -> Option<&Analysis> {
-        if self.docs.get(uri).is_some_and(|d| d.dirty) {
-            // All of them: a change to a map buffer changes the missions.
+        // Any change first, not only this document's: a change to a map
+        // buffer changes the missions that use it.
+        if self.docs.values().any(|d| d.dirty) || self.map_part_closed {
             self.flush();
         }
         self.docs.get(uri).and_then(|d| d.analysis.as_ref())
