@@ -33,6 +33,28 @@ pub const MODE_HOLD: u32 = 4;
 /// ArduPilot Rover's custom mode number of GUIDED.
 pub const MODE_GUIDED: u32 = 15;
 
+/// ArduPilot Rover's name for a custom mode.
+pub fn rover_mode_name(mode: u32) -> String {
+    let name = match mode {
+        MODE_MANUAL => "MANUAL",
+        1 => "ACRO",
+        3 => "STEERING",
+        MODE_HOLD => "HOLD",
+        5 => "LOITER",
+        6 => "FOLLOW",
+        7 => "SIMPLE",
+        8 => "DOCK",
+        9 => "CIRCLE",
+        10 => "AUTO",
+        11 => "RTL",
+        12 => "SMART_RTL",
+        MODE_GUIDED => "GUIDED",
+        16 => "INITIALISING",
+        other => return format!("mode {other}"),
+    };
+    name.to_string()
+}
+
 /// The vehicle's MAVLink system id.
 pub const VEHICLE_SYSTEM: u8 = 1;
 /// The vehicle's component id (MAV_COMP_ID_AUTOPILOT1).

@@ -168,28 +168,6 @@ pub struct AsvTarget {
 /// before a mode change it then acked).
 pub const OVERRIDE_BEATS: u32 = 2;
 
-/// ArduPilot Rover's name for a custom mode.
-pub fn rover_mode_name(mode: u32) -> String {
-    let name = match mode {
-        0 => "MANUAL",
-        1 => "ACRO",
-        3 => "STEERING",
-        4 => "HOLD",
-        5 => "LOITER",
-        6 => "FOLLOW",
-        7 => "SIMPLE",
-        8 => "DOCK",
-        9 => "CIRCLE",
-        10 => "AUTO",
-        11 => "RTL",
-        12 => "SMART_RTL",
-        15 => "GUIDED",
-        16 => "INITIALISING",
-        other => return format!("mode {other}"),
-    };
-    name.to_string()
-}
-
 impl AsvTarget {
     /// A target that will connect on [`Target::start`].
     pub fn new(options: AsvOptions) -> AsvTarget {
@@ -398,12 +376,12 @@ impl AsvTarget {
             let why = if armed {
                 format!(
                     "the vehicle is in {} (not GUIDED): a pilot or another ground station took it over",
-                    rover_mode_name(mode)
+                    link::rover_mode_name(mode)
                 )
             } else {
                 format!(
                     "the vehicle disarmed (in {}): a pilot, another ground station or its own safety did it",
-                    rover_mode_name(mode)
+                    link::rover_mode_name(mode)
                 )
             };
             self.setpoint = None;

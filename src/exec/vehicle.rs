@@ -507,14 +507,10 @@ fn ms(t: f64) -> u32 {
     (t * 1000.0).round().clamp(0.0, f64::from(u32::MAX)) as u32
 }
 
-/// The Rover mode's name.
-pub fn mode_name(m: u32) -> &'static str {
-    match m {
-        MODE_MANUAL => "manual",
-        MODE_HOLD => "hold",
-        MODE_GUIDED => "guided",
-        _ => "other",
-    }
+/// The Rover mode's name, as the log writes it (`manual`, `hold`,
+/// `guided`: the modes the vehicle takes).
+pub fn mode_name(m: u32) -> String {
+    link::rover_mode_name(m).to_ascii_lowercase()
 }
 
 #[cfg(test)]

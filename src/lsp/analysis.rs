@@ -297,7 +297,7 @@ impl Analyzer {
     /// need the map's frame, extent and feature names, so a GeoJSON file no
     /// map is known to name has none.
     fn geojson_diagnostics(&mut self, path: &Path, text: &str) -> Vec<Diagnostic> {
-        let canon = |p: &Path| p.canonicalize().unwrap_or_else(|_| p.to_path_buf());
+        let canon = crate::map::canonical_or_same;
         let me = canon(path);
         let mut candidates: Vec<PathBuf> = ["map.yaml", "map.yml"]
             .iter()

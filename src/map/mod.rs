@@ -35,10 +35,15 @@ pub struct Overlay {
     files: HashMap<PathBuf, String>,
 }
 
+/// `path` in canonical form where it exists, else as given: the one key
+/// for a file however it was named (the overlay's, the map cache's).
+pub fn canonical_or_same(path: &Path) -> PathBuf {
+    path.canonicalize().unwrap_or_else(|_| path.to_path_buf())
+}
+
 impl Overlay {
-    /// The key of `path`: its canonical form where it exists.
     fn key(path: &Path) -> PathBuf {
-        path.canonicalize().unwrap_or_else(|_| path.to_path_buf())
+        canonical_or_same(path)
     }
 
     /// Stands `text` in for the file at `path`.

@@ -63,13 +63,9 @@ pub struct MapCache {
     owners: HashMap<PathBuf, Vec<PathBuf>>,
 }
 
-fn canonical(p: &Path) -> PathBuf {
-    p.canonicalize().unwrap_or_else(|_| p.to_path_buf())
-}
-
 impl MapCache {
     pub fn load(&mut self, file: &Path) -> Result<Arc<Map>, Arc<MapError>> {
-        let key = canonical(file);
+        let key = map::canonical_or_same(file);
         if let Some(r) = self.maps.get(&key) {
             return r.clone();
         }
@@ -115,8 +111,8 @@ impl MapCache {
             Err(_) => None,
         };
         if let Some(g) = geojson {
-            let owners = self.owners.entry(canonical(&g)).or_default();
-            let m = canonical(map_file);
+            let owners = self.owners.entry(map::canonical_or_same(&g)).or_default();
+            let m = map::canonical_or_same(map_file);
             if !owners.contains(&m) {
                 owners.push(m);
             }
@@ -125,7 +121,9 @@ impl MapCache {
 
     /// Map files seen to name the GeoJSON file at `geojson`.
     pub fn maps_naming(&self, geojson: &Path) -> &[PathBuf] {
-        self.owners.get(&canonical(geojson)).map_or(&[], Vec::as_slice)
+        self.owners
+            .get(&map::canonical_or_same(geojson))
+            .map_or(&[], Vec::as_slice)
     }
 }
 
