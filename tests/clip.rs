@@ -46,6 +46,52 @@ fn paper_missions_compile_with_the_shipped_clip() {
     );
 }
 
+/// A CLIP TSUM is made from the overhead image: the plan records the
+/// image's pixels, and is stale when they change though the map file did
+/// not; a reference TSUM does not read the image and records none.
+#[test]
+fn a_clip_plan_is_stale_when_its_overhead_image_changed() {
+    let dir = std::env::temp_dir().join(format!("guidec-clip-image-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    for e in std::fs::read_dir("maps/lake").unwrap().flatten() {
+        std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+    }
+    let map = guidec::map::Map::load(&dir).unwrap();
+    let opts = CheckOptions {
+        map: Some(std::sync::Arc::new(map.clone())),
+        ..CheckOptions::default()
+    };
+    let c = mission::check_source(
+        "t.mission",
+        b"Go around the left fountain.",
+        None,
+        &opts,
+        &mut MapCache::default(),
+    );
+    let m = c.mission.unwrap();
+    let mut img = image::open(dir.join("overhead.png")).unwrap().to_rgb8();
+    let clip = ClipTsum::load(Path::new(MODEL), None).unwrap();
+    let plan = Plan::compile_by(m.clone(), &map, TsumBy::Clip(&clip, &img)).unwrap();
+    assert_eq!(plan.hashes.image, Some(guidec::plan::image_digest(&img)));
+    let plan = Plan::from_bytes("p.guide", &plan.to_bytes().unwrap()).unwrap();
+    plan.check_map("p.guide", &map).unwrap();
+    let reference = Plan::compile(m, &map, TsumSource::Reference);
+    assert_eq!(reference.hashes.image, None);
+    img.get_pixel_mut(10, 10).0 = [255, 0, 255];
+    img.save(dir.join("overhead.png")).unwrap();
+    let after = guidec::map::Map::load(&dir).unwrap();
+    let e = plan.check_map("p.guide", &after).unwrap_err();
+    assert!(matches!(e, guidec::plan::PlanError::Stale { .. }), "{e}");
+    assert!(e.to_string().contains("overhead image"), "{e}");
+    reference.check_map("r.guide", &after).unwrap();
+    // an unreadable image is an error naming the file, not a pass
+    std::fs::write(dir.join("overhead.png"), b"not a png").unwrap();
+    let e = plan.check_map("p.guide", &after).unwrap_err();
+    assert!(e.to_string().contains("overhead.png"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn the_embedding_cache_gives_the_same_tsum() {
     let cache = std::env::temp_dir().join(format!("guidec-clip-cache-{}", std::process::id()));

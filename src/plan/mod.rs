@@ -56,6 +56,14 @@ pub struct Hashes {
     /// The CLIP model (and fitted head) that made the TSUM, when one did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clip: Option<String>,
+    /// SHA-256 of the map's depth grid as the simulator reads it
+    /// ([`DepthGrid::digest`]), when the map has a depth image.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<String>,
+    /// SHA-256 of the overhead image's pixels the CLIP looked at
+    /// ([`image_digest`]), when a CLIP made the TSUM.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image: Option<String>,
 }
 
 /// A compiled plan.
@@ -86,8 +94,23 @@ pub enum PlanError {
 
 /// Hex SHA-256 of bytes.
 pub fn sha256(bytes: &[u8]) -> String {
-    let d = Sha256::digest(bytes);
+    hex(&Sha256::digest(bytes))
+}
+
+fn hex(d: &[u8]) -> String {
     d.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Hex SHA-256 of an overhead image's decoded pixels with its size: what a
+/// CLIP TSUM was made from. Decoded, so a PNG written again with other
+/// compression but the same pixels is the same image.
+pub fn image_digest(img: &image::RgbImage) -> String {
+    let mut h = Sha256::new();
+    h.update(b"rgb8\0");
+    h.update(img.width().to_le_bytes());
+    h.update(img.height().to_le_bytes());
+    h.update(img.as_raw());
+    hex(&h.finalize())
 }
 
 impl Plan {
@@ -110,7 +133,8 @@ impl Plan {
             }
             TsumBy::Clip(clip, image) => {
                 let tsum = clip.tsum(&mission, map, &legs, image)?;
-                Plan::assemble(mission, map, legs, tsum, TsumSource::Clip, Some(clip.hash()))
+                let by = Some((clip.hash(), image_digest(image)));
+                Plan::assemble(mission, map, legs, tsum, TsumSource::Clip, by)
             }
         })
     }
@@ -121,13 +145,16 @@ impl Plan {
         legs: Vec<Leg>,
         tsum: TsumGrid,
         source: TsumSource,
-        clip: Option<String>,
+        clip: Option<(String, String)>,
     ) -> Plan {
+        let (clip, image) = clip.unzip();
         let hashes = Hashes {
             mission: sha256(mission.source.text.as_bytes()),
             map: sha256(&map.digest_bytes()),
             policy: mission.policy.value.clone(),
             clip,
+            depth: map.depth.as_ref().map(|d| hex(&d.digest())),
+            image,
         };
         Plan {
             version: PLAN_VERSION,
@@ -274,14 +301,48 @@ impl Plan {
     }
 
     /// Checks the plan against the map it will run on: refuses a plan whose
-    /// map changed since it was compiled.
+    /// map changed since it was compiled — its file, its GeoJSON, its depth
+    /// image, and the overhead image when a CLIP made the TSUM from it.
     pub fn check_map(&self, path: &str, map: &Map) -> Result<(), PlanError> {
+        let stale = |why: String| PlanError::Stale {
+            path: path.to_string(),
+            why,
+        };
         let now = sha256(&map.digest_bytes());
         if now != self.hashes.map {
-            return Err(PlanError::Stale {
-                path: path.to_string(),
-                why: format!("map `{}` changed since the plan was compiled", map.name),
-            });
+            return Err(stale(format!("map `{}` changed since the plan was compiled", map.name)));
+        }
+        let depth = map.depth.as_ref().map(|d| hex(&d.digest()));
+        if depth != self.hashes.depth {
+            return Err(stale(match (&depth, &self.hashes.depth) {
+                (Some(_), None) => format!(
+                    "the plan records no depth image, and map `{}` has one (compiled by an older guidec?)",
+                    map.name
+                ),
+                (None, _) => format!("map `{}` has no depth image now", map.name),
+                _ => format!(
+                    "the depth image of map `{}` changed since the plan was compiled",
+                    map.name
+                ),
+            }));
+        }
+        if let Some(want) = &self.hashes.image {
+            let Some(file) = &map.image else {
+                return Err(stale(format!(
+                    "its TSUM was made by a CLIP from map `{}`'s overhead image, which the map no longer names",
+                    map.name
+                )));
+            };
+            let img = image::open(file).map_err(|e| PlanError::Io {
+                path: file.display().to_string(),
+                error: format!("{e} (the overhead image its CLIP TSUM was made from)"),
+            })?;
+            if image_digest(&img.to_rgb8()) != *want {
+                return Err(stale(format!(
+                    "the overhead image {} its CLIP TSUM was made from changed since the plan was compiled",
+                    file.display()
+                )));
+            }
         }
         // the TSUM is made on the map's pixel grid, whichever way it is made
         let g = &self.tsum;
