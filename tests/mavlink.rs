@@ -1061,8 +1061,8 @@ fn a_flood_of_answers_without_lock_is_counted_and_only_the_last_few_are_kept() {
     fake.join().expect("fake vehicle");
 }
 
-/// A pilot (another ground station) switches the boat to MANUAL, or
-/// disarms it, mid-run: the next step is a take-over error that names it,
+/// A pilot (another ground station) switches the boat to MANUAL or HOLD,
+/// or disarms it, mid-run: the next step is a take-over error that names it,
 /// and the target neither fights for the vehicle (no GUIDED restore) nor
 /// puts it in HOLD at the stop.
 #[test]
@@ -1076,6 +1076,13 @@ fn a_pilot_taking_over_ends_the_run_and_the_target_lets_go() {
             "in MANUAL (not GUIDED)",
         ),
         ("disarm", MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 0.0, "disarmed"),
+        (
+            "hold",
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            1.0,
+            4.0,
+            "put in HOLD, and no failsafe did it",
+        ),
     ] {
         let sitl = Sitl::spawn(Some(KEY), 20.0, &format!("takeover-{what}.jsonl"));
         let mut t = target(sitl.port, Some(KEY));
@@ -1112,8 +1119,151 @@ fn a_pilot_taking_over_ends_the_run_and_the_target_lets_go() {
             .expect("the take-over command is in the vehicle's log");
         let last = &log[taken];
         assert!(
-            (what == "manual" && last["mode"] == "manual") || (what == "disarm" && last["armed"] == false),
+            (what == "manual" && last["mode"] == "manual")
+                || (what == "hold" && last["mode"] == "hold")
+                || (what == "disarm" && last["armed"] == false),
             "{what}: the last mode or arm command obeyed is the pilot's: {last}"
         );
+    }
+}
+
+/// How the scripted vehicle of [`pausing_vehicle`] goes to HOLD.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Pause {
+    /// Rover's failsafe as its heartbeats show it: status CRITICAL.
+    Critical,
+    /// A failsafe seen only by its text (the CRITICAL heartbeats lost).
+    Text,
+    /// Someone else's HOLD: status STANDBY, no failsafe text.
+    Pilot,
+}
+
+/// A scripted Rover on `conn` for up to 8 s: GUIDED and armed, ATTITUDE
+/// every 100 ms of its clock, a heartbeat every 500 ms, every fix request
+/// answered on the lake, and HOLD from 3 s of its clock on, the way
+/// `pause` says. A DO_SET_MODE to GUIDED while held is obeyed and counted
+/// (the count is returned).
+fn pausing_vehicle(conn: mavlink::Connection<MavMessage>, pause: Pause, stop: Arc<AtomicBool>) -> JoinHandle<u32> {
+    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, COMMAND_ACK_DATA, MavSeverity, MavState, STATUSTEXT_DATA};
+    let (lat, lon) = link::enu_to_e7(&lake().frame(), guidec::map::geometry::Vec2::new(60.0, 70.0));
+    std::thread::spawn(move || {
+        let h = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        let (mut t_ms, mut k, mut restores) = (1000u32, 0u32, 0u32);
+        let (mut held, mut paused) = (false, false);
+        let until = Instant::now() + Duration::from_secs(8);
+        while !stop.load(Ordering::Relaxed) && Instant::now() < until {
+            while let Ok((_, m)) = conn.try_recv() {
+                let MavMessage::COMMAND_LONG(c) = m else { continue };
+                if c.command == MavCmd::MAV_CMD_DO_SET_MODE && c.param2 == 15.0 && held {
+                    held = false;
+                    restores += 1;
+                }
+                let _ = conn.send(
+                    &h,
+                    &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                        command: c.command,
+                        result: MavResult::MAV_RESULT_ACCEPTED,
+                        ..COMMAND_ACK_DATA::DEFAULT
+                    }),
+                );
+                if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
+                    let _ = conn.send(
+                        &h,
+                        &MavMessage::GPS_RAW_INT(gps_at(lat, lon, GpsFixType::GPS_FIX_TYPE_3D_FIX)),
+                    );
+                }
+            }
+            k += 1;
+            t_ms += 100;
+            if t_ms >= 4000 && !paused {
+                (paused, held) = (true, true);
+                if pause == Pause::Text {
+                    let text = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                        severity: MavSeverity::MAV_SEVERITY_INFO,
+                        text: "GCS Failsafe Cleared".into(),
+                        ..STATUSTEXT_DATA::DEFAULT
+                    });
+                    let _ = conn.send(&h, &text);
+                }
+            }
+            let _ = conn.send(
+                &h,
+                &MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: t_ms,
+                    yaw: 0.3,
+                    ..ATTITUDE_DATA::DEFAULT
+                }),
+            );
+            if k.is_multiple_of(5) {
+                let mut hb = rover_guided_heartbeat();
+                if let MavMessage::HEARTBEAT(b) = &mut hb
+                    && held
+                {
+                    b.custom_mode = 4;
+                    b.base_mode.remove(MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED);
+                    b.system_status = if pause == Pause::Critical {
+                        MavState::MAV_STATE_CRITICAL
+                    } else {
+                        MavState::MAV_STATE_STANDBY
+                    };
+                }
+                let _ = conn.send(&h, &hb);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        restores
+    })
+}
+
+/// A HOLD is undone only when a failsafe put the vehicle there: Rover's
+/// CRITICAL heartbeats say so, and so does its failsafe text alone. A HOLD
+/// with neither is a pilot's or another station's pause: the run ends as a
+/// take-over and GUIDED is never asked back.
+#[test]
+fn a_failsafes_hold_is_undone_and_a_pilots_hold_is_a_take_over() {
+    for pause in [Pause::Critical, Pause::Text, Pause::Pilot] {
+        let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
+        let port = socket.local_addr().expect("addr").port();
+        let conn = link::udpin_on(socket).expect("udpin");
+        let stop = Arc::new(AtomicBool::new(false));
+        let fake = pausing_vehicle(conn, pause, stop.clone());
+        let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}")).expect("address");
+        let mut o = AsvOptions::new(address, None, lake().frame());
+        o.start_timeout = Duration::from_secs(5);
+        let mut t = AsvTarget::new(o);
+        t.start().expect("start");
+        let mut modes = Vec::new();
+        let mut ended = None;
+        for _ in 0..6 {
+            match t.step(&cmd(30.0, 0.3, false)) {
+                Ok(s) => modes.push(s.mode),
+                Err(e) => {
+                    ended = Some(e);
+                    break;
+                }
+            }
+        }
+        let _ = t.stop();
+        stop.store(true, Ordering::Relaxed);
+        let restores = fake.join().expect("fake vehicle");
+        match pause {
+            Pause::Critical | Pause::Text => {
+                assert!(ended.is_none(), "{pause:?}: {ended:?}");
+                let held = modes.iter().position(|m| *m == VehicleMode::Hold);
+                let held = held.unwrap_or_else(|| panic!("{pause:?}: no step held: {modes:?}"));
+                assert!(modes[held..].contains(&VehicleMode::Guided), "{pause:?}: {modes:?}");
+                assert!(restores >= 1, "{pause:?}: GUIDED was not asked back");
+            }
+            Pause::Pilot => {
+                let e = ended.unwrap_or_else(|| panic!("a pilot's HOLD went on: {modes:?}"));
+                assert!(matches!(e, TargetError::Override(_)), "{e}");
+                assert!(e.to_string().contains("put in HOLD, and no failsafe did it"), "{e}");
+                assert_eq!(restores, 0, "GUIDED was asked back from a pilot's HOLD");
+            }
+        }
     }
 }

@@ -28,21 +28,31 @@
 //!
 //! **Heartbeats and failsafe.** The ground station sends its HEARTBEAT at
 //! every decision and again every 0.5 s of vehicle or wall time, whichever
-//! comes first, repeating the setpoint with it. When the vehicle reports HOLD
-//! (its GCS failsafe), the target sends a heartbeat and puts it back in
-//! GUIDED once the link is back (again after 0.3 s of wall or 0.5 s of
-//! vehicle time, whichever comes first), and reports the step's mode as
-//! [`VehicleMode::Hold`]. A jump in the vehicle's clock longer than the
-//! failsafe timeout (none of our heartbeats got through) is reported as
-//! HOLD too, but GUIDED is asked back only once a heartbeat says HOLD: in
-//! the gap someone else may have taken the vehicle.
+//! comes first, repeating the setpoint with it. When the vehicle reports a
+//! HOLD that is its failsafe's, the target sends a heartbeat and puts it
+//! back in GUIDED once the link is back (again after 0.3 s of wall or 0.5 s
+//! of vehicle time, whichever comes first), and reports the step's mode as
+//! [`VehicleMode::Hold`]. A HOLD is the failsafe's when Rover says so — a
+//! heartbeat with system status CRITICAL (`failsafe.triggered`), or a
+//! STATUSTEXT naming a failsafe ("GCS Failsafe", "GCS Failsafe Cleared") —
+//! or when the vehicle's clock jumped by more than the failsafe timeout
+//! (none of our heartbeats got through either); the evidence holds until a
+//! heartbeat says GUIDED again. Such a jump is reported as HOLD too, but
+//! GUIDED is asked back only once a heartbeat says HOLD: in the gap someone
+//! else may have taken the vehicle.
 //!
-//! **Take-over.** HOLD is taken for the vehicle's own failsafe and undone;
-//! any other mode, or a disarmed vehicle, in [`OVERRIDE_BEATS`] heartbeats
-//! in a row is someone else's decision (a pilot's RC switch, another ground
-//! station, the vehicle's battery failsafe going to RTL): the step is a
-//! [`TargetError::Override`] naming the mode, and from then on the target
-//! sends no setpoint, no mode change and no HOLD at the stop.
+//! **Take-over.** Any other mode, a HOLD with no failsafe behind it (a
+//! pilot's or another station's pause: Rover's heartbeat says STANDBY, not
+//! CRITICAL, and no failsafe text came), or a disarmed vehicle, in
+//! [`OVERRIDE_BEATS`] heartbeats in a row is someone else's decision (a
+//! pilot's RC switch, another ground station, the vehicle's battery
+//! failsafe going to RTL): the step is a [`TargetError::Override`] naming
+//! the mode, and from then on the target sends no setpoint, no mode change
+//! and no HOLD at the stop. When the evidence is missing though the HOLD
+//! was a failsafe's (a failsafe that triggered and cleared between two of
+//! the vehicle's 1 Hz heartbeats, its text lost), the run ends with the
+//! boat held: the error is on the side of not taking a vehicle back from
+//! whoever paused it.
 
 use super::link::{
     self, GCS_COMPONENT, GCS_SYSTEM, GPS_RAW_INT_ID, LinkAddress, MODE_GUIDED, MODE_HOLD, MavConn, VEHICLE_COMPONENT,
@@ -130,6 +140,10 @@ pub struct AsvTarget {
     /// The vehicle's last reported Rover mode.
     mode: Option<u32>,
     hold_seen: bool,
+    /// The vehicle said (or its clock showed) that a failsafe put it in
+    /// HOLD, since it last said GUIDED: a HOLD now is undone, not a
+    /// take-over.
+    failsafe_hold: bool,
     /// Samples received and not yet handed out, in time order.
     pending: VecDeque<RawSample>,
     last_sample_ms: Option<u32>,
@@ -176,6 +190,7 @@ impl AsvTarget {
             conn: None,
             mode: None,
             hold_seen: false,
+            failsafe_hold: false,
             pending: VecDeque::new(),
             last_sample_ms: None,
             speed: 0.0,
@@ -373,7 +388,10 @@ impl AsvTarget {
         {
             // Someone else has the vehicle: stop sending it anything, and
             // do not take it back (no GUIDED restore, no HOLD at the stop).
-            let why = if armed {
+            let why = if armed && mode == MODE_HOLD {
+                "the vehicle was put in HOLD, and no failsafe did it: a pilot or another ground station paused it"
+                    .to_string()
+            } else if armed {
                 format!(
                     "the vehicle is in {} (not GUIDED): a pilot or another ground station took it over",
                     link::rover_mode_name(mode)
@@ -444,6 +462,7 @@ impl AsvTarget {
     fn restore_guided(&mut self) -> Result<(), TargetError> {
         let link_up = self.last_heard.elapsed().as_secs_f64() < LINK_LOST_S;
         if self.mode == Some(MODE_HOLD)
+            && self.failsafe_hold
             && self.setpoint.is_some()
             && link_up
             && self.restore_sent.is_none_or(|(wall, ms)| {
@@ -470,18 +489,34 @@ impl AsvTarget {
         match msg {
             MavMessage::HEARTBEAT(hb) if hb.mavtype != MavType::MAV_TYPE_GCS => {
                 self.mode = Some(hb.custom_mode);
+                if hb.custom_mode == MODE_GUIDED {
+                    self.failsafe_hold = false;
+                } else if hb.system_status == MavState::MAV_STATE_CRITICAL {
+                    // Rover's status while `failsafe.triggered` is set
+                    self.failsafe_hold = true;
+                }
                 if hb.custom_mode == MODE_HOLD {
                     self.hold_seen = true;
                 }
                 let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 if self.driving {
-                    if armed && (hb.custom_mode == MODE_GUIDED || hb.custom_mode == MODE_HOLD) {
+                    let ours = hb.custom_mode == MODE_GUIDED || (hb.custom_mode == MODE_HOLD && self.failsafe_hold);
+                    if armed && ours {
                         self.foreign_beats = 0;
                     } else {
                         self.foreign_beats += 1;
                         self.foreign = Some((hb.custom_mode, armed));
                     }
                 }
+            }
+            // Rover's "<kind> Failsafe" when one triggers, "<kind> Failsafe
+            // Cleared" when it ends; either says the HOLD is a failsafe's.
+            MavMessage::STATUSTEXT(t)
+                if t.text
+                    .to_str()
+                    .is_ok_and(|s| s.to_ascii_lowercase().contains("failsafe")) =>
+            {
+                self.failsafe_hold = true;
             }
             MavMessage::VFR_HUD(v) if v.airspeed.is_finite() => self.speed = f64::from(v.airspeed),
             MavMessage::ATTITUDE(a) => {
@@ -505,6 +540,7 @@ impl AsvTarget {
                     && self.setpoint.is_some()
                 {
                     self.hold_seen = true;
+                    self.failsafe_hold = true;
                 }
                 let heading = link::ned_yaw_to_enu_heading(f64::from(a.yaw));
                 self.heading = Some(heading);
@@ -659,6 +695,7 @@ impl AsvTarget {
         start_err("GUIDED mode", r)?;
         self.mode = Some(MODE_GUIDED);
         self.hold_seen = false;
+        self.failsafe_hold = false;
         // One exact fix and a heading for the start pose.
         self.refused.clear();
         let mut fix = None;

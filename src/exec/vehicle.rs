@@ -9,7 +9,10 @@
 //! COMMAND_LONG (arm/disarm, set mode, request message) with COMMAND_ACK and
 //! serves a GPS_RAW_INT only when asked, counting every fix it served. It runs
 //! Rover's GCS failsafe: no GCS heartbeat for 1.5 s of vehicle time while
-//! GUIDED → HOLD, throttle 0. Until a ground station is first heard the boat
+//! GUIDED → HOLD, throttle 0, and reports it as Rover does: a STATUSTEXT
+//! "GCS Failsafe", heartbeats with system status CRITICAL while it lasts,
+//! and at the next GCS heartbeat "GCS Failsafe Cleared" (the mode stays
+//! HOLD, status STANDBY, as for a HOLD anyone asked for). Until a ground station is first heard the boat
 //! lies moored at its start (vehicle time does not run), so a slow client
 //! does not find it drifted off.
 //!
@@ -28,8 +31,8 @@ use crate::map::geometry::Vec2;
 use crate::world::{Action, Pose, THROTTLE_MAX, World, wrap_2pi};
 use mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AttitudeTargetTypemask, COMMAND_ACK_DATA, COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType,
-    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType,
-    SET_ATTITUDE_TARGET_DATA, VFR_HUD_DATA,
+    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType,
+    SET_ATTITUDE_TARGET_DATA, STATUSTEXT_DATA, VFR_HUD_DATA,
 };
 use mavlink::error::MessageReadError;
 use mavlink::{MavConnection, MavHeader, SigningConfig};
@@ -121,6 +124,8 @@ pub struct Vehicle {
     throttle: f64,
     heading: f64,
     last_gcs_heartbeat: Option<f64>,
+    /// The GCS failsafe has triggered and no GCS heartbeat came since.
+    failsafe: bool,
     moored: bool,
     ticks: u64,
     commands_obeyed: u64,
@@ -186,6 +191,7 @@ impl Vehicle {
             armed: false,
             throttle: 0.0,
             last_gcs_heartbeat: None,
+            failsafe: false,
             moored: true,
             ticks: 0,
             commands_obeyed: 0,
@@ -253,8 +259,10 @@ impl Vehicle {
         {
             self.mode = MODE_HOLD;
             self.throttle = 0.0;
+            self.failsafe = true;
             self.log_line(json!({"t": t, "event": "failsafe", "mode": "hold", "why": "no GCS heartbeat for 1.5 s"}));
             // Tell the ground station at once, as on any mode change.
+            self.send(&status_text(MavSeverity::MAV_SEVERITY_WARNING, "GCS Failsafe"))?;
             self.send(&self.heartbeat())?;
         }
         let throttle = if self.armed && self.mode == MODE_GUIDED {
@@ -299,10 +307,13 @@ impl Vehicle {
             mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
             autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
             base_mode: base,
-            system_status: if self.armed {
-                MavState::MAV_STATE_ACTIVE
-            } else {
+            // as Rover's vehicle_system_status()
+            system_status: if self.failsafe {
+                MavState::MAV_STATE_CRITICAL
+            } else if self.mode == MODE_HOLD {
                 MavState::MAV_STATE_STANDBY
+            } else {
+                MavState::MAV_STATE_ACTIVE
             },
             ..HEARTBEAT_DATA::DEFAULT
         })
@@ -350,6 +361,11 @@ impl Vehicle {
         match msg {
             MavMessage::HEARTBEAT(hb) if hb.mavtype == MavType::MAV_TYPE_GCS => {
                 self.last_gcs_heartbeat = Some(t);
+                if self.failsafe {
+                    self.failsafe = false;
+                    self.log_line(json!({"t": t, "event": "failsafe_cleared"}));
+                    self.send(&status_text(MavSeverity::MAV_SEVERITY_INFO, "GCS Failsafe Cleared"))?;
+                }
                 if self.moored {
                     self.moored = false;
                     self.log_line(json!({"t": t, "event": "gcs", "system": header.system_id}));
@@ -497,6 +513,15 @@ impl Vehicle {
             let _ = writeln!(f, "{v}").and_then(|()| f.flush());
         }
     }
+}
+
+/// A STATUSTEXT of one chunk.
+fn status_text(severity: MavSeverity, text: &str) -> MavMessage {
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: text.into(),
+        ..STATUSTEXT_DATA::DEFAULT
+    })
 }
 
 fn targets_me(system: u8) -> bool {
