@@ -809,7 +809,7 @@ fn missions_are_checked_against_the_open_map_and_geojson_buffers() {
 }
 
 #[test]
-fn an_open_geojson_is_checked_by_the_map_in_its_folder() {
+fn an_open_geojson_is_checked_by_the_map_in_its_folder_or_on_its_own() {
     // Nothing else open: the map beside it checks it.
     let dir = pond("alone", "bouy");
     let gj_file = dir.join("pond/f.geojson");
@@ -824,10 +824,32 @@ fn an_open_geojson_is_checked_by_the_map_in_its_folder() {
     change(&mut c, &gj_uri, 2, &pond_geojson("", "buoy"));
     c.notify("textDocument/didSave", json!({ "textDocument": { "uri": gj_uri } }));
     assert!(c.diagnostics_where(&gj_uri, |p| p["version"] == 2).is_empty());
-    // A GeoJSON no known map names has nothing to be checked against.
+    // A GeoJSON no known map names is checked on its own: its JSON, its
+    // features' kinds, a name used twice within it.
     let lone = uri_of(&dir.join("lone.geojson"));
     c.open(&lone, "json", "{ not json");
-    assert!(c.diagnostics_where(&lone, |p| p["version"] == 1).is_empty());
+    let syntax = c.diagnostics_where(&lone, |p| p["version"] == 1);
+    assert_eq!(syntax.len(), 1, "{syntax:?}");
+    assert_eq!(syntax[0]["range"]["start"]["character"], 2, "{syntax:?}");
+    change(&mut c, &lone, 2, &pond_geojson("\n", "bouy"));
+    let kind = c.diagnostics_where(&lone, |p| p["version"] == 2);
+    assert_eq!(kind.len(), 1, "{kind:?}");
+    assert_eq!(kind[0]["range"]["start"]["line"], 2, "{kind:?}");
+    assert!(
+        kind[0]["message"].as_str().is_some_and(|m| m.contains("`bouy`")),
+        "{kind:?}"
+    );
+    change(&mut c, &lone, 3, &pond_geojson("", "buoy"));
+    assert!(c.diagnostics_where(&lone, |p| p["version"] == 3).is_empty());
+    let twice = pond_geojson("", "buoy").replace("\n]}", ",\n  {\"type\": \"Feature\", \"properties\": {\"name\": \"B\", \"kind\": \"buoy\"}, \"geometry\": {\"type\": \"Point\", \"coordinates\": [-80.2996, 25.7004]}}\n]}");
+    assert_ne!(twice, pond_geojson("", "buoy"));
+    change(&mut c, &lone, 4, &twice);
+    let dup = c.diagnostics_where(&lone, |p| p["version"] == 4);
+    assert_eq!(dup.len(), 1, "{dup:?}");
+    assert!(
+        dup[0]["message"].as_str().is_some_and(|m| m.contains("used twice")),
+        "{dup:?}"
+    );
     assert_eq!(c.shutdown_and_exit().code(), Some(0));
     let _ = std::fs::remove_dir_all(&dir);
 }

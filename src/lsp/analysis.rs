@@ -293,9 +293,10 @@ impl Analyzer {
 impl Analyzer {
     /// The problems of the GeoJSON file at `path`, whose text is `text`:
     /// those the map that names it finds, where one is found (the map file
-    /// in its folder, then any map seen to name it). The GeoJSON's checks
-    /// need the map's frame, extent and feature names, so a GeoJSON file no
-    /// map is known to name has none.
+    /// in its folder, then any map seen to name it). A GeoJSON file no map
+    /// is known to name is checked on its own
+    /// ([`crate::map::check_geojson_alone`]: all but the checks that need
+    /// the map's names and extent).
     fn geojson_diagnostics(&mut self, path: &Path, text: &str) -> Vec<Diagnostic> {
         let canon = crate::map::canonical_or_same;
         let me = canon(path);
@@ -326,7 +327,7 @@ impl Analyzer {
                 Ok(_) => {}
             }
         }
-        Vec::new()
+        crate::map::check_geojson_alone(path, text)
     }
 }
 

@@ -98,6 +98,52 @@ pub(super) fn load(path: &Path, cx: &Context) -> Result<(Vec<Feature>, SourceFil
     }
 }
 
+/// The problems of GeoJSON `text` (the file at `path`) that need no map:
+/// its JSON, its structure, every feature's name, kind and geometry, a name
+/// used twice within it, a ring that crosses itself. What needs the map
+/// that names the file (a clash with the map file's own names, a feature
+/// off the map) is not checked. Positions are taken to metres in the
+/// tangent frame at the file's first position, where the self-crossing
+/// test sees the rings as on a map of that place.
+pub fn check_alone(path: &Path, text: &str) -> Vec<Diagnostic> {
+    let origin = serde_json::from_str::<serde_json::Value>(text)
+        .ok()
+        .and_then(|v| first_position(&v))
+        .unwrap_or(LatLon { lat: 0.0, lon: 0.0 });
+    let mut files = Overlay::default();
+    files.insert(path, text.to_string());
+    let cx = Context {
+        frame: EnuFrame::new(origin),
+        taken: &[],
+        extent: None,
+        files: &files,
+    };
+    match load(path, &cx) {
+        Ok(_) => Vec::new(),
+        Err(GeoJsonError::Invalid(r)) if r.text == text => r.diagnostics,
+        // the overlay holds the text, so nothing is read from the disk
+        Err(_) => Vec::new(),
+    }
+}
+
+/// The first `[longitude, latitude, …]` on the Earth in a JSON value.
+fn first_position(v: &serde_json::Value) -> Option<LatLon> {
+    match v {
+        serde_json::Value::Array(a) => {
+            if let [serde_json::Value::Number(lon), serde_json::Value::Number(lat), ..] = a.as_slice()
+                && let (Some(lon), Some(lat)) = (lon.as_f64(), lat.as_f64())
+                && lat.abs() <= 90.0
+                && lon.abs() <= 180.0
+            {
+                return Some(LatLon { lat, lon });
+            }
+            a.iter().find_map(first_position)
+        }
+        serde_json::Value::Object(o) => o.values().find_map(first_position),
+        _ => None,
+    }
+}
+
 /// The file's spanned tree: JSON syntax decided by `serde_json`, spans by
 /// the YAML reader where it takes the file.
 fn parse(text: &str) -> Result<YNode, Diagnostic> {
@@ -577,5 +623,60 @@ fn position(p: &YNode, who: &str, cx: &Context, diags: &mut Vec<Diagnostic>) -> 
             ));
             None
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn collection(features: &str) -> String {
+        format!("{{\"type\": \"FeatureCollection\", \"features\": [{features}]}}")
+    }
+
+    fn polygon(name: &str, ring: &[(f64, f64)]) -> String {
+        let coords: Vec<String> = ring.iter().map(|(lon, lat)| format!("[{lon}, {lat}]")).collect();
+        format!(
+            "{{\"type\": \"Feature\", \"properties\": {{\"name\": \"{name}\", \"kind\": \"island\"}}, \"geometry\": {{\"type\": \"Polygon\", \"coordinates\": [[{}]]}}}}",
+            coords.join(", ")
+        )
+    }
+
+    /// Far from (0, 0), as a real file is: a square checks clean and a bow
+    /// tie of the same corners is found crossing itself, in the frame at
+    /// the file's first position; what needs a map is not asked.
+    #[test]
+    fn a_geojson_alone_is_checked_in_the_frame_at_its_first_position() {
+        let (lon, lat, d) = (10.75, 59.91, 0.0005);
+        let square = [
+            (lon, lat),
+            (lon + d, lat),
+            (lon + d, lat + d),
+            (lon, lat + d),
+            (lon, lat),
+        ];
+        let bow = [
+            (lon, lat),
+            (lon + d, lat + d),
+            (lon + d, lat),
+            (lon, lat + d),
+            (lon, lat),
+        ];
+        let path = Path::new("alone.geojson");
+        assert_eq!(check_alone(path, &collection(&polygon("isle", &square))), Vec::new());
+        let crossed = check_alone(path, &collection(&polygon("isle", &bow)));
+        assert_eq!(crossed.len(), 1, "{crossed:?}");
+        assert!(crossed[0].message.contains("crosses itself"), "{crossed:?}");
+        assert_eq!(
+            first_position(&serde_json::from_str(&collection(&polygon("isle", &square))).unwrap()),
+            Some(LatLon { lat, lon })
+        );
+        // a position off the Earth is its own error; the frame is at the
+        // first position on it
+        let off = check_alone(
+            path,
+            &collection(&polygon("isle", &[(200.0, 95.0), (1.0, 1.0), (2.0, 2.0)])),
+        );
+        assert!(off.iter().any(|d| d.message.contains("off the Earth")), "{off:?}");
     }
 }

@@ -11,6 +11,7 @@
 pub mod generate;
 pub mod geo;
 mod geojson;
+pub use geojson::check_alone as check_geojson_alone;
 pub mod geometry;
 pub mod nav;
 pub mod render;
