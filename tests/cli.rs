@@ -264,8 +264,20 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
 fn flag_values_that_cannot_run_are_usage_errors() {
     let dir = std::env::temp_dir().join(format!("guidec-counts-{}", std::process::id()));
     let out = dir.to_string_lossy().into_owned();
-    let cases: [(&[&str], &str); 17] = [
+    let cases: [(&[&str], &str); 20] = [
         (&["run", "missions/paper/avoid.yaml", "--max-time=-5"], "--max-time"),
+        (
+            &["run", "missions/paper/avoid.yaml", "--gps-sigma-floor", "0"],
+            "--gps-sigma-floor",
+        ),
+        (
+            &["run", "missions/paper/avoid.yaml", "--gps-sigma-floor", "nan"],
+            "--gps-sigma-floor",
+        ),
+        (
+            &["run", "missions/paper/avoid.yaml", "--gps-sigma-floor", "1e9"],
+            "--gps-sigma-floor",
+        ),
         (&["run", "missions/paper/avoid.yaml", "--fix-gate", "0"], "--fix-gate"),
         (&["run", "missions/paper/avoid.yaml", "--fix-gate", "nan"], "--fix-gate"),
         (
@@ -360,5 +372,40 @@ fn training_threads_do_not_change_the_weights() {
     ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--threads"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--gps-sigma-floor` is the best accuracy a fix is weighed at: the
+/// simulator's fixes state 0.5 m, so a lower floor leaves a run as it was
+/// to the byte, and a higher one makes the estimate after the first fix
+/// wider.
+#[test]
+fn the_gps_sigma_floor_reaches_the_estimator() {
+    let dir = std::env::temp_dir().join(format!("guidec-sigma-floor-{}", std::process::id()));
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let o = out.to_string_lossy().into_owned();
+        let mut argv = vec!["run", "missions/paper/avoid.yaml", "--quiet", "--out", &o];
+        argv.extend(extra);
+        let (code, stdout, err) = guidec(&argv);
+        assert!(code == 0 || code == 1, "{argv:?}: {stdout}{err}");
+        std::fs::read_to_string(out.join("log.jsonl")).expect("log")
+    };
+    let base = run("base", &[]);
+    assert_eq!(run("fine", &["--gps-sigma-floor", "0.1"]), base);
+    let coarse = run("coarse", &["--gps-sigma-floor", "3"]);
+    let after_first_fix = |log: &str| -> f64 {
+        let line = log
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("json line"))
+            .find(|v| v["fix"] == true)
+            .expect("the run takes a fix");
+        line["u"].as_f64().expect("u")
+    };
+    let (b, c) = (after_first_fix(&base), after_first_fix(&coarse));
+    assert!(
+        c > b + 1.0,
+        "u after the first fix: {b} at the default floor, {c} at 3 m"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -6,6 +6,7 @@
 
 use crate::diagnostic::render::{self, FileReport};
 use crate::diagnostic::{Code, Diagnostic};
+use crate::estimate::EkfConfig;
 use crate::exec::link::{LinkAddress, read_key};
 use crate::exec::mavlink::{AsvOptions, AsvTarget, FIX_MARGIN_M};
 use crate::exec::sim::SimTarget;
@@ -82,6 +83,12 @@ pub struct RunArgs {
     /// Apply every fix the vehicle gives, however far from the estimate.
     #[arg(long)]
     pub no_fix_gate: bool,
+    /// The best accuracy a fix is believed to have, in metres per axis
+    /// (default 0.5, the simulator's receiver): a receiver that states a
+    /// better one (an RTK fix's 2 cm) is weighed at this. Lower it for a
+    /// receiver whose stated accuracy you trust.
+    #[arg(long, value_parser = sigma_floor, value_name = "M")]
+    pub gps_sigma_floor: Option<f64>,
     /// Start pose X,Y[,HEADING_DEG] for the simulator (default: the
     /// mission's start, else the most open water).
     #[arg(long)]
@@ -240,6 +247,14 @@ fn positive_seconds(s: &str) -> Result<f64, String> {
     }
 }
 
+fn sigma_floor(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && (0.001..=100.0).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("{v} m is not an accuracy from 0.001 m (1 mm) to 100 m")),
+        Err(_) => Err(format!("`{s}` is not a number of metres")),
+    }
+}
+
 fn positive_nis(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
@@ -309,6 +324,10 @@ pub fn run(args: &RunArgs) -> ExitCode {
         start,
         max_time_s: args.max_time,
         fix_gate: fix_gate(args),
+        ekf: EkfConfig {
+            r_gps: args.gps_sigma_floor.unwrap_or(EkfConfig::DEFAULT.r_gps),
+            ..EkfConfig::DEFAULT
+        },
         ..RunOptions::default()
     };
     let budget = opts
