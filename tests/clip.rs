@@ -11,6 +11,15 @@ use std::process::Command;
 
 const MODEL: &str = "models/clip-lake";
 
+/// `guidec ARGS`: the exit code and stderr.
+fn run(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_guidec")).args(args).output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 fn compile(clip: &ClipTsum, f: &Path) -> (Plan, Plan) {
     let mut maps = MapCache::default();
     let c = mission::check_file(f, &CheckOptions::default(), &mut maps).unwrap();
@@ -47,48 +56,70 @@ fn paper_missions_compile_with_the_shipped_clip() {
 }
 
 /// A CLIP TSUM is made from the overhead image: the plan records the
-/// image's pixels, and is stale when they change though the map file did
-/// not; a reference TSUM does not read the image and records none.
+/// image's pixels (a reference TSUM, which never reads the image, records
+/// none). A plan whose image changed since still runs on its map, since
+/// it carries its TSUM, but says so: `image_changed` names the file, and
+/// `guidec run` warns; an image that cannot be read is said too.
 #[test]
-fn a_clip_plan_is_stale_when_its_overhead_image_changed() {
+fn a_clip_plan_records_its_overhead_image_and_says_when_it_changed() {
     let dir = std::env::temp_dir().join(format!("guidec-clip-image-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     std::fs::create_dir_all(&dir).unwrap();
     for e in std::fs::read_dir("maps/lake").unwrap().flatten() {
         std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
     }
-    let map = guidec::map::Map::load(&dir).unwrap();
-    let opts = CheckOptions {
-        map: Some(std::sync::Arc::new(map.clone())),
-        ..CheckOptions::default()
-    };
-    let c = mission::check_source(
-        "t.mission",
-        b"Go around the left fountain.",
-        None,
-        &opts,
-        &mut MapCache::default(),
-    );
-    let m = c.mission.unwrap();
+    let mission = dir.join("m.yaml");
+    // no `map:`, so `--map` picks the copy
+    std::fs::write(&mission, "mission: ring\ntask: Go around the left fountain.\n").unwrap();
+    let plan_file = dir.join("p.guide");
+    let (code, err) = run(&[
+        "compile",
+        mission.to_str().unwrap(),
+        "--map",
+        dir.to_str().unwrap(),
+        "--tsum",
+        "clip",
+        "--no-cache",
+        "-o",
+        plan_file.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let plan = Plan::load(&plan_file).unwrap();
     let mut img = image::open(dir.join("overhead.png")).unwrap().to_rgb8();
-    let clip = ClipTsum::load(Path::new(MODEL), None).unwrap();
-    let plan = Plan::compile_by(m.clone(), &map, TsumBy::Clip(&clip, &img)).unwrap();
     assert_eq!(plan.hashes.image, Some(guidec::plan::image_digest(&img)));
-    let plan = Plan::from_bytes("p.guide", &plan.to_bytes().unwrap()).unwrap();
+    let map = guidec::map::Map::load(&dir).unwrap();
     plan.check_map("p.guide", &map).unwrap();
-    let reference = Plan::compile(m, &map, TsumSource::Reference);
+    assert_eq!(plan.image_changed(&map), None);
+    let reference = Plan::compile(plan.mission.clone(), &map, TsumSource::Reference);
     assert_eq!(reference.hashes.image, None);
+    // One pixel of the photo changes: the plan still runs, and says so.
     img.get_pixel_mut(10, 10).0 = [255, 0, 255];
     img.save(dir.join("overhead.png")).unwrap();
     let after = guidec::map::Map::load(&dir).unwrap();
-    let e = plan.check_map("p.guide", &after).unwrap_err();
-    assert!(matches!(e, guidec::plan::PlanError::Stale { .. }), "{e}");
-    assert!(e.to_string().contains("overhead image"), "{e}");
-    reference.check_map("r.guide", &after).unwrap();
-    // an unreadable image is an error naming the file, not a pass
+    plan.check_map("p.guide", &after).unwrap();
+    let why = plan.image_changed(&after).expect("the image changed");
+    assert!(why.contains("overhead.png changed since its CLIP TSUM"), "{why}");
+    assert_eq!(reference.image_changed(&after), None);
+    let out = dir.join("run");
+    let (code, err) = run(&[
+        "run",
+        plan_file.to_str().unwrap(),
+        "--quiet",
+        "--max-time",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(code == 0 || code == 1, "{err}");
+    assert!(
+        err.contains("warning: ") && err.contains("changed since its CLIP TSUM"),
+        "{err}"
+    );
+    assert!(out.join("log.jsonl").is_file());
+    // an unreadable image is said, not taken for the same
     std::fs::write(dir.join("overhead.png"), b"not a png").unwrap();
-    let e = plan.check_map("p.guide", &after).unwrap_err();
-    assert!(e.to_string().contains("overhead.png"), "{e}");
+    let why = plan.image_changed(&after).expect("unreadable");
+    assert!(why.contains("cannot be read"), "{why}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -125,13 +156,6 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
 
 #[test]
 fn compile_refuses_a_missing_or_broken_model_folder() {
-    let run = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_guidec")).args(args).output().unwrap();
-        (
-            out.status.code().unwrap_or(-1),
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
-    };
     let tmp = std::env::temp_dir().join(format!("guidec-clip-cli-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
     let out = tmp.join("p.guide");

@@ -279,58 +279,6 @@ fn lake_copy(tag: &str) -> std::path::PathBuf {
     dir
 }
 
-/// The depth image is part of the map the simulator runs on: a plan
-/// compiled before one pixel of it changed is stale, though the map file
-/// did not change; the same pixels written again with other compression
-/// are the same depths. A plan that records no depth digest (an older
-/// guidec's) is refused on a map with depths, naming why.
-#[test]
-fn a_plan_is_stale_when_its_maps_depth_image_changed() {
-    let dir = lake_copy("depth");
-    let before = guidec::map::Map::load(&dir).unwrap();
-    let opts = CheckOptions {
-        map: Some(std::sync::Arc::new(before.clone())),
-        ..CheckOptions::default()
-    };
-    let c = mission::check_source("t.mission", b"Go to (70, 80).", None, &opts, &mut MapCache::default());
-    let plan = Plan::compile(c.mission.unwrap(), &before, TsumSource::Reference);
-    let recorded = plan.hashes.depth.clone().expect("the lake has a depth image");
-    plan.check_map("p.guide", &before).unwrap();
-    // the same pixels, written again uncompressed
-    let mut depth = image::open(dir.join("depth.png")).unwrap().to_luma8();
-    let file = std::fs::File::create(dir.join("depth.png")).unwrap();
-    let enc = image::codecs::png::PngEncoder::new_with_quality(
-        file,
-        image::codecs::png::CompressionType::Fast,
-        image::codecs::png::FilterType::NoFilter,
-    );
-    depth.write_with_encoder(enc).unwrap();
-    assert_ne!(
-        std::fs::read(dir.join("depth.png")).unwrap(),
-        std::fs::read("maps/lake/depth.png").unwrap(),
-        "the rewrite should differ in bytes"
-    );
-    let same = guidec::map::Map::load(&dir).unwrap();
-    plan.check_map("p.guide", &same).unwrap();
-    // one pixel shallower
-    let px = depth.get_pixel_mut(60, 60);
-    px.0[0] = px.0[0].saturating_sub(40).max(1);
-    depth.save(dir.join("depth.png")).unwrap();
-    let after = guidec::map::Map::load(&dir).unwrap();
-    assert_eq!(after.source.text, before.source.text);
-    let e = plan.check_map("p.guide", &after).unwrap_err();
-    assert!(matches!(e, PlanError::Stale { .. }), "{e}");
-    assert!(e.to_string().contains("the depth image of map `lake` changed"), "{e}");
-    // a plan without the record, through its bytes as an older guidec wrote them
-    let mut old = plan.clone();
-    old.hashes.depth = None;
-    let old = Plan::from_bytes("old.guide", &old.to_bytes().unwrap()).unwrap();
-    let e = old.check_map("old.guide", &before).unwrap_err();
-    assert!(e.to_string().contains("records no depth image"), "{e}");
-    assert_eq!(plan.hashes.depth, Some(recorded));
-    std::fs::remove_dir_all(&dir).ok();
-}
-
 #[test]
 fn reference_tsum_equals_the_tolerance_where_the_task_is_decided() {
     let plan = compile_text("go to (70, 80). go around the left fountain. avoid the central fountain");

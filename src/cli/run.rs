@@ -113,6 +113,12 @@ fn prepare(args: &RunArgs) -> Result<Prepared, String> {
         let map = Map::load(Path::new(&plan.mission.map.path)).map_err(|e| e.to_string())?;
         plan.check_map(&args.input.display().to_string(), &map)
             .map_err(|e| e.to_string())?;
+        if let Some(why) = plan.image_changed(&map) {
+            eprintln!(
+                "warning: {}: {why}; the run uses the TSUM the plan carries (compile the mission again to use the new image)",
+                args.input.display()
+            );
+        }
         let report = mission_report(&plan);
         return Ok(Prepared {
             plan,

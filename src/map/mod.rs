@@ -197,21 +197,6 @@ pub struct DepthGrid {
     pub values: Vec<f32>,
 }
 
-impl DepthGrid {
-    /// SHA-256 of the grid as the simulator reads it (size, `max_m`, every
-    /// depth), for a plan to tell its depths from a changed image's.
-    pub fn digest(&self) -> [u8; 32] {
-        use sha2::{Digest, Sha256};
-        let mut b = Vec::with_capacity(22 + 4 * self.values.len());
-        b.extend_from_slice(b"depth\0");
-        b.extend_from_slice(&self.width.to_le_bytes());
-        b.extend_from_slice(&self.height.to_le_bytes());
-        b.extend_from_slice(&self.max_m.to_le_bytes());
-        b.extend(self.values.iter().flat_map(|v| v.to_le_bytes()));
-        Sha256::digest(&b).into()
-    }
-}
-
 /// Deepest water of the default bathymetry model (no depth image).
 pub const DEFAULT_MAX_DEPTH_M: f64 = 6.0;
 /// e-folding distance from the shore of the default bathymetry model.

@@ -56,12 +56,9 @@ pub struct Hashes {
     /// The CLIP model (and fitted head) that made the TSUM, when one did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clip: Option<String>,
-    /// SHA-256 of the map's depth grid as the simulator reads it
-    /// ([`DepthGrid::digest`]), when the map has a depth image.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub depth: Option<String>,
     /// SHA-256 of the overhead image's pixels the CLIP looked at
-    /// ([`image_digest`]), when a CLIP made the TSUM.
+    /// ([`image_digest`]), when a CLIP made the TSUM (format version 1
+    /// plans from before session 43 have none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub image: Option<String>,
 }
@@ -153,7 +150,6 @@ impl Plan {
             map: sha256(&map.digest_bytes()),
             policy: mission.policy.value.clone(),
             clip,
-            depth: map.depth.as_ref().map(|d| hex(&d.digest())),
             image,
         };
         Plan {
@@ -163,6 +159,32 @@ impl Plan {
             tsum_source: source,
             tsum,
             hashes,
+        }
+    }
+
+    /// Whether the overhead image a CLIP TSUM was made from differs from
+    /// `map`'s now (other pixels, unreadable, or no longer named), in
+    /// words; `None` for a reference TSUM, a plan that recorded no image,
+    /// or the same pixels. Not a reason to refuse the plan, which carries
+    /// its TSUM, but a reason to compile it again to see the new image.
+    pub fn image_changed(&self, map: &Map) -> Option<String> {
+        let want = self.hashes.image.as_ref()?;
+        let Some(file) = &map.image else {
+            return Some(format!(
+                "its CLIP TSUM was made from an overhead image that map `{}` no longer names",
+                map.name
+            ));
+        };
+        match image::open(file) {
+            Err(e) => Some(format!(
+                "the overhead image {} its CLIP TSUM was made from cannot be read to compare ({e})",
+                file.display()
+            )),
+            Ok(img) if image_digest(&img.to_rgb8()) != *want => Some(format!(
+                "the overhead image {} changed since its CLIP TSUM was made from it",
+                file.display()
+            )),
+            Ok(_) => None,
         }
     }
 
@@ -301,48 +323,18 @@ impl Plan {
     }
 
     /// Checks the plan against the map it will run on: refuses a plan whose
-    /// map changed since it was compiled — its file, its GeoJSON, its depth
-    /// image, and the overhead image when a CLIP made the TSUM from it.
+    /// map changed since it was compiled (its file or its GeoJSON: what the
+    /// legs were planned on and the run simulates). The images are not
+    /// checked here: neither the planner nor the run reads them, and a CLIP
+    /// TSUM travels in the plan ([`Plan::image_changed`] says when its
+    /// image has changed since).
     pub fn check_map(&self, path: &str, map: &Map) -> Result<(), PlanError> {
-        let stale = |why: String| PlanError::Stale {
-            path: path.to_string(),
-            why,
-        };
         let now = sha256(&map.digest_bytes());
         if now != self.hashes.map {
-            return Err(stale(format!("map `{}` changed since the plan was compiled", map.name)));
-        }
-        let depth = map.depth.as_ref().map(|d| hex(&d.digest()));
-        if depth != self.hashes.depth {
-            return Err(stale(match (&depth, &self.hashes.depth) {
-                (Some(_), None) => format!(
-                    "the plan records no depth image, and map `{}` has one (compiled by an older guidec?)",
-                    map.name
-                ),
-                (None, _) => format!("map `{}` has no depth image now", map.name),
-                _ => format!(
-                    "the depth image of map `{}` changed since the plan was compiled",
-                    map.name
-                ),
-            }));
-        }
-        if let Some(want) = &self.hashes.image {
-            let Some(file) = &map.image else {
-                return Err(stale(format!(
-                    "its TSUM was made by a CLIP from map `{}`'s overhead image, which the map no longer names",
-                    map.name
-                )));
-            };
-            let img = image::open(file).map_err(|e| PlanError::Io {
-                path: file.display().to_string(),
-                error: format!("{e} (the overhead image its CLIP TSUM was made from)"),
-            })?;
-            if image_digest(&img.to_rgb8()) != *want {
-                return Err(stale(format!(
-                    "the overhead image {} its CLIP TSUM was made from changed since the plan was compiled",
-                    file.display()
-                )));
-            }
+            return Err(PlanError::Stale {
+                path: path.to_string(),
+                why: format!("map `{}` changed since the plan was compiled", map.name),
+            });
         }
         // the TSUM is made on the map's pixel grid, whichever way it is made
         let g = &self.tsum;
