@@ -12,9 +12,9 @@
 //! GUIDED → HOLD, throttle 0, and reports it as Rover does: a STATUSTEXT
 //! "GCS Failsafe", heartbeats with system status CRITICAL while it lasts,
 //! and at the next GCS heartbeat "GCS Failsafe Cleared" (the mode stays
-//! HOLD, status STANDBY, as for a HOLD anyone asked for). Until a ground station is first heard the boat
-//! lies moored at its start (vehicle time does not run), so a slow client
-//! does not find it drifted off.
+//! HOLD, status STANDBY, as for a HOLD anyone asked for). Until a ground
+//! station is first heard the boat lies moored at its start (vehicle time
+//! does not run), so a slow client does not find it drifted off.
 //!
 //! With a signing key, messages that are unsigned or signed with another key
 //! are dropped by the MAVLink reader before they reach this code: they are

@@ -103,8 +103,9 @@ pub(super) fn load(path: &Path, cx: &Context) -> Result<(Vec<Feature>, SourceFil
 /// used twice within it, a ring that crosses itself. What needs the map
 /// that names the file (a clash with the map file's own names, a feature
 /// off the map) is not checked. Positions are taken to metres in the
-/// tangent frame at the file's first position, where the self-crossing
-/// test sees the rings as on a map of that place.
+/// tangent frame at one of the file's own positions (the first
+/// [`first_position`] finds), where the self-crossing test sees the rings
+/// as a map of that place would.
 pub fn check_alone(path: &Path, text: &str) -> Vec<Diagnostic> {
     let origin = serde_json::from_str::<serde_json::Value>(text)
         .ok()
@@ -126,7 +127,8 @@ pub fn check_alone(path: &Path, text: &str) -> Vec<Diagnostic> {
     }
 }
 
-/// The first `[longitude, latitude, …]` on the Earth in a JSON value.
+/// The first `[longitude, latitude, …]` on the Earth in a JSON value,
+/// arrays in order and objects by key (`serde_json`'s map is sorted).
 fn first_position(v: &serde_json::Value) -> Option<LatLon> {
     match v {
         serde_json::Value::Array(a) => {
@@ -644,7 +646,7 @@ mod tests {
 
     /// Far from (0, 0), as a real file is: a square checks clean and a bow
     /// tie of the same corners is found crossing itself, in the frame at
-    /// the file's first position; what needs a map is not asked.
+    /// the file's own position; what needs a map is not asked.
     #[test]
     fn a_geojson_alone_is_checked_in_the_frame_at_its_first_position() {
         let (lon, lat, d) = (10.75, 59.91, 0.0005);
