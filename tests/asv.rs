@@ -354,6 +354,12 @@ fn on_a_boat_a_fix_40_m_off_is_gated_and_the_estimate_stays_put() {
     );
     assert!(dist(line, boat) < 5.0, "the estimate stays with the boat: {line}");
 
+    // The same with the fixes asked for as GLOBAL_POSITION_INT.
+    let (log, summary, _, boat) = fig3_with_a_glitch("gated-global", &["--fix-message", "global-position-int"]);
+    assert_eq!(summary["fixes_gated"], 1, "{summary}");
+    let line = line_of_fix(&log, 5);
+    assert!(dist(line, boat) < 5.0, "the estimate stays with the boat: {line}");
+
     // Without the gate the same fix drags the estimate off the boat.
     let (log, summary, _, boat) = fig3_with_a_glitch("ungated", &["--no-fix-gate"]);
     assert!(summary.get("fixes_gated").is_none(), "{summary}");

@@ -4,7 +4,7 @@
 //! GPS answers that are no fix (no lock, off the Earth, off the map).
 //! Every test runs the vehicle faster than real time and stops by itself.
 
-use guidec::exec::link::{self, LinkAddress};
+use guidec::exec::link::{self, FixMessage, LinkAddress};
 use guidec::exec::mavlink::{AsvOptions, AsvTarget, FIX_MARGIN_M};
 use guidec::exec::target::{Command, FixRefused, LinkState, Sensed, Target, TargetError, VehicleMode};
 use guidec::exec::vehicle::{self, Vehicle, VehicleOptions, VehicleStats};
@@ -782,18 +782,39 @@ fn the_same_run_works_over_tcp() {
 /// A target that takes fixes only on the lake map (plus the margin), as
 /// `guidec run --target asv` sets it up.
 fn fenced_target(port: u16, key: Option<[u8; 32]>) -> AsvTarget {
+    fenced_target_asking(port, key, FixMessage::GpsRawInt)
+}
+
+/// A fenced target that asks for its fixes as `message`.
+fn fenced_target_asking(port: u16, key: Option<[u8; 32]>, message: FixMessage) -> AsvTarget {
     let address = LinkAddress::parse(&format!("udpout:127.0.0.1:{port}")).expect("address");
     let mut o = AsvOptions::new(address, key, lake().frame());
     o.start_timeout = Duration::from_secs(5);
     o.fix_area = Some((lake().bounds(), FIX_MARGIN_M));
+    o.fix_message = message;
     AsvTarget::new(o)
 }
 
+/// The same with either fix message: a GPS_RAW_INT without lock says
+/// NO_FIX, a GLOBAL_POSITION_INT says latitude and longitude 0; either is
+/// refused, never moved to, and the run goes on.
 #[test]
 fn a_receiver_without_lock_is_no_fix_and_the_run_goes_on_through_the_outage() {
+    for (message, says) in [
+        (FixMessage::GpsRawInt, "GPS_FIX_TYPE_NO_FIX"),
+        (
+            FixMessage::GlobalPositionInt,
+            "GLOBAL_POSITION_INT at latitude 0, longitude 0",
+        ),
+    ] {
+        through_an_outage(message, says);
+    }
+}
+
+fn through_an_outage(message: FixMessage, says: &str) {
     // no lock from 4 s to 12 s of vehicle time
-    let sitl = Sitl::spawn_with(Some(KEY), 20.0, "outage.jsonl", vec![(4.0, 12.0)]);
-    let mut t = fenced_target(sitl.port, Some(KEY));
+    let sitl = Sitl::spawn_with(Some(KEY), 20.0, &format!("outage-{message:?}.jsonl"), vec![(4.0, 12.0)]);
+    let mut t = fenced_target_asking(sitl.port, Some(KEY), message);
     let pose = t.start().expect("the start fix comes before the outage").expect("pose");
     assert!(lake().bounds().contains(pose.position), "{pose:?}");
     let (mut fixed_before, mut refused_steps, mut fixed_after, mut refused) = (0, 0, 0, 0);
@@ -802,12 +823,7 @@ fn a_receiver_without_lock_is_no_fix_and_the_run_goes_on_through_the_outage() {
             .step(&cmd(0.0, pose.heading, true))
             .expect("a step through the outage");
         for r in s.fix_refused.recent() {
-            assert_eq!(
-                r,
-                &FixRefused::NoPosition {
-                    fix_type: "GPS_FIX_TYPE_NO_FIX".into()
-                }
-            );
+            assert_eq!(r, &FixRefused::NoPosition { fix_type: says.into() }, "{message:?}");
         }
         refused += s.fix_refused.total();
         match s.gps {
@@ -1265,5 +1281,40 @@ fn a_failsafes_hold_is_undone_and_a_pilots_hold_is_a_take_over() {
                 assert_eq!(restores, 0, "GUIDED was asked back from a pilot's HOLD");
             }
         }
+    }
+}
+
+/// Fixes asked for as GLOBAL_POSITION_INT (DESIGN §7's other message):
+/// each request is served once and received once, at the place the
+/// vehicle served (to the centimetre of 1e-7 degrees), with the unstated
+/// accuracy taken as 0.5 m.
+#[test]
+fn fixes_asked_for_as_global_position_int_are_served_once_where_the_vehicle_says() {
+    let sitl = Sitl::spawn(Some(KEY), 20.0, "global.jsonl");
+    let mut t = fenced_target_asking(sitl.port, Some(KEY), FixMessage::GlobalPositionInt);
+    let pose = t.start().expect("start").expect("a start pose");
+    assert!(lake().bounds().contains(pose.position), "{pose:?}");
+    let mut got = vec![pose.position];
+    for k in 0..6 {
+        let s = t.step(&cmd(50.0, 1.0, k % 2 == 1)).expect("step");
+        assert_eq!(s.gps.is_some(), k % 2 == 1, "step {k}");
+        if let Some(g) = s.gps {
+            assert_eq!(g.sigma, 0.5);
+            got.push(g.position);
+        }
+    }
+    let received = t.fixes_received();
+    t.stop().expect("stop");
+    let (stats, log) = sitl.finish();
+    assert_eq!(t.fix_requests(), 4);
+    assert_eq!((stats.fixes_served, received), (4, 4));
+    let served: Vec<guidec::map::geometry::Vec2> = log
+        .iter()
+        .filter(|l| l.get("fix").is_some())
+        .map(|l| guidec::map::geometry::Vec2::new(l["x"].as_f64().unwrap(), l["y"].as_f64().unwrap()))
+        .collect();
+    assert_eq!(served.len(), got.len());
+    for (a, b) in served.iter().zip(&got) {
+        assert!(a.dist(*b) < 0.02, "served {a:?}, received {b:?}");
     }
 }

@@ -7,7 +7,7 @@
 use crate::diagnostic::render::{self, FileReport};
 use crate::diagnostic::{Code, Diagnostic};
 use crate::estimate::EkfConfig;
-use crate::exec::link::{LinkAddress, read_key};
+use crate::exec::link::{FixMessage, LinkAddress, read_key};
 use crate::exec::mavlink::{AsvOptions, AsvTarget, FIX_MARGIN_M};
 use crate::exec::sim::SimTarget;
 use crate::exec::target::Target;
@@ -30,6 +30,16 @@ pub enum TargetKind {
     Sim,
     /// A boat (or `guidec vehicle`) over MAVLink 2.
     Asv,
+}
+
+/// What a boat's exact fix is asked for as.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FixMessageArg {
+    /// GPS_RAW_INT: the receiver's fix, with its fix type and accuracy.
+    GpsRawInt,
+    /// GLOBAL_POSITION_INT: the autopilot's fused position (no fix type,
+    /// no stated accuracy), for a vehicle that offers no raw GPS.
+    GlobalPositionInt,
 }
 
 #[derive(clap::Args, Debug)]
@@ -89,6 +99,9 @@ pub struct RunArgs {
     /// receiver whose stated accuracy you trust.
     #[arg(long, value_parser = sigma_floor, value_name = "M")]
     pub gps_sigma_floor: Option<f64>,
+    /// The message an exact fix is asked for as, on `--target asv`.
+    #[arg(long, value_enum, default_value = "gps-raw-int")]
+    pub fix_message: FixMessageArg,
     /// Start pose X,Y[,HEADING_DEG] for the simulator (default: the
     /// mission's start, else the most open water).
     #[arg(long)]
@@ -204,6 +217,10 @@ fn make_target(args: &RunArgs, prepared: &Prepared) -> Result<Box<dyn Target>, S
             };
             let mut options = AsvOptions::new(link, key, prepared.map.frame());
             options.fix_area = Some((prepared.map.bounds(), FIX_MARGIN_M));
+            options.fix_message = match args.fix_message {
+                FixMessageArg::GpsRawInt => FixMessage::GpsRawInt,
+                FixMessageArg::GlobalPositionInt => FixMessage::GlobalPositionInt,
+            };
             if let Some(s) = args.abort_after {
                 options.abort_timeout = std::time::Duration::from_secs_f64(s.max(0.1));
             }

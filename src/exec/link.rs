@@ -66,6 +66,39 @@ pub const GCS_COMPONENT: u8 = 190;
 
 /// The GPS_RAW_INT message id (what MAV_CMD_REQUEST_MESSAGE asks for).
 pub const GPS_RAW_INT_ID: u32 = 24;
+/// The GLOBAL_POSITION_INT message id (the other fix a request may ask for).
+pub const GLOBAL_POSITION_INT_ID: u32 = 33;
+
+/// Which message an exact fix is asked for as (DESIGN §7: GPS_RAW_INT or
+/// GLOBAL_POSITION_INT).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FixMessage {
+    /// The receiver's own fix: fix type and stated accuracy (`h_acc`, or
+    /// HDOP) come with it.
+    #[default]
+    GpsRawInt,
+    /// The autopilot's fused position, for a vehicle that offers no raw
+    /// GPS: no fix type (ArduPilot sends 0, 0 when it has no position) and
+    /// no stated accuracy.
+    GlobalPositionInt,
+}
+
+impl FixMessage {
+    /// The message id MAV_CMD_REQUEST_MESSAGE asks for.
+    pub fn id(self) -> u32 {
+        match self {
+            FixMessage::GpsRawInt => GPS_RAW_INT_ID,
+            FixMessage::GlobalPositionInt => GLOBAL_POSITION_INT_ID,
+        }
+    }
+
+    /// The fix message a request names by its id, if it is one.
+    pub fn of_id(id: u32) -> Option<FixMessage> {
+        [FixMessage::GpsRawInt, FixMessage::GlobalPositionInt]
+            .into_iter()
+            .find(|m| m.id() == id)
+    }
+}
 
 /// ArduPilot Rover's GCS failsafe timeout (FS_TIMEOUT default): no GCS
 /// heartbeat for this long → HOLD.

@@ -9,11 +9,15 @@
 //! the ATTITUDE / VFR_HUD stream until one second of the vehicle's own clock
 //! (ATTITUDE.time_boot_ms) has passed; when the action asks for an exact fix
 //! it then sends MAV_CMD_REQUEST_MESSAGE(GPS_RAW_INT) and waits for the one
-//! GPS_RAW_INT that answers it, retrying a bounded number of times. The
-//! stream never carries a position: a fix is a round trip that really costs.
+//! GPS_RAW_INT that answers it, retrying a bounded number of times
+//! ([`AsvOptions::fix_message`] asks for GLOBAL_POSITION_INT, the
+//! autopilot's fused position, instead). The stream never carries a
+//! position: a fix is a round trip that really costs.
 //!
 //! **Fix quality.** An answer is an exact fix only if the receiver has a
-//! position (fix type 2-D or better), the position is on the Earth, and it
+//! position (fix type 2-D or better; for GLOBAL_POSITION_INT, which has no
+//! fix type, anything but latitude and longitude 0, what ArduPilot sends
+//! without a position), the position is on the Earth, and it
 //! lies within [`AsvOptions::fix_area`] (the map's box plus
 //! [`FIX_MARGIN_M`] when `guidec run` drives it). Anything else is a
 //! [`FixRefused`] in the step's [`Sensed`], as is a COMMAND_ACK refusing the
@@ -55,7 +59,7 @@
 //! whoever paused it.
 
 use super::link::{
-    self, GCS_COMPONENT, GCS_SYSTEM, GPS_RAW_INT_ID, LinkAddress, MODE_GUIDED, MODE_HOLD, MavConn, VEHICLE_COMPONENT,
+    self, FixMessage, GCS_COMPONENT, GCS_SYSTEM, LinkAddress, MODE_GUIDED, MODE_HOLD, MavConn, VEHICLE_COMPONENT,
     VEHICLE_SYSTEM,
 };
 use super::target::{Command, FixRefused, LinkState, Refusals, Sensed, Target, TargetError, VehicleMode};
@@ -64,8 +68,8 @@ use crate::map::geometry::Aabb;
 use crate::world::sensors::{GpsFix, ImuSample};
 use crate::world::{Action, Pose, THROTTLE_MAX, wrap_2pi};
 use ::mavlink::dialects::ardupilotmega::{
-    AttitudeTargetTypemask, COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, MavAutopilot, MavCmd,
-    MavMessage, MavModeFlag, MavResult, MavState, MavType, SET_ATTITUDE_TARGET_DATA,
+    AttitudeTargetTypemask, COMMAND_LONG_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA,
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType, SET_ATTITUDE_TARGET_DATA,
 };
 use ::mavlink::error::MessageReadError;
 use ::mavlink::{MavConnection, MavHeader, SigningConfig};
@@ -106,6 +110,8 @@ pub struct AsvOptions {
     /// fix beyond that is refused ([`FixRefused::OffMap`]); `None` takes
     /// any position on the Earth.
     pub fix_area: Option<(Aabb, f64)>,
+    /// The message a fix is asked for as (default GPS_RAW_INT).
+    pub fix_message: FixMessage,
 }
 
 impl AsvOptions {
@@ -120,6 +126,7 @@ impl AsvOptions {
             abort_timeout: Duration::from_secs(10),
             fix_retries: 3,
             fix_area: None,
+            fix_message: FixMessage::GpsRawInt,
         }
     }
 }
@@ -345,7 +352,8 @@ impl AsvTarget {
         self.want_fix = true;
         self.fix = None;
         self.fix_requests += 1;
-        self.command_long(MavCmd::MAV_CMD_REQUEST_MESSAGE, GPS_RAW_INT_ID as f32, 0.0, 0)
+        let id = self.options.fix_message.id();
+        self.command_long(MavCmd::MAV_CMD_REQUEST_MESSAGE, id as f32, 0.0, 0)
     }
 
     /// Waits for the fix asked for, retrying; `None` when none came.
@@ -552,13 +560,18 @@ impl AsvTarget {
                     water_speed: self.speed,
                 });
             }
-            MavMessage::GPS_RAW_INT(g) if self.want_fix && self.fix.is_none() => match self.judge_fix(&g) {
-                Ok(fix) => {
-                    self.fixes_received += 1;
-                    self.fix = Some(fix);
-                }
-                Err(why) => self.refused.push(why),
-            },
+            MavMessage::GPS_RAW_INT(g)
+                if self.want_fix && self.fix.is_none() && self.options.fix_message == FixMessage::GpsRawInt =>
+            {
+                let judged = self.judge_fix(&g);
+                self.take_fix(judged);
+            }
+            MavMessage::GLOBAL_POSITION_INT(g)
+                if self.want_fix && self.fix.is_none() && self.options.fix_message == FixMessage::GlobalPositionInt =>
+            {
+                let judged = self.judge_global(&g);
+                self.take_fix(judged);
+            }
             MavMessage::COMMAND_ACK(a) => {
                 if a.command == MavCmd::MAV_CMD_REQUEST_MESSAGE
                     && self.want_fix
@@ -583,9 +596,19 @@ impl AsvTarget {
         }
     }
 
+    /// The answer to a fix request: the fix, or one more refusal.
+    fn take_fix(&mut self, judged: Result<GpsFix, FixRefused>) {
+        match judged {
+            Ok(fix) => {
+                self.fixes_received += 1;
+                self.fix = Some(fix);
+            }
+            Err(why) => self.refused.push(why),
+        }
+    }
+
     /// A GPS_RAW_INT as an exact fix, or why it cannot be one: no position
-    /// (fix type below 2-D), a latitude or longitude off the Earth, or a
-    /// place farther off the map than [`AsvOptions::fix_area`] allows.
+    /// (fix type below 2-D), or a place [`AsvTarget::judge_place`] refuses.
     fn judge_fix(&self, g: &GPS_RAW_INT_DATA) -> Result<GpsFix, FixRefused> {
         if matches!(
             g.fix_type,
@@ -595,23 +618,7 @@ impl AsvTarget {
                 fix_type: format!("{:?}", g.fix_type),
             });
         }
-        let (lat_deg, lon_deg) = (f64::from(g.lat) * 1e-7, f64::from(g.lon) * 1e-7);
-        if lat_deg.abs() > 90.0 || lon_deg.abs() > 180.0 {
-            return Err(FixRefused::NotOnEarth { lat_deg, lon_deg });
-        }
-        let position = link::e7_to_enu(&self.options.frame, g.lat, g.lon);
-        if let Some((area, margin_m)) = self.options.fix_area {
-            let distance_m = area.distance_to(position);
-            // NaN on either side refuses too.
-            if !matches!(
-                distance_m.partial_cmp(&margin_m),
-                Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
-            ) {
-                return Err(FixRefused::OffMap { distance_m, margin_m });
-            }
-        } else if !position.is_finite() {
-            return Err(FixRefused::NotOnEarth { lat_deg, lon_deg });
-        }
+        let position = self.judge_place(g.lat, g.lon)?;
         // Stated accuracy: h_acc (mm, MAVLink 2 only; 0 = none), else HDOP ×
         // a typical 1 m UERE (eph in cm; UINT16_MAX = unknown).
         let sigma = if g.h_acc > 0 && g.h_acc != u32::MAX {
@@ -626,6 +633,47 @@ impl AsvTarget {
             position,
             sigma,
         })
+    }
+
+    /// A GLOBAL_POSITION_INT as an exact fix: it has no fix type, and
+    /// ArduPilot sends latitude and longitude 0 while it has no position,
+    /// so (0, 0) is no position; it states no accuracy.
+    fn judge_global(&self, g: &GLOBAL_POSITION_INT_DATA) -> Result<GpsFix, FixRefused> {
+        if g.lat == 0 && g.lon == 0 {
+            return Err(FixRefused::NoPosition {
+                fix_type: "GLOBAL_POSITION_INT at latitude 0, longitude 0".into(),
+            });
+        }
+        let position = self.judge_place(g.lat, g.lon)?;
+        Ok(GpsFix {
+            t: self.rel(f64::from(g.time_boot_ms) / 1000.0),
+            position,
+            sigma: UNSTATED_SIGMA_M,
+        })
+    }
+
+    /// A latitude and longitude (1e-7 degrees) in the map's frame, or why
+    /// it is no fix: off the Earth, or farther off the map than
+    /// [`AsvOptions::fix_area`] allows.
+    fn judge_place(&self, lat: i32, lon: i32) -> Result<crate::map::geometry::Vec2, FixRefused> {
+        let (lat_deg, lon_deg) = (f64::from(lat) * 1e-7, f64::from(lon) * 1e-7);
+        if lat_deg.abs() > 90.0 || lon_deg.abs() > 180.0 {
+            return Err(FixRefused::NotOnEarth { lat_deg, lon_deg });
+        }
+        let position = link::e7_to_enu(&self.options.frame, lat, lon);
+        if let Some((area, margin_m)) = self.options.fix_area {
+            let distance_m = area.distance_to(position);
+            // NaN on either side refuses too.
+            if !matches!(
+                distance_m.partial_cmp(&margin_m),
+                Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+            ) {
+                return Err(FixRefused::OffMap { distance_m, margin_m });
+            }
+        } else if !position.is_finite() {
+            return Err(FixRefused::NotOnEarth { lat_deg, lon_deg });
+        }
+        Ok(position)
     }
 
     fn rel(&self, t_s: f64) -> f64 {

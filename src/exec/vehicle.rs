@@ -22,17 +22,17 @@
 //! JSON line in the command log (`--log`), flushed per line.
 
 use super::link::{
-    self, FAILSAFE_TIMEOUT_S, GPS_RAW_INT_ID, LinkError, MODE_GUIDED, MODE_HOLD, MODE_MANUAL, MavConn,
-    VEHICLE_COMPONENT, VEHICLE_SYSTEM,
+    self, FAILSAFE_TIMEOUT_S, FixMessage, LinkError, MODE_GUIDED, MODE_HOLD, MODE_MANUAL, MavConn, VEHICLE_COMPONENT,
+    VEHICLE_SYSTEM,
 };
 use crate::map::Map;
 use crate::map::geo::EnuFrame;
 use crate::map::geometry::Vec2;
 use crate::world::{Action, Pose, THROTTLE_MAX, World, wrap_2pi};
 use mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, AttitudeTargetTypemask, COMMAND_ACK_DATA, COMMAND_LONG_DATA, GPS_RAW_INT_DATA, GpsFixType,
-    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType,
-    SET_ATTITUDE_TARGET_DATA, STATUSTEXT_DATA, VFR_HUD_DATA,
+    ATTITUDE_DATA, AttitudeTargetTypemask, COMMAND_ACK_DATA, COMMAND_LONG_DATA, GLOBAL_POSITION_INT_DATA,
+    GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult,
+    MavSeverity, MavState, MavType, SET_ATTITUDE_TARGET_DATA, STATUSTEXT_DATA, VFR_HUD_DATA,
 };
 use mavlink::error::MessageReadError;
 use mavlink::{MavConnection, MavHeader, SigningConfig};
@@ -407,8 +407,11 @@ impl Vehicle {
                     }
                 }
             }
-            MavCmd::MAV_CMD_REQUEST_MESSAGE if (c.param1 - GPS_RAW_INT_ID as f32).abs() < 0.01 => {
-                self.serve_fix()?;
+            MavCmd::MAV_CMD_REQUEST_MESSAGE
+                if let Some(m) = FixMessage::of_id(c.param1.round() as u32)
+                    && (c.param1 - m.id() as f32).abs() < 0.01 =>
+            {
+                self.serve_fix(m)?;
                 MavResult::MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => MavResult::MAV_RESULT_DENIED,
@@ -424,7 +427,10 @@ impl Vehicle {
         }))
     }
 
-    fn serve_fix(&mut self) -> Result<(), VehicleError> {
+    /// Answers a fix request as `message`. In an outage a GPS_RAW_INT says
+    /// NO_FIX and a GLOBAL_POSITION_INT says latitude and longitude 0, as
+    /// ArduPilot's does without a position.
+    fn serve_fix(&mut self, message: FixMessage) -> Result<(), VehicleError> {
         let t = self.world.time();
         if self
             .options
@@ -433,6 +439,12 @@ impl Vehicle {
             .any(|&(from, to)| (from..to).contains(&t))
         {
             self.log_line(json!({"t": t, "no_fix": "outage"}));
+            if message == FixMessage::GlobalPositionInt {
+                return self.send(&MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms: ms(t),
+                    ..GLOBAL_POSITION_INT_DATA::DEFAULT
+                }));
+            }
             return self.send(&MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
                 time_usec: (t * 1e6).round() as u64,
                 eph: u16::MAX,
@@ -454,6 +466,23 @@ impl Vehicle {
         }
         let (lat, lon) = link::enu_to_e7(&self.frame, fix.position);
         // A fix sent before the answer to the next request is counted served.
+        if message == FixMessage::GlobalPositionInt {
+            let v = self.world.truth().ground_velocity;
+            return self.send(&MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                time_boot_ms: ms(fix.t),
+                lat,
+                lon,
+                // NED cm/s
+                vx: (v.y * 100.0).round() as i16,
+                vy: (v.x * 100.0).round() as i16,
+                hdg: (link::enu_heading_to_ned_yaw(self.world.truth().pose.heading)
+                    .to_degrees()
+                    .rem_euclid(360.0)
+                    * 100.0)
+                    .round() as u16,
+                ..GLOBAL_POSITION_INT_DATA::DEFAULT
+            }));
+        }
         self.send(&MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
             time_usec: (fix.t * 1e6).round() as u64,
             lat,
