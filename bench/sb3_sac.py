@@ -23,7 +23,13 @@ guidec runs `guidec train --algo g-sac` with evaluation, checkpoints and the
 final Table I evaluation turned off. Its figure is wall time around the
 process (start-up and map loading included) and, where it prints one, its
 own `(X env steps/s)`; both include the whole simulator, estimator and
-observation pipeline, so guidec pays for a far heavier environment.
+observation pipeline, so guidec pays for a far heavier environment. SB3's
+figure is `learn()` alone (after Python, torch and the model are set up),
+so the like-for-like default ratio is guidec's own figure, its training
+loop (which also times building its networks and replay buffer), against
+SB3's; the process-wall ratio also charges guidec its start-up, map loading
+and writing the model, card and curve. Both are printed; `--marginal`
+cancels start-up out of both.
 
 SB3 trains `SAC("MlpPolicy")` on a small gymnasium environment written
 here: a 2-D point-mass boat steering to a random goal, with the same
@@ -266,8 +272,13 @@ def main():
         med = statistics.median
         print(f"medians over {args.repeat} rounds:")
         if not args.skip_guidec:
-            print(f"  default run: guidec {med(x['g'] for x in rounds):.1f}, SB3 {med(x['s'] for x in rounds):.1f} "
-                  f"env steps/s; ratio {med(x['g'] / x['s'] for x in rounds):.2f}x")
+            print(f"  default run: guidec {med(x['g'] for x in rounds):.1f} (process wall), SB3 "
+                  f"{med(x['s'] for x in rounds):.1f} (learn()) env steps/s; ratio "
+                  f"{med(x['g'] / x['s'] for x in rounds):.2f}x")
+            if all("gp" in x for x in rounds):
+                print(f"  default run, training loop against training loop: guidec {med(x['gp'] for x in rounds):.1f}, "
+                      f"SB3 {med(x['s'] for x in rounds):.1f} env steps/s; ratio "
+                      f"{med(x['gp'] / x['s'] for x in rounds):.2f}x")
         else:
             print(f"  default run: SB3 {med(x['s'] for x in rounds):.1f} env steps/s")
         if args.marginal:
@@ -291,6 +302,8 @@ def measure(args):
     out["s"] = s["sps"]
     if g:
         out["g"] = g["sps"]
+        if g["printed_sps"] is not None:
+            out["gp"] = g["printed_sps"]
         printed = f", guidec's own figure {g['printed_sps']:.1f}" if g["printed_sps"] is not None else ""
         print(f"guidec g-sac:   {g['sps']:8.1f} env steps/s  ({g['wall']:.1f} s wall incl. start-up{printed}; "
               f"compute threads: {g['threads']})")
@@ -300,9 +313,14 @@ def measure(args):
           f"env {s['env_us']:.1f} us/step)")
     if g:
         ratio = g["sps"] / s["sps"]
-        extra = f" (by guidec's own figure {g['printed_sps'] / s['sps']:.2f}x)" if g["printed_sps"] else ""
-        verdict = "meets" if ratio >= 3.0 else "misses"
-        print(f"ratio guidec / SB3: {ratio:.2f}x{extra}; {verdict} the target >= 3x")
+        verdict = lambda r: "meets" if r >= 3.0 else "misses"
+        print(f"ratio guidec / SB3, guidec's process wall against SB3's learn(): {ratio:.2f}x; "
+              f"{verdict(ratio)} the target >= 3x")
+        if g["printed_sps"]:
+            own = g["printed_sps"] / s["sps"]
+            print(f"ratio guidec / SB3, training loop against training loop (guidec's own figure, which also "
+                  f"times building its networks and replay, against SB3's learn()): {own:.2f}x; "
+                  f"{verdict(own)} the target >= 3x")
     if args.marginal:
         # the same runs at twice the steps: the difference is steps update
         # steps of each learner, with warm-up and start-up cancelled out
