@@ -122,6 +122,17 @@ fn rover_guided_heartbeat() -> MavMessage {
     })
 }
 
+/// A hand-written vehicle's COMMAND_ACK.
+fn send_ack(conn: &mavlink::Connection<MavMessage>, h: &MavHeader, command: MavCmd, result: MavResult) {
+    use mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA;
+    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command,
+        result,
+        ..COMMAND_ACK_DATA::DEFAULT
+    });
+    let _ = conn.send(h, &ack);
+}
+
 fn cmd(throttle: f64, heading: f64, fix: bool) -> Command {
     Command {
         action: Action::new(throttle, heading, fix),
@@ -630,9 +641,7 @@ fn the_vehicle_binary_serves_a_short_unsigned_run() {
 /// steps back, NaN attitudes and a fix at an impossible latitude.
 #[test]
 fn odd_vehicle_messages_never_panic_the_target() {
-    use mavlink::dialects::ardupilotmega::{
-        ATTITUDE_DATA, COMMAND_ACK_DATA, GPS_RAW_INT_DATA, GpsFixType, MavResult, VFR_HUD_DATA,
-    };
+    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, GPS_RAW_INT_DATA, GpsFixType, MavResult, VFR_HUD_DATA};
     let good = link::enu_to_e7(&lake().frame(), guidec::map::geometry::Vec2::new(50.0, 50.0));
     let socket = UdpSocket::bind("127.0.0.1:0").expect("bind loopback");
     let port = socket.local_addr().expect("addr").port();
@@ -652,14 +661,7 @@ fn odd_vehicle_messages_never_panic_the_target() {
         while !s.load(Ordering::Relaxed) && Instant::now() < until {
             while let Ok((_, m)) = conn.try_recv() {
                 if let MavMessage::COMMAND_LONG(c) = m {
-                    let _ = conn.send(
-                        &h,
-                        &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                            command: c.command,
-                            result: MavResult::MAV_RESULT_ACCEPTED,
-                            ..COMMAND_ACK_DATA::DEFAULT
-                        }),
-                    );
+                    send_ack(&conn, &h, c.command, MavResult::MAV_RESULT_ACCEPTED);
                     if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
                         // Every other answer is garbage (no fix type, off the
                         // Earth); the rest are good positions at odd times.
@@ -904,7 +906,7 @@ fn answering_vehicle(
     answers: Vec<Answer>,
     stop: Arc<AtomicBool>,
 ) -> JoinHandle<()> {
-    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, COMMAND_ACK_DATA};
+    use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
     std::thread::spawn(move || {
         let h = MavHeader {
             system_id: 1,
@@ -920,14 +922,8 @@ fn answering_vehicle(
                         asked += 1;
                         &answers[(asked - 1) % answers.len()]
                     });
-                    let _ = conn.send(
-                        &h,
-                        &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                            command: c.command,
-                            result: answer.map_or(MavResult::MAV_RESULT_ACCEPTED, |a| a.0),
-                            ..COMMAND_ACK_DATA::DEFAULT
-                        }),
-                    );
+                    let result = answer.map_or(MavResult::MAV_RESULT_ACCEPTED, |a| a.0);
+                    send_ack(&conn, &h, c.command, result);
                     for g in answer.map_or(&[][..], |a| &a.1[..]) {
                         let _ = conn.send(&h, &MavMessage::GPS_RAW_INT(g.clone()));
                     }
@@ -1160,7 +1156,7 @@ enum Pause {
 /// `pause` says. A DO_SET_MODE to GUIDED while held is obeyed and counted
 /// (the count is returned).
 fn pausing_vehicle(conn: mavlink::Connection<MavMessage>, pause: Pause, stop: Arc<AtomicBool>) -> JoinHandle<u32> {
-    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, COMMAND_ACK_DATA, MavSeverity, MavState, STATUSTEXT_DATA};
+    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, MavSeverity, MavState, STATUSTEXT_DATA};
     let (lat, lon) = link::enu_to_e7(&lake().frame(), guidec::map::geometry::Vec2::new(60.0, 70.0));
     std::thread::spawn(move || {
         let h = MavHeader {
@@ -1178,14 +1174,7 @@ fn pausing_vehicle(conn: mavlink::Connection<MavMessage>, pause: Pause, stop: Ar
                     held = false;
                     restores += 1;
                 }
-                let _ = conn.send(
-                    &h,
-                    &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                        command: c.command,
-                        result: MavResult::MAV_RESULT_ACCEPTED,
-                        ..COMMAND_ACK_DATA::DEFAULT
-                    }),
-                );
+                send_ack(&conn, &h, c.command, MavResult::MAV_RESULT_ACCEPTED);
                 if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
                     let _ = conn.send(
                         &h,
