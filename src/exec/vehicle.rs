@@ -7,7 +7,8 @@
 //! setpoint, streams VFR_HUD (through-water speed) and ATTITUDE (heading, yaw
 //! rate), and once a second a HEARTBEAT with its Rover mode. It answers
 //! COMMAND_LONG (arm/disarm, set mode, request message) with COMMAND_ACK and
-//! serves a GPS_RAW_INT only when asked, counting every fix it served. It runs
+//! serves a GPS_RAW_INT (or a GLOBAL_POSITION_INT, whichever a request
+//! names) only when asked, counting every fix it served. It runs
 //! Rover's GCS failsafe: no GCS heartbeat for 1.5 s of vehicle time while
 //! GUIDED → HOLD, throttle 0, and reports it as Rover does: a STATUSTEXT
 //! "GCS Failsafe", heartbeats with system status CRITICAL while it lasts,
@@ -59,7 +60,8 @@ pub struct VehicleOptions {
     pub duration_s: Option<f64>,
     /// Windows of vehicle time `[from, to)` (s) in which the receiver has
     /// no lock: a fix request is answered with a GPS_RAW_INT of fix type
-    /// NO_FIX and no position, as a real receiver answers under a bridge.
+    /// NO_FIX and no position, as a real receiver answers under a bridge
+    /// (a GLOBAL_POSITION_INT at latitude and longitude 0).
     pub gps_outages: Vec<(f64, f64)>,
     /// Fixes reported off where the boat is, as multipath or a receiver
     /// glitch reports them: the n-th fix served (counting from 1) is sent
@@ -70,7 +72,8 @@ pub struct VehicleOptions {
 /// What a finished vehicle run did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VehicleStats {
-    /// GPS fixes served (each GPS_RAW_INT sent).
+    /// GPS fixes served (each GPS_RAW_INT or GLOBAL_POSITION_INT sent with
+    /// a position).
     pub fixes_served: u64,
     /// Vehicle time run (s).
     pub vehicle_time_s: f64,
