@@ -1053,3 +1053,47 @@ fn random_edits_to_open_map_and_geojson_buffers_do_not_crash_the_server() {
     let _ = std::fs::remove_dir_all(&dir);
     assert_eq!(c.shutdown_and_exit().code(), Some(0));
 }
+
+/// An open GeoJSON file that a map in another folder names: once that map
+/// is opened too, the GeoJSON is checked through it (here a name the map
+/// file also uses), not on its own, whichever order the server happens to
+/// hold the two documents in. Before, a round that analysed the GeoJSON
+/// first kept its lone check until the next edit.
+#[test]
+fn an_open_geojson_named_from_another_folder_is_checked_through_that_map() {
+    for round in 0..4 {
+        let dir = std::env::temp_dir().join(format!("guidec-lsp-far-geojson-{}-{round}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("data")).expect("temp dir");
+        std::fs::create_dir_all(dir.join("maps/pond")).expect("temp dir");
+        let dir = dir.canonicalize().expect("canonical");
+        let gj_file = dir.join("data/f.geojson");
+        std::fs::write(&gj_file, pond_geojson("", "buoy")).expect("write geojson");
+        let map_text = POND_MAP.replace("geojson: f.geojson", "geojson: ../../data/f.geojson")
+            + "features:\n  - name: b\n    kind: fountain\n    circle: { center: [50, 50], radius: 2.0 }\n";
+        let map_file = dir.join("maps/pond/map.yaml");
+        std::fs::write(&map_file, &map_text).expect("write map");
+        let mut c = Client::initialized();
+        let gj_uri = uri_of(&gj_file);
+        c.open(&gj_uri, "json", &pond_geojson("", "buoy"));
+        assert!(
+            c.diagnostics_where(&gj_uri, |p| p["version"] == 1).is_empty(),
+            "alone it is clean"
+        );
+        let map_uri = uri_of(&map_file);
+        c.open(&map_uri, "yaml", &map_text);
+        // a request waits for every pending analysis
+        let _ = c.request(
+            "textDocument/hover",
+            json!({ "textDocument": { "uri": map_uri }, "position": { "line": 0, "character": 0 } }),
+        );
+        let on_gj = c.last_diagnostics(&gj_uri).expect("the GeoJSON's diagnostics again");
+        assert_eq!(on_gj.len(), 1, "round {round}: {on_gj:?}");
+        assert!(
+            on_gj[0]["message"].as_str().is_some_and(|m| m.contains("used twice")),
+            "round {round}: {on_gj:?}"
+        );
+        assert_eq!(c.shutdown_and_exit().code(), Some(0));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

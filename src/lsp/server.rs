@@ -569,12 +569,17 @@ impl Server<'_> {
         // and then the missions through its buffer.
         for _ in 0..3 {
             self.sync_overlay();
-            let dirty: Vec<Uri> = self
+            // Maps, then missions, then GeoJSON files: a GeoJSON document
+            // is checked through the map that names it, which the cache
+            // learns of only when that map (or a mission on it) is loaded.
+            let mut dirty: Vec<(u8, Uri)> = self
                 .docs
                 .iter()
                 .filter(|(_, d)| d.dirty)
-                .map(|(u, _)| u.clone())
+                .map(|(u, d)| (analysis_order(d.kind), u.clone()))
                 .collect();
+            dirty.sort_by_key(|(rank, _)| *rank);
+            let dirty: Vec<Uri> = dirty.into_iter().map(|(_, u)| u).collect();
             if dirty.is_empty() {
                 break;
             }
@@ -664,6 +669,16 @@ impl Server<'_> {
 fn is_geojson(uri: &str) -> bool {
     let u = uri.to_ascii_lowercase();
     u.ends_with(".geojson") || u.ends_with(".json")
+}
+
+/// Where a dirty document comes in a round of analysis (see `flush`).
+fn analysis_order(kind: DocKind) -> u8 {
+    match kind {
+        DocKind::Map => 0,
+        DocKind::YamlMission | DocKind::PlainMission => 1,
+        DocKind::GeoJson => 2,
+        DocKind::Other => 3,
+    }
 }
 
 #[cfg(test)]
