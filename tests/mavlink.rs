@@ -133,6 +133,17 @@ fn send_ack(conn: &mavlink::Connection<MavMessage>, h: &MavHeader, command: MavC
     let _ = conn.send(h, &ack);
 }
 
+/// A hand-written vehicle's ATTITUDE at `t_ms` of its clock, heading 0.3.
+fn send_attitude(conn: &mavlink::Connection<MavMessage>, h: &MavHeader, t_ms: u32) {
+    use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
+    let attitude = MavMessage::ATTITUDE(ATTITUDE_DATA {
+        time_boot_ms: t_ms,
+        yaw: 0.3,
+        ..ATTITUDE_DATA::DEFAULT
+    });
+    let _ = conn.send(h, &attitude);
+}
+
 fn cmd(throttle: f64, heading: f64, fix: bool) -> Command {
     Command {
         action: Action::new(throttle, heading, fix),
@@ -906,7 +917,6 @@ fn answering_vehicle(
     answers: Vec<Answer>,
     stop: Arc<AtomicBool>,
 ) -> JoinHandle<()> {
-    use mavlink::dialects::ardupilotmega::ATTITUDE_DATA;
     std::thread::spawn(move || {
         let h = MavHeader {
             system_id: 1,
@@ -931,14 +941,7 @@ fn answering_vehicle(
             }
             k += 1;
             t_ms += 100;
-            let _ = conn.send(
-                &h,
-                &MavMessage::ATTITUDE(ATTITUDE_DATA {
-                    time_boot_ms: t_ms,
-                    yaw: 0.3,
-                    ..ATTITUDE_DATA::DEFAULT
-                }),
-            );
+            send_attitude(&conn, &h, t_ms);
             if k.is_multiple_of(5) {
                 let _ = conn.send(&h, &rover_guided_heartbeat());
             }
@@ -1156,7 +1159,7 @@ enum Pause {
 /// `pause` says. A DO_SET_MODE to GUIDED while held is obeyed and counted
 /// (the count is returned).
 fn pausing_vehicle(conn: mavlink::Connection<MavMessage>, pause: Pause, stop: Arc<AtomicBool>) -> JoinHandle<u32> {
-    use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, MavSeverity, MavState, STATUSTEXT_DATA};
+    use mavlink::dialects::ardupilotmega::{MavSeverity, MavState, STATUSTEXT_DATA};
     let (lat, lon) = link::enu_to_e7(&lake().frame(), guidec::map::geometry::Vec2::new(60.0, 70.0));
     std::thread::spawn(move || {
         let h = MavHeader {
@@ -1195,14 +1198,7 @@ fn pausing_vehicle(conn: mavlink::Connection<MavMessage>, pause: Pause, stop: Ar
                     let _ = conn.send(&h, &text);
                 }
             }
-            let _ = conn.send(
-                &h,
-                &MavMessage::ATTITUDE(ATTITUDE_DATA {
-                    time_boot_ms: t_ms,
-                    yaw: 0.3,
-                    ..ATTITUDE_DATA::DEFAULT
-                }),
-            );
+            send_attitude(&conn, &h, t_ms);
             if k.is_multiple_of(5) {
                 let mut hb = rover_guided_heartbeat();
                 if let MavMessage::HEARTBEAT(b) = &mut hb
