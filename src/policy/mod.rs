@@ -24,6 +24,7 @@ pub mod reward;
 pub mod sac;
 pub mod tracker;
 pub mod train;
+mod wide;
 
 use crate::map::Map;
 use crate::plan::Plan;
