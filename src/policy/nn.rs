@@ -112,7 +112,6 @@ fn gemm_into(
     let threads = candle_core::utils::get_num_threads();
     if threads == 1 && super::wide::applies(m, n, k) {
         // gemm's main-path sums, sixteen lanes at a time (see `wide`)
-        dst.resize(len, 0f32);
         super::wide::product((m, n, k), lhs, (lhs_rs, lhs_cs), rhs, (rhs_rs, rhs_cs), dst);
         return Ok(());
     }

@@ -66,27 +66,32 @@ thread_local! {
 
 /// `lhs · rhs` (`[m, k]` · `[k, n]`, each read at its `(row, column)`
 /// strides) into `dst`, row-major `[m, n]`, every element the chain gemm's
-/// main path computes. Only where [`applies`] holds; the caller has checked
-/// that every offset read is inside the slices and that `dst` holds
-/// `m · n` values.
+/// main path computes; `dst`'s old values are dropped without being read
+/// or zeroed. Only where [`applies`] holds.
 pub(crate) fn product(
     (m, n, k): (usize, usize, usize),
     lhs: &[f32],
     lhs_strides: (usize, usize),
     rhs: &[f32],
     rhs_strides: (usize, usize),
-    dst: &mut [f32],
+    dst: &mut Vec<f32>,
 ) {
     assert!(applies(m, n, k), "wide::product for a product it does not take");
-    assert!(dst.len() == m * n);
     assert!((m - 1) * lhs_strides.0 + (k - 1) * lhs_strides.1 < lhs.len());
     assert!((k - 1) * rhs_strides.0 + (n - 1) * rhs_strides.1 < rhs.len());
     #[cfg(target_arch = "x86_64")]
     PACKS.with(|packs| {
         let (pa, pb) = &mut *packs.borrow_mut();
+        dst.clear();
+        dst.reserve(m * n);
         // SAFETY: `applies` found AVX-512F on this CPU; the asserts above
-        // keep every read inside lhs and rhs and every write inside dst.
-        unsafe { x86::product((m, n, k), lhs, lhs_strides, rhs, rhs_strides, dst, pa, pb) }
+        // keep every read inside lhs and rhs; dst has room for the m × n
+        // values, and the blocks write each of them once (their rows and
+        // columns tile the result), so all are initialised for `set_len`.
+        unsafe {
+            x86::product((m, n, k), lhs, lhs_strides, rhs, rhs_strides, dst.as_mut_ptr(), pa, pb);
+            dst.set_len(m * n);
+        }
     });
 }
 
@@ -97,9 +102,19 @@ mod x86 {
 
     /// See [`super::product`]. `pa` and `pb` are scratch.
     ///
+    /// Where rhs's rows are contiguous (`b_cs` = 1) the blocks read it in
+    /// place, a panel's last columns by masked loads; otherwise it is
+    /// packed into panels of NR columns, `[k][NR]`. Where lhs's columns are
+    /// contiguous (`a_rs` = 1), or its rows (`a_cs` = 1), the whole
+    /// blocks of MR rows read it in place; the last block, if shorter, is
+    /// packed, `[k][MR]`. A packed panel's lanes past
+    /// column n, and a packed block's rows past m, keep what an earlier
+    /// product left there: initialised values whose results are never
+    /// stored.
+    ///
     /// # Safety
-    /// The CPU has AVX-512F; `lhs`, `rhs` and `dst` are as
-    /// [`super::product`] asserts.
+    /// The CPU has AVX-512F; `lhs` and `rhs` are as [`super::product`]
+    /// asserts; `dst` has room for `m × n` values, row stride `n`.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn product(
@@ -108,24 +123,21 @@ mod x86 {
         (a_rs, a_cs): (usize, usize),
         rhs: &[f32],
         (b_rs, b_cs): (usize, usize),
-        dst: &mut [f32],
+        dst: *mut f32,
         pa: &mut Vec<f32>,
         pb: &mut Vec<f32>,
     ) {
         let m_blocks = m.div_ceil(MR);
         let n_panels = n.div_ceil(NR);
-        // rhs as panels of NR columns, each `[k][NR]`, zero past column n
-        pb.clear();
-        pb.resize(n_panels * k * NR, 0.0);
-        for panel in 0..n_panels {
-            let j0 = panel * NR;
-            let cols = NR.min(n - j0);
-            let out = &mut pb[panel * k * NR..(panel + 1) * k * NR];
-            if b_cs == 1 {
-                for (p, out) in out.chunks_exact_mut(NR).enumerate() {
-                    out[..cols].copy_from_slice(&rhs[p * b_rs + j0..p * b_rs + j0 + cols]);
-                }
-            } else {
+        let b_in_place = b_cs == 1;
+        if !b_in_place {
+            if pb.len() < n_panels * k * NR {
+                pb.resize(n_panels * k * NR, 0.0);
+            }
+            for panel in 0..n_panels {
+                let j0 = panel * NR;
+                let cols = NR.min(n - j0);
+                let out = &mut pb[panel * k * NR..(panel + 1) * k * NR];
                 // column by column: each read runs along one column of
                 // rhs, the writes stay inside the panel
                 for jj in 0..cols {
@@ -136,15 +148,18 @@ mod x86 {
                 }
             }
         }
-        // lhs as blocks of MR rows, each `[k][MR]`, zero past row m
-        pa.clear();
-        pa.resize(m_blocks * k * MR, 0.0);
+        let a_in_place = |rows: usize| (a_rs == 1 || a_cs == 1) && rows == MR;
+        if pa.len() < m_blocks * k * MR {
+            pa.resize(m_blocks * k * MR, 0.0);
+        }
         for block in 0..m_blocks {
             let i0 = block * MR;
             let rows = MR.min(m - i0);
+            if a_in_place(rows) {
+                continue;
+            }
             let out = &mut pa[block * k * MR..(block + 1) * k * MR];
             if a_rs == 1 {
-                // a column of the block is contiguous in lhs
                 for (p, out) in out.chunks_exact_mut(MR).enumerate() {
                     out[..rows].copy_from_slice(&lhs[p * a_cs + i0..p * a_cs + i0 + rows]);
                 }
@@ -159,44 +174,88 @@ mod x86 {
         for panel in 0..n_panels {
             let j0 = panel * NR;
             let cols = NR.min(n - j0);
-            let bp = &pb[panel * k * NR..(panel + 1) * k * NR];
+            let b = if b_in_place {
+                Operand {
+                    at: rhs[j0..].as_ptr(),
+                    step: b_rs,
+                }
+            } else {
+                Operand {
+                    at: pb[panel * k * NR..].as_ptr(),
+                    step: NR,
+                }
+            };
             for block in 0..m_blocks {
                 let i0 = block * MR;
                 let rows = MR.min(m - i0);
-                let ap = &pa[block * k * MR..(block + 1) * k * MR];
-                // SAFETY: AVX-512F is enabled here; the block's rows
-                // i0..i0 + rows and columns j0..j0 + cols are inside dst's
-                // m × n, row stride n.
-                unsafe { block_kernel(k, ap, bp, dst.as_mut_ptr().add(i0 * n + j0), n, rows, cols) };
+                let a = if !a_in_place(rows) {
+                    Operand {
+                        at: pa[block * k * MR..].as_ptr(),
+                        step: MR,
+                    }
+                } else if a_rs == 1 {
+                    Operand {
+                        at: lhs[i0..].as_ptr(),
+                        step: a_cs,
+                    }
+                } else {
+                    Operand {
+                        at: lhs[i0 * a_rs..].as_ptr(),
+                        step: a_rs,
+                    }
+                };
+                let by_rows = a_in_place(rows) && a_rs != 1;
+                // SAFETY: AVX-512F is enabled here. a's MR values at each
+                // of the k steps are inside lhs (a whole block of rows, at
+                // row stride 1) or inside the block's pack; b's first cols
+                // values at each step are inside rhs (row i0's columns
+                // j0..j0 + cols) or inside the panel's pack, whose NR
+                // values are all there. The block's rows i0..i0 + rows and
+                // columns j0..j0 + cols are inside dst's m × n.
+                unsafe {
+                    let c = dst.add(i0 * n + j0);
+                    if by_rows {
+                        block_kernel::<true>(k, a, b, cols, c, n, rows)
+                    } else {
+                        block_kernel::<false>(k, a, b, cols, c, n, rows)
+                    }
+                };
             }
         }
     }
 
-    /// One `MR × NR` block of the result: `rows` rows and `cols` columns of
-    /// it stored at `c` (row stride `c_rs`), from the packed `ap` (`[k][MR]`)
-    /// and `bp` (`[k][NR]`). Each lane's accumulator starts at +0 and takes
-    /// one fused multiply-add per step `p`, in order, as gemm's do.
+    /// Where a block reads an operand: `at` for step 0, `step` values on
+    /// for each step of the inner dimension (for lhs read by rows, `step`
+    /// values on for each row, and one on for each step).
+    #[derive(Clone, Copy)]
+    struct Operand {
+        at: *const f32,
+        step: usize,
+    }
+
+    /// One `MR × NR` block of the result, `rows` rows and `cols` columns of
+    /// it stored at `c` (row stride `c_rs`), from `a` (MR values a step,
+    /// or with `BY_ROWS` MR rows of `k`) and `b` (`cols` values a step,
+    /// read by masked loads). Each lane's
+    /// accumulator starts at +0 and takes one fused multiply-add per step
+    /// `p`, in order, as gemm's do.
     ///
     /// # Safety
-    /// AVX-512F; `c` has room for `rows` (at most MR) rows of `cols` (at
-    /// most NR) values at stride `c_rs`.
+    /// AVX-512F; for each `p < k`, `a.at + p · a.step` starts MR readable
+    /// values (with `BY_ROWS`, `a.at + r · a.step + p` is readable for
+    /// each `r < MR`) and `b.at + p · b.step` starts `cols` (at most NR) readable
+    /// values; `c` has room for `rows` (at most MR) rows of `cols` values
+    /// at stride `c_rs`.
     #[target_feature(enable = "avx512f")]
-    unsafe fn block_kernel(k: usize, ap: &[f32], bp: &[f32], c: *mut f32, c_rs: usize, rows: usize, cols: usize) {
-        assert!(ap.len() >= k * MR && bp.len() >= k * NR);
-        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
-        for p in 0..k {
-            // SAFETY: p · NR + 32 ≤ k · NR values of bp
-            let (b0, b1) = unsafe {
-                let b = bp.as_ptr().add(p * NR);
-                (_mm512_loadu_ps(b), _mm512_loadu_ps(b.add(16)))
-            };
-            let a = &ap[p * MR..p * MR + MR];
-            for (acc, &a) in acc.iter_mut().zip(a) {
-                let av = _mm512_set1_ps(a);
-                acc[0] = _mm512_fmadd_ps(av, b0, acc[0]);
-                acc[1] = _mm512_fmadd_ps(av, b1, acc[1]);
-            }
-        }
+    unsafe fn block_kernel<const BY_ROWS: bool>(
+        k: usize,
+        a: Operand,
+        b: Operand,
+        cols: usize,
+        c: *mut f32,
+        c_rs: usize,
+        rows: usize,
+    ) {
         let lanes = |count: usize| -> __mmask16 {
             if count >= 16 {
                 0xffff
@@ -205,6 +264,21 @@ mod x86 {
             }
         };
         let (m0, m1) = (lanes(cols), lanes(cols.saturating_sub(16)));
+        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+        for p in 0..k {
+            // SAFETY: the caller's contract; masked-off lanes are not read
+            unsafe {
+                let bp = b.at.add(p * b.step);
+                let b0 = _mm512_maskz_loadu_ps(m0, bp);
+                let b1 = _mm512_maskz_loadu_ps(m1, bp.add(16));
+                for (r, acc) in acc.iter_mut().enumerate() {
+                    let at = if BY_ROWS { r * a.step + p } else { p * a.step + r };
+                    let av = _mm512_set1_ps(*a.at.add(at));
+                    acc[0] = _mm512_fmadd_ps(av, b0, acc[0]);
+                    acc[1] = _mm512_fmadd_ps(av, b1, acc[1]);
+                }
+            }
+        }
         for (r, acc) in acc.iter().enumerate().take(rows) {
             // SAFETY: row r < rows and the masked lanes < cols are inside
             // the caller's block
@@ -286,6 +360,12 @@ mod tests {
             eprintln!("no AVX-512F on this CPU: the products stay with gemm");
             return;
         }
+        // leave NaNs in the thread's packs, where the lanes and rows past
+        // a later product's edge read them
+        let nan = vec![f32::NAN; 512 * 512];
+        let mut out = Vec::new();
+        product((512, 512, 512), &nan, (512, 1), &nan, (512, 1), &mut out);
+        assert!(out.len() == 512 * 512 && out.iter().all(|v| v.is_nan()));
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         let shapes = [
             (256, 256, 256),
@@ -314,7 +394,7 @@ mod tests {
                     continue;
                 }
                 let want = gemm_result((m, n, k), &lhs, (a.0, a.1), &rhs, (b.0, b.1));
-                let mut got = vec![f32::NAN; m * n];
+                let mut got = vec![f32::NAN; 7];
                 product((m, n, k), &lhs, (a.0, a.1), &rhs, (b.0, b.1), &mut got);
                 for (i, (g, w)) in got.iter().zip(&want).enumerate() {
                     assert_eq!(
