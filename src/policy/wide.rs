@@ -138,12 +138,26 @@ mod x86 {
                 let j0 = panel * NR;
                 let cols = NR.min(n - j0);
                 let out = &mut pb[panel * k * NR..(panel + 1) * k * NR];
-                // column by column: each read runs along one column of
-                // rhs, the writes stay inside the panel
-                for jj in 0..cols {
-                    let col = &rhs[(j0 + jj) * b_cs..];
-                    for (p, out) in out.chunks_exact_mut(NR).enumerate() {
-                        out[jj] = col[p * b_rs];
+                // a row of the panel at a time, sixteen columns a gather
+                assert!(
+                    NR * b_cs <= i32::MAX as usize,
+                    "rhs's column stride is too wide to gather"
+                );
+                let lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+                let idx0 = _mm512_mullo_epi32(lane, _mm512_set1_epi32(b_cs as i32));
+                let idx1 = _mm512_add_epi32(idx0, _mm512_set1_epi32(16 * b_cs as i32));
+                let (m0, m1) = (lanes(cols), lanes(cols.saturating_sub(16)));
+                let from = rhs[j0 * b_cs..].as_ptr();
+                for (p, out) in out.chunks_exact_mut(NR).enumerate() {
+                    // SAFETY: lane jj < cols reads rhs[p · b_rs + (j0 +
+                    // jj) · b_cs], in bounds (the caller's contract); the
+                    // masked-off lanes read nothing; out holds NR values.
+                    unsafe {
+                        let at = from.add(p * b_rs);
+                        let lo = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), m0, idx0, at);
+                        let hi = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), m1, idx1, at);
+                        _mm512_storeu_ps(out.as_mut_ptr(), lo);
+                        _mm512_storeu_ps(out.as_mut_ptr().add(16), hi);
                     }
                 }
             }
@@ -224,6 +238,15 @@ mod x86 {
         }
     }
 
+    /// The mask of the first `count` of sixteen lanes.
+    fn lanes(count: usize) -> __mmask16 {
+        if count >= 16 {
+            0xffff
+        } else {
+            ((1u32 << count) - 1) as __mmask16
+        }
+    }
+
     /// Where a block reads an operand: `at` for step 0, `step` values on
     /// for each step of the inner dimension (for lhs read by rows, `step`
     /// values on for each row, and one on for each step).
@@ -256,27 +279,38 @@ mod x86 {
         c_rs: usize,
         rows: usize,
     ) {
-        let lanes = |count: usize| -> __mmask16 {
-            if count >= 16 {
-                0xffff
-            } else {
-                ((1u32 << count) - 1) as __mmask16
-            }
-        };
         let (m0, m1) = (lanes(cols), lanes(cols.saturating_sub(16)));
         let mut acc = [[_mm512_setzero_ps(); 2]; MR];
-        for p in 0..k {
+        // By rows, row 4g + i of step p is at `groups[g] + p + offsets[i]`:
+        // three moving pointers and three strides, which x86's addressing
+        // takes without recomputing twelve row addresses each step.
+        const _: () = assert!(MR == 12);
+        let s = a.step;
+        let offsets = [0, s, 2 * s, 3 * s];
+        let mut groups = [a.at, a.at.wrapping_add(4 * s), a.at.wrapping_add(8 * s)];
+        let mut ap = a.at;
+        let mut bp = b.at;
+        for _ in 0..k {
             // SAFETY: the caller's contract; masked-off lanes are not read
             unsafe {
-                let bp = b.at.add(p * b.step);
                 let b0 = _mm512_maskz_loadu_ps(m0, bp);
                 let b1 = _mm512_maskz_loadu_ps(m1, bp.add(16));
                 for (r, acc) in acc.iter_mut().enumerate() {
-                    let at = if BY_ROWS { r * a.step + p } else { p * a.step + r };
-                    let av = _mm512_set1_ps(*a.at.add(at));
+                    let at = if BY_ROWS {
+                        groups[r / 4].add(offsets[r % 4])
+                    } else {
+                        ap.add(r)
+                    };
+                    let av = _mm512_set1_ps(*at);
                     acc[0] = _mm512_fmadd_ps(av, b0, acc[0]);
                     acc[1] = _mm512_fmadd_ps(av, b1, acc[1]);
                 }
+            }
+            bp = bp.wrapping_add(b.step);
+            if BY_ROWS {
+                groups = groups.map(|g| g.wrapping_add(1));
+            } else {
+                ap = ap.wrapping_add(a.step);
             }
         }
         for (r, acc) in acc.iter().enumerate().take(rows) {
