@@ -16,9 +16,11 @@
 //!
 //! It also prints the machine's own ceiling (about 2 s, not a criterion
 //! measurement): independent fp32 fused multiply-adds on one thread and on
-//! every core, and the least time one update's matrix products could take
-//! at that rate, so the SB3 ratio can be set against what the CPU allows
-//! (ARCHITECTURE.md, `bench/sb3_sac.py`).
+//! every core, 8 lanes wide and, where the CPU has AVX-512F (where the
+//! update's large products use it, `policy::wide`), 16, and the least
+//! time one update's matrix products could take at the widest rate, so
+//! the SB3 ratio can be set against what the CPU allows (ARCHITECTURE.md,
+//! `bench/sb3_sac.py`).
 
 use candle_core::{Device, Tensor};
 use criterion::{Criterion, criterion_group};
@@ -130,26 +132,64 @@ fn fma_chains(iters: u64, seed: f32) -> f32 {
     _mm256_cvtss_f32(_mm256_add_ps(h, _mm256_permute2f128_ps(h, h, 1)))
 }
 
-/// FLOPs of one `fma_chains` call of `iters` iterations.
-const FMA_CHAIN_FLOPS_PER_ITER: u64 = 12 * 8 * 2;
-
-/// The best of five timings of `fma_chains` on `threads` threads at once,
-/// in GFLOP/s.
+/// `fma_chains` with 16-lane registers, for a CPU with AVX-512F (the
+/// width `guidec::policy`'s large products use there).
 #[cfg(target_arch = "x86_64")]
-fn fma_peak_gflops(threads: usize) -> f64 {
+#[target_feature(enable = "avx512f")]
+fn fma_chains_512(iters: u64, seed: f32) -> f32 {
+    use std::arch::x86_64::*;
+    let m = _mm512_set1_ps(0.999_999_9);
+    let c = _mm512_set1_ps(1e-7);
+    let mut x = [_mm512_setzero_ps(); 12];
+    for (i, v) in x.iter_mut().enumerate() {
+        let s = seed + i as f32;
+        let lanes: [f32; 16] = std::array::from_fn(|l| s + 0.1 * l as f32);
+        // SAFETY: `lanes` holds the 16 values read
+        *v = unsafe { _mm512_loadu_ps(lanes.as_ptr()) };
+    }
+    for _ in 0..iters {
+        for v in x.iter_mut() {
+            *v = _mm512_fmadd_ps(*v, m, c);
+        }
+    }
+    let mut acc = _mm512_setzero_ps();
+    for v in x {
+        acc = _mm512_add_ps(acc, v);
+    }
+    _mm512_reduce_add_ps(acc)
+}
+
+/// FLOPs of one `fma_chains` iteration at `lanes` lanes.
+const fn fma_chain_flops_per_iter(lanes: u64) -> u64 {
+    12 * lanes * 2
+}
+
+/// The best of five timings of `fma_chains` (8 lanes) or
+/// `fma_chains_512` (16) on `threads` threads at once, in GFLOP/s.
+#[cfg(target_arch = "x86_64")]
+fn fma_peak_gflops(threads: usize, lanes: u64) -> f64 {
     let iters = 20_000_000u64;
     let mut best = 0.0f64;
     for _ in 0..5 {
         let t0 = std::time::Instant::now();
         let sum: f32 = std::thread::scope(|s| {
             let hs: Vec<_> = (0..threads)
-                // SAFETY: the caller detected AVX2 and FMA.
-                .map(|t| s.spawn(move || unsafe { fma_chains(black_box(iters), t as f32) }))
+                // SAFETY: the caller detected AVX2 and FMA, and AVX-512F
+                // for 16 lanes.
+                .map(|t| {
+                    s.spawn(move || unsafe {
+                        if lanes == 16 {
+                            fma_chains_512(black_box(iters), t as f32)
+                        } else {
+                            fma_chains(black_box(iters), t as f32)
+                        }
+                    })
+                })
                 .collect();
             hs.into_iter().map(|h| h.join().expect("thread")).sum()
         });
         black_box(sum);
-        let flops = (threads as u64 * iters * FMA_CHAIN_FLOPS_PER_ITER) as f64;
+        let flops = (threads as u64 * iters * fma_chain_flops_per_iter(lanes)) as f64;
         best = best.max(flops / t0.elapsed().as_secs_f64() / 1e9);
     }
     best
@@ -165,9 +205,15 @@ fn peak(_: &mut Criterion) {
             return;
         }
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-        let one = fma_peak_gflops(1);
-        let all = fma_peak_gflops(cores);
-        eprintln!("peak: fp32 FMA {one:.1} GFLOP/s on 1 thread, {all:.1} on {cores}");
+        let mut one = fma_peak_gflops(1, 8);
+        let mut all = fma_peak_gflops(cores, 8);
+        eprintln!("peak: fp32 FMA, 8 lanes, {one:.1} GFLOP/s on 1 thread, {all:.1} on {cores}");
+        if is_x86_feature_detected!("avx512f") {
+            // the large products of an update run at this width here
+            one = fma_peak_gflops(1, 16);
+            all = fma_peak_gflops(cores, 16);
+            eprintln!("peak: fp32 FMA, 16 lanes (AVX-512F), {one:.1} GFLOP/s on 1 thread, {all:.1} on {cores}");
+        }
         let obs = ObsVariant::Guided.len();
         for h in [256usize, 128] {
             let gflop = 2.0 * (update_macs_per_sample(obs, h) * 256) as f64 / 1e9;
