@@ -264,7 +264,7 @@ fn an_evaluation_trial_replays_with_a_runs_outputs() {
 fn flag_values_that_cannot_run_are_usage_errors() {
     let dir = std::env::temp_dir().join(format!("guidec-counts-{}", std::process::id()));
     let out = dir.to_string_lossy().into_owned();
-    let cases: [(&[&str], &str); 20] = [
+    let cases: [(&[&str], &str); 28] = [
         (&["run", "missions/paper/avoid.yaml", "--max-time=-5"], "--max-time"),
         (
             &["run", "missions/paper/avoid.yaml", "--gps-sigma-floor", "0"],
@@ -289,6 +289,55 @@ fn flag_values_that_cannot_run_are_usage_errors() {
         (
             &["run", "missions/paper/avoid.yaml", "--abort-after", "0"],
             "--abort-after",
+        ),
+        // a flag for the other target: the boat's link on the simulator
+        // (a forgotten `--target asv` must not run the simulator), the
+        // simulator's water and start on a boat
+        (
+            &["run", "missions/paper/avoid.yaml", "--link", "udpout:127.0.0.1:14550"],
+            "`--link` is for `--target asv`",
+        ),
+        (
+            &["run", "missions/paper/avoid.yaml", "--insecure"],
+            "`--insecure` is for",
+        ),
+        (
+            &["run", "missions/paper/avoid.yaml", "--signing-key", "k.txt"],
+            "`--signing-key` is for",
+        ),
+        (
+            &["run", "missions/paper/avoid.yaml", "--abort-after", "5"],
+            "`--abort-after` is for",
+        ),
+        (
+            &[
+                "run",
+                "missions/paper/avoid.yaml",
+                "--fix-message",
+                "global-position-int",
+            ],
+            "`--fix-message` is for",
+        ),
+        (
+            &["run", "missions/paper/avoid.yaml", "--target", "asv", "--calm"],
+            "`--calm` is for the simulator",
+        ),
+        (
+            &["run", "missions/paper/avoid.yaml", "--target", "asv", "--start", "1,2"],
+            "`--start` is for the simulator",
+        ),
+        (
+            &[
+                "run",
+                "missions/paper/avoid.yaml",
+                "--target",
+                "asv",
+                "--link",
+                "udpout:127.0.0.1:14550",
+                "--insecure",
+                "--realtime",
+            ],
+            "`--realtime` is for the simulator",
         ),
         (&["eval", "--trials", "0"], "--trials"),
         (&["eval", "--map", "generated", "--lakes", "0"], "--lakes"),

@@ -99,9 +99,10 @@ pub struct RunArgs {
     /// receiver whose stated accuracy you trust.
     #[arg(long, value_parser = sigma_floor, value_name = "M")]
     pub gps_sigma_floor: Option<f64>,
-    /// The message an exact fix is asked for as, on `--target asv`.
-    #[arg(long, value_enum, default_value = "gps-raw-int")]
-    pub fix_message: FixMessageArg,
+    /// The message an exact fix is asked for as, on `--target asv`
+    /// [default: gps-raw-int].
+    #[arg(long, value_enum)]
+    pub fix_message: Option<FixMessageArg>,
     /// Start pose X,Y[,HEADING_DEG] for the simulator (default: the
     /// mission's start, else the most open water).
     #[arg(long)]
@@ -218,8 +219,8 @@ fn make_target(args: &RunArgs, prepared: &Prepared) -> Result<Box<dyn Target>, S
             let mut options = AsvOptions::new(link, key, prepared.map.frame());
             options.fix_area = Some((prepared.map.bounds(), FIX_MARGIN_M));
             options.fix_message = match args.fix_message {
-                FixMessageArg::GpsRawInt => FixMessage::GpsRawInt,
-                FixMessageArg::GlobalPositionInt => FixMessage::GlobalPositionInt,
+                None | Some(FixMessageArg::GpsRawInt) => FixMessage::GpsRawInt,
+                Some(FixMessageArg::GlobalPositionInt) => FixMessage::GlobalPositionInt,
             };
             if let Some(s) = args.abort_after {
                 options.abort_timeout = std::time::Duration::from_secs_f64(s.max(0.1));
@@ -296,7 +297,46 @@ fn fix_gate(args: &RunArgs) -> Option<f64> {
     }
 }
 
+/// The first flag given that the run's target does not use, as an error:
+/// the boat's link flags on the simulator (a `--link` without `--target
+/// asv` would otherwise run the simulator while its user meant the boat),
+/// and the simulator's water and start on a boat.
+fn flags_for_other_target(args: &RunArgs) -> Result<(), String> {
+    let (given, needs) = match args.target {
+        TargetKind::Sim => (
+            [
+                ("--link", args.link.is_some()),
+                ("--signing-key", args.signing_key.is_some()),
+                ("--insecure", args.insecure),
+                ("--abort-after", args.abort_after.is_some()),
+                ("--fix-message", args.fix_message.is_some()),
+            ]
+            .into_iter()
+            .find(|(_, given)| *given),
+            "is for `--target asv`, and this run is on the simulator (`--target sim`, the default)",
+        ),
+        TargetKind::Asv => (
+            [
+                ("--calm", args.calm),
+                ("--start", args.start.is_some()),
+                ("--realtime", args.realtime),
+            ]
+            .into_iter()
+            .find(|(_, given)| *given),
+            "is for the simulator (`--target sim`): a boat starts where it is, in the water it is in, in real time",
+        ),
+    };
+    match given {
+        Some((flag, _)) => Err(format!("`{flag}` {needs}")),
+        None => Ok(()),
+    }
+}
+
 pub fn run(args: &RunArgs) -> ExitCode {
+    if let Err(e) = flags_for_other_target(args) {
+        eprintln!("error: {e}");
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
     let prepared = match prepare(args) {
         Ok(p) => p,
         Err(e) => {
