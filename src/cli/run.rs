@@ -301,7 +301,7 @@ fn fix_gate(args: &RunArgs) -> Option<f64> {
 /// the boat's link flags on the simulator (a `--link` without `--target
 /// asv` would otherwise run the simulator while its user meant the boat),
 /// and the simulator's water and start on a boat.
-fn flags_for_other_target(args: &RunArgs) -> Result<(), String> {
+pub fn flags_for_other_target(args: &RunArgs) -> Result<(), String> {
     let (given, needs) = match args.target {
         TargetKind::Sim => (
             [
