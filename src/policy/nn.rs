@@ -84,14 +84,41 @@ fn gemm_fresh(
 
 /// [`gemm_fresh`] into `dst`, whose old values are dropped, not read: on
 /// return it holds the `m × n` products. A test hands it a buffer of NaNs
-/// so an element gemm did not write would show.
+/// so an element gemm did not write would show. Where [`super::wide`]
+/// takes the product it computes it, with gemm's bits.
 fn gemm_into(
+    dims: (usize, usize, usize),
+    lhs: &[f32],
+    lhs_strides: (usize, usize),
+    rhs: &[f32],
+    rhs_strides: (usize, usize),
+    dst: &mut Vec<f32>,
+) -> Result<()> {
+    product_into(dims, lhs, lhs_strides, rhs, rhs_strides, dst, true)
+}
+
+/// [`gemm_into`] by gemm alone, never [`super::wide`]: what `wide`'s test
+/// holds it to.
+#[cfg(test)]
+pub(super) fn gemm_alone(
+    dims: (usize, usize, usize),
+    lhs: &[f32],
+    lhs_strides: (usize, usize),
+    rhs: &[f32],
+    rhs_strides: (usize, usize),
+    dst: &mut Vec<f32>,
+) -> Result<()> {
+    product_into(dims, lhs, lhs_strides, rhs, rhs_strides, dst, false)
+}
+
+fn product_into(
     (m, n, k): (usize, usize, usize),
     lhs: &[f32],
     (lhs_rs, lhs_cs): (usize, usize),
     rhs: &[f32],
     (rhs_rs, rhs_cs): (usize, usize),
     dst: &mut Vec<f32>,
+    wide: bool,
 ) -> Result<()> {
     let len = m * n;
     dst.clear();
@@ -110,7 +137,7 @@ fn gemm_into(
         );
     }
     let threads = candle_core::utils::get_num_threads();
-    if threads == 1 && super::wide::applies(m, n, k) {
+    if wide && threads == 1 && super::wide::applies(m, n, k) {
         // gemm's main-path sums, sixteen lanes at a time (see `wide`)
         super::wide::product((m, n, k), lhs, (lhs_rs, lhs_cs), rhs, (rhs_rs, rhs_cs), dst);
         return Ok(());

@@ -332,39 +332,17 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    /// gemm's own result for the call `nn::gemm_into` makes.
+    /// gemm's own result for the call `nn::gemm_into` makes, written over
+    /// NaNs.
     fn gemm_result(
-        (m, n, k): (usize, usize, usize),
+        dims: (usize, usize, usize),
         lhs: &[f32],
-        (a_rs, a_cs): (usize, usize),
+        lhs_strides: (usize, usize),
         rhs: &[f32],
-        (b_rs, b_cs): (usize, usize),
+        rhs_strides: (usize, usize),
     ) -> Vec<f32> {
-        let mut dst = vec![f32::NAN; m * n];
-        // SAFETY: the strides and lengths are the test's own, in bounds.
-        unsafe {
-            gemm::gemm(
-                m,
-                n,
-                k,
-                dst.as_mut_ptr(),
-                1,
-                n as isize,
-                false,
-                lhs.as_ptr(),
-                a_cs as isize,
-                a_rs as isize,
-                rhs.as_ptr(),
-                b_cs as isize,
-                b_rs as isize,
-                0f32,
-                1f32,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            );
-        }
+        let mut dst = vec![f32::NAN; dims.0 * dims.1];
+        super::super::nn::gemm_alone(dims, lhs, lhs_strides, rhs, rhs_strides, &mut dst).expect("in bounds");
         dst
     }
 
