@@ -111,6 +111,8 @@ pub(super) fn gemm_alone(
     product_into(dims, lhs, lhs_strides, rhs, rhs_strides, dst, false)
 }
 
+/// What [`gemm_into`] and [`gemm_alone`] do: `wide` lets
+/// [`super::wide`] take the products it takes.
 fn product_into(
     (m, n, k): (usize, usize, usize),
     lhs: &[f32],
