@@ -220,8 +220,8 @@ mod x86 {
                 };
                 let by_rows = a_in_place(rows) && a_rs != 1;
                 // SAFETY: AVX-512F is enabled here. a's MR values at each
-                // of the k steps are inside lhs (a whole block of rows, at
-                // row stride 1) or inside the block's pack; b's first cols
+                // of the k steps are inside lhs (a whole block of MR rows,
+                // read by rows or by columns) or inside the block's pack; b's first cols
                 // values at each step are inside rhs (row i0's columns
                 // j0..j0 + cols) or inside the panel's pack, whose NR
                 // values are all there. The block's rows i0..i0 + rows and
@@ -294,7 +294,9 @@ mod x86 {
             // SAFETY: the caller's contract; masked-off lanes are not read
             unsafe {
                 let b0 = _mm512_maskz_loadu_ps(m0, bp);
-                let b1 = _mm512_maskz_loadu_ps(m1, bp.add(16));
+                // wrapping: past a panel of 16 columns or fewer this
+                // points past rhs, and m1 reads nothing there
+                let b1 = _mm512_maskz_loadu_ps(m1, bp.wrapping_add(16));
                 for (r, acc) in acc.iter_mut().enumerate() {
                     let at = if BY_ROWS {
                         groups[r / 4].add(offsets[r % 4])
