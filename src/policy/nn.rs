@@ -97,23 +97,9 @@ fn gemm_into(
     product_into(dims, lhs, lhs_strides, rhs, rhs_strides, dst, true)
 }
 
-/// [`gemm_into`] by gemm alone, never [`super::wide`]: what `wide`'s test
-/// holds it to.
-#[cfg(test)]
-pub(super) fn gemm_alone(
-    dims: (usize, usize, usize),
-    lhs: &[f32],
-    lhs_strides: (usize, usize),
-    rhs: &[f32],
-    rhs_strides: (usize, usize),
-    dst: &mut Vec<f32>,
-) -> Result<()> {
-    product_into(dims, lhs, lhs_strides, rhs, rhs_strides, dst, false)
-}
-
-/// What [`gemm_into`] and [`gemm_alone`] do: `wide` lets
-/// [`super::wide`] take the products it takes.
-fn product_into(
+/// What [`gemm_into`] does; `wide` false keeps every product with gemm
+/// (what `wide`'s test holds [`super::wide`] to).
+pub(super) fn product_into(
     (m, n, k): (usize, usize, usize),
     lhs: &[f32],
     (lhs_rs, lhs_cs): (usize, usize),

@@ -344,7 +344,7 @@ mod tests {
         rhs_strides: (usize, usize),
     ) -> Vec<f32> {
         let mut dst = vec![f32::NAN; dims.0 * dims.1];
-        super::super::nn::gemm_alone(dims, lhs, lhs_strides, rhs, rhs_strides, &mut dst).expect("in bounds");
+        super::super::nn::product_into(dims, lhs, lhs_strides, rhs, rhs_strides, &mut dst, false).expect("in bounds");
         dst
     }
 
