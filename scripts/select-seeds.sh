@@ -6,6 +6,8 @@
 #
 #   scripts/select-seeds.sh g-sac sac ...          # each run's 3 best-scored actors
 #   TOPK=1 scripts/select-seeds.sh g-sac sac ...   # its kept actor alone (the rule before session 22)
+#   BY=reward OUT=runs/by-reward scripts/select-seeds.sh g-sac sac ...
+#                                                  # session 45's rule B, measured and not adopted
 #
 # A run's candidates are its kept actor and, with TOPK=K > 1 (default 3), the next K-1
 # actors its periodic evaluations scored best (from evals/, written by
@@ -17,20 +19,37 @@
 # `evaluation` is made again for it as it ships (`guidec eval --trials 50
 # --seed 0`, the figures the card reports; they take no part in the
 # choice): the run's own was made for its kept actor when training ended,
-# and a run-time mask added to a card since (`fix_min_u`) changes it.
+# and a run-time mask added to a card since (`fix_min_u`) changes it. G-SAC's
+# and SAC's cards also get `evaluation_generated_lakes` (`guidec eval
+# --methods g-sac,sac --trials 40 --map generated --lakes 20 --seed 0`, on
+# the models in OUT), #5's figure on unseen lakes.
+#
+# BY=tcr (the default, the rule of every shipped set) ranks a run's actors by
+# their quick-evaluation TCR and picks the best mean validation TCR.
+# BY=reward ranks them by quick-evaluation return (`eval_return`) and picks
+# the best mean validation reward (docs/rules/s45-retrain-current-code.md,
+# rule B). OUT=DIR (default models) is where the picks are written.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=target/release/guidec
 topk=${TOPK:-3}
 seeds=(0 1 2)
+by=${BY:-tcr}
+out=${OUT:-models}
+case "$by" in
+  tcr) rank=eval_tcr score=tcr ;;
+  reward) rank=eval_return score=reward ;;
+  *) echo "select-seeds.sh: BY is tcr or reward, not '$by'" >&2; exit 2 ;;
+esac
 
 # validate DIR: DIR/validation/table.json for the model folder DIR (a score
-# already made, newer than the weights, is kept); prints the mean TCR
+# already made, newer than the weights, is kept); prints the mean of the
+# rule's score (TCR or reward)
 validate() {
   if [ ! "$1/validation/table.json" -nt "$1/actor.safetensors" ]; then
     "$bin" eval --methods "$1" --seed 1000 --trials 30 --out "$1/validation" > /dev/null
   fi
-  jq '[.rows[].tcr] | add / length' "$1/validation/table.json"
+  jq --arg k "$score" '[.rows[][$k]] | add / length' "$1/validation/table.json"
 }
 
 for a in "$@"; do
@@ -39,15 +58,22 @@ for a in "$@"; do
     run="runs/seeds/$a-s$s"
     kept=$(jq '.training.kept_actor_step' "$run/card.json")
     steps=("$kept")
-    if [ "$a" != g-ppo ] && [ "$topk" -gt 1 ]; then
+    if [ "$a" != g-ppo ] && { [ "$topk" -gt 1 ] || [ "$by" = reward ]; }; then
       if [ ! -d "$run/evals" ]; then
         echo "select-seeds.sh: $run has no evals/ (trained before snapshots were written); retrain it or use TOPK=1" >&2
         exit 2
       fi
-      # the next best-scored steps after the kept one (ties: the earlier)
-      mapfile -t more < <(jq -r --argjson k "$kept" --argjson n "$((topk - 1))" \
-        '[.curve[] | select(.step != $k)] | sort_by(-.eval_tcr, .step) | .[:$n][] | .step' "$run/card.json")
-      steps+=("${more[@]}")
+      if [ "$by" = tcr ]; then
+        # the next best-scored steps after the kept one (ties: the earlier)
+        mapfile -t more < <(jq -r --argjson k "$kept" --argjson n "$((topk - 1))" \
+          '[.curve[] | select(.step != $k)] | sort_by(-.eval_tcr, .step) | .[:$n][] | .step' "$run/card.json")
+        steps+=("${more[@]}")
+      else
+        # the run kept its best quick-evaluation TCR, not return: the K
+        # best returns (ties: the earlier), the kept actor among them or not
+        mapfile -t steps < <(jq -r --argjson n "$topk" \
+          '[.curve[]] | sort_by(-.eval_return, .step) | .[:$n][] | .step' "$run/card.json")
+      fi
     fi
     for step in "${steps[@]}"; do
       if [ "$step" = "$kept" ]; then
@@ -61,9 +87,9 @@ for a in "$@"; do
         [ "$dir/card.json" -nt "$run/card.json" ] || cp "$run/card.json" "$dir/card.json"
       fi
       tcr=$(validate "$dir")
-      q=$(jq --argjson st "$step" '[.curve[] | select(.step == $st) | .eval_tcr][0]' "$run/card.json")
-      scores=$(jq --argjson s "$s" --argjson st "$step" --argjson q "$q" --argjson t "$tcr" \
-        '. + [{"seed": $s, "step": $st, "quick_eval_tcr": $q, "validation_tcr": $t}]' <<< "$scores")
+      q=$(jq --argjson st "$step" --arg r "$rank" '[.curve[] | select(.step == $st) | .[$r]][0]' "$run/card.json")
+      scores=$(jq --argjson s "$s" --argjson st "$step" --argjson q "$q" --argjson t "$tcr" --arg by "$score" \
+        '. + [{"seed": $s, "step": $st, ("quick_eval_" + (if $by == "tcr" then "tcr" else "return" end)): $q, ("validation_" + $by): $t}]' <<< "$scores")
       if jq -e --argjson t "$tcr" --argjson b "$best_tcr" -n '$t > $b' > /dev/null; then
         best_dir=$dir best_tcr=$tcr best_seed=$s best_step=$step
       fi
@@ -75,16 +101,21 @@ for a in "$@"; do
   "$bin" eval --methods "$best_dir" --trials 50 --seed 0 --out "$best_dir/evaluation" > /dev/null
   card=$(jq --slurpfile t "$best_dir/evaluation/table.json" --arg m "$a" \
     '.evaluation.rows = [$t[0].rows[] | .method = $m]' <<< "$card")
-  rm -rf "models/$a"
-  mkdir -p "models/$a"
-  cp "$best_dir/actor.safetensors" "models/$a/"
-  cp "$run/curve.png" "models/$a/"
+  rm -rf "${out:?}/$a"
+  mkdir -p "$out/$a"
+  cp "$best_dir/actor.safetensors" "$out/$a/"
+  cp "$run/curve.png" "$out/$a/"
   # the commit the chosen run was trained with (runs/seeds/*/source, written
   # by scripts/train-models.sh), null for a run made without the script
   src=null
   [ -f "$run/source" ] && src=$(jq -R . < "$run/source")
-  scored="with the best mean TCR on 30 validation episodes per task type, run as it ships (under the fix masks in its card: fix_floor, fix_min_u): guidec eval --seed 1000 --trials 30"
-  if [ "$topk" -gt 1 ]; then
+  measure=TCR
+  [ "$by" = reward ] && measure=reward
+  scored="with the best mean $measure on 30 validation episodes per task type, run as it ships (under the fix masks in its card: fix_floor, fix_min_u): guidec eval --seed 1000 --trials 30"
+  if [ "$by" = reward ]; then
+    rule="of seeds 0, 1 and 2, each run's $topk actors of its periodic evaluations with the best quick-evaluation return (G-PPO its final actor), the one $scored"
+    selection='{"rule": $rule, "candidates": $scores, "kept_seed": $seed, "kept_step": $step}'
+  elif [ "$topk" -gt 1 ]; then
     rule="of seeds 0, 1 and 2, each run's $topk best-scored actors of its periodic evaluations (G-PPO its final actor), the one $scored"
     selection='{"rule": $rule, "candidates": $scores, "kept_seed": $seed, "kept_step": $step}'
   else
@@ -94,6 +125,25 @@ for a in "$@"; do
   jq --argjson scores "$scores" --argjson seed "$best_seed" --argjson step "$best_step" \
     --argjson src "$src" --arg rule "$rule" \
     ".training.source = \$src | .selection = $selection" \
-    <<< "$card" > "models/$a/card.json"
-  echo "$a: kept seed $best_seed, step $best_step (validation TCR $best_tcr)"
+    <<< "$card" > "$out/$a/card.json"
+  echo "$a: kept seed $best_seed, step $best_step (validation $measure $best_tcr)"
 done
+
+# #5's figure on unseen lakes, in G-SAC's and SAC's cards, for the models
+# now in OUT (a method not in OUT is looked up as guidec run looks it up)
+generated=()
+for a in "$@"; do
+  case "$a" in g-sac | sac) generated+=("$a") ;; esac
+done
+if [ ${#generated[@]} -gt 0 ]; then
+  cmd="guidec eval --methods g-sac,sac --trials 40 --map generated --lakes 20 --seed 0"
+  tmp=$(mktemp -d)
+  GUIDEC_MODELS="$out" "$bin" eval --methods g-sac,sac --trials 40 --map generated --lakes 20 --seed 0 --out "$tmp" > /dev/null
+  for a in "${generated[@]}"; do
+    jq --slurpfile t "$tmp/table.json" --arg m "$a" --arg cmd "$cmd" \
+      '.evaluation_generated_lakes = {"command": $cmd, "goal_aim": .evaluation.goal_aim, "rows": [$t[0].rows[] | select(.method == $m)]}' \
+      "$out/$a/card.json" > "$tmp/card.json"
+    mv "$tmp/card.json" "$out/$a/card.json"
+  done
+  rm -rf "$tmp"
+fi
