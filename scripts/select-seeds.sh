@@ -53,7 +53,7 @@ validate() {
 }
 
 for a in "$@"; do
-  best_dir="" best_tcr=-1 best_seed="" best_step="" scores="[]"
+  best_dir="" best_val=-1e9 best_seed="" best_step="" scores="[]"
   for s in "${seeds[@]}"; do
     run="runs/seeds/$a-s$s"
     kept=$(jq '.training.kept_actor_step' "$run/card.json")
@@ -86,12 +86,12 @@ for a in "$@"; do
         [ "$dir/actor.safetensors" -nt "$snap" ] || cp "$snap" "$dir/actor.safetensors"
         [ "$dir/card.json" -nt "$run/card.json" ] || cp "$run/card.json" "$dir/card.json"
       fi
-      tcr=$(validate "$dir")
+      val=$(validate "$dir")
       q=$(jq --argjson st "$step" --arg r "$rank" '[.curve[] | select(.step == $st) | .[$r]][0]' "$run/card.json")
-      scores=$(jq --argjson s "$s" --argjson st "$step" --argjson q "$q" --argjson t "$tcr" --arg by "$score" \
+      scores=$(jq --argjson s "$s" --argjson st "$step" --argjson q "$q" --argjson t "$val" --arg by "$score" \
         '. + [{"seed": $s, "step": $st, ("quick_eval_" + (if $by == "tcr" then "tcr" else "return" end)): $q, ("validation_" + $by): $t}]' <<< "$scores")
-      if jq -e --argjson t "$tcr" --argjson b "$best_tcr" -n '$t > $b' > /dev/null; then
-        best_dir=$dir best_tcr=$tcr best_seed=$s best_step=$step
+      if jq -e --argjson t "$val" --argjson b "$best_val" -n '$t > $b' > /dev/null; then
+        best_dir=$dir best_val=$val best_seed=$s best_step=$step
       fi
     done
   done
@@ -126,7 +126,7 @@ for a in "$@"; do
     --argjson src "$src" --arg rule "$rule" \
     ".training.source = \$src | .selection = $selection" \
     <<< "$card" > "$out/$a/card.json"
-  echo "$a: kept seed $best_seed, step $best_step (validation $measure $best_tcr)"
+  echo "$a: kept seed $best_seed, step $best_step (validation $measure $best_val)"
 done
 
 # #5's figure on unseen lakes, in G-SAC's and SAC's cards, for the models
@@ -136,9 +136,10 @@ for a in "$@"; do
   case "$a" in g-sac | sac) generated+=("$a") ;; esac
 done
 if [ ${#generated[@]} -gt 0 ]; then
-  cmd="guidec eval --methods g-sac,sac --trials 40 --map generated --lakes 20 --seed 0"
+  args=(--methods g-sac,sac --trials 40 --map generated --lakes 20 --seed 0)
+  cmd="guidec eval ${args[*]}"
   tmp=$(mktemp -d)
-  GUIDEC_MODELS="$out" "$bin" eval --methods g-sac,sac --trials 40 --map generated --lakes 20 --seed 0 --out "$tmp" > /dev/null
+  GUIDEC_MODELS="$out" "$bin" eval "${args[@]}" --out "$tmp" > /dev/null
   for a in "${generated[@]}"; do
     jq --slurpfile t "$tmp/table.json" --arg m "$a" --arg cmd "$cmd" \
       '.evaluation_generated_lakes = {"command": $cmd, "goal_aim": .evaluation.goal_aim, "rows": [$t[0].rows[] | select(.method == $m)]}' \
