@@ -37,8 +37,8 @@ seeds=(0 1 2)
 by=${BY:-tcr}
 out=${OUT:-models}
 case "$by" in
-  tcr) rank=eval_tcr score=tcr ;;
-  reward) rank=eval_return score=reward ;;
+  tcr) rank=eval_tcr score=tcr measure=TCR ;;
+  reward) rank=eval_return score=reward measure=reward ;;
   *) echo "select-seeds.sh: BY is tcr or reward, not '$by'" >&2; exit 2 ;;
 esac
 
@@ -109,8 +109,6 @@ for a in "$@"; do
   # by scripts/train-models.sh), null for a run made without the script
   src=null
   [ -f "$run/source" ] && src=$(jq -R . < "$run/source")
-  measure=TCR
-  [ "$by" = reward ] && measure=reward
   scored="with the best mean $measure on 30 validation episodes per task type, run as it ships (under the fix masks in its card: fix_floor, fix_min_u): guidec eval --seed 1000 --trials 30"
   if [ "$by" = reward ]; then
     rule="of seeds 0, 1 and 2, each run's $topk actors of its periodic evaluations with the best quick-evaluation return (G-PPO its final actor), the one $scored"
