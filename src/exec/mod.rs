@@ -25,6 +25,7 @@ use crate::map::geometry::Vec2;
 use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind};
 use crate::plan::Plan;
 use crate::plan::legs::LegKind;
+use crate::policy::learned::FixMask;
 use crate::policy::observation::PATH_END_SLACK_M;
 use crate::policy::reward::{RewardConfig, StepFacts};
 use crate::policy::{Observation, ObservationBuilder, Policy};
@@ -207,6 +208,13 @@ pub struct Session<'a> {
     legs_met: usize,
     shield: Shield<'a>,
     monitor: Monitor<'a>,
+    /// The mission's rules on fixes (budget, no-GPS zones), for the fixes
+    /// the executor itself takes to confirm an arrival.
+    gps_rules: FixMask,
+    /// The last decision asked for a fix and none arrived.
+    fix_missed: bool,
+    /// The goal leg whose arrival the executor last took a fix for.
+    arrival_fixed: Option<usize>,
     gps_cost: f64,
     fixes: u64,
     /// Fixes the gate kept from the estimate.
@@ -324,6 +332,9 @@ impl<'a> Session<'a> {
             truth_tracker,
             shield: Shield::new(map, opts.shield, start.heading),
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
+            gps_rules: FixMask::new(plan),
+            fix_missed: false,
+            arrival_fixed: None,
             corridor: CorridorWatch::default(),
             leg_met: false,
             legs_met: 0,
@@ -462,12 +473,31 @@ impl<'a> Session<'a> {
         let obs = self.obs.take()?;
         let est = self.ekf.estimate();
         let shielded = self.shield.filter(&est, proposed, self.link_lost);
-        let cmd = Command {
+        let mut cmd = Command {
             action: shielded.action,
             hold: shielded.hold,
         };
         let mut events: Vec<Event> = std::mem::take(&mut self.pending_events);
         events.extend(shielded.events);
+        // about to reach a goal with an estimate that cannot back it (u
+        // beyond the tolerance): the executor takes an exact fix first,
+        // whatever the policy chose, once per goal leg
+        if !cmd.action.exact_fix
+            && let Some(tol) = self.arrival_unconfirmed(&est)
+        {
+            cmd.action.exact_fix = true;
+            self.arrival_fixed = Some(self.builder.tracker().current());
+            events.push(Event {
+                kind: EventKind::ForcedFix,
+                message: format!(
+                    "arrival unconfirmed: the estimate reaches the goal next but u = {:.1} m is beyond its \
+                     {tol:.1} m tolerance; exact fix forced",
+                    est.r95
+                ),
+                span: None,
+                at: Some([est.pose.position.x, est.pose.position.y]),
+            });
+        }
         self.decisions += 1;
         let sensed = match self.target.step(&cmd) {
             Ok(s) => s,
@@ -605,6 +635,7 @@ impl<'a> Session<'a> {
         // policy then steers for the next one); its bonus is paid if the
         // truth met the leg, so a goal reached only in belief earns nothing
         // and one reached in truth earns its bonus once the estimate agrees
+        self.fix_missed = cmd.action.exact_fix && !fix;
         let (completed, next) = self.builder.observe(&est_after);
         let mut legs_completed = 0;
         for &k in &completed {
@@ -666,6 +697,29 @@ impl<'a> Session<'a> {
             events,
         );
         Some(StepInfo { reward: r, facts, line })
+    }
+
+    /// The goal's tolerance when the estimate `est` would reach the current
+    /// goal's aim within one decision at its present speed while its r95 is
+    /// beyond that tolerance, a fix can be had, and the executor has not yet
+    /// taken one for this leg's arrival; `None` otherwise. Reached on such
+    /// an estimate, a goal is often met only in belief (the truth up to u
+    /// away): G-SAC's avoid/1 on the evaluation ended the run with u =
+    /// 3.65 m against 1.5 m, the truth 3.2 m from the goal.
+    fn arrival_unconfirmed(&self, est: &crate::estimate::Estimate) -> Option<f64> {
+        let tracker = self.builder.tracker();
+        let (goal, tol) = tracker.current_goal()?;
+        let p = est.pose.position;
+        let reach = tol * tracker.aim() + est.speed.max(0.0) * DECISION_DT;
+        (self.arrival_fixed != Some(tracker.current()) && est.r95 > tol && p.dist(goal) <= reach && self.can_fix(p))
+            .then_some(tol)
+    }
+
+    /// Whether a fix could be had at `p` now: the mission's budget not
+    /// spent, `p` outside its no-GPS zones, the link up, and the last fix
+    /// asked for not missing.
+    fn can_fix(&self, p: Vec2) -> bool {
+        self.gps_rules.allowed_after(p, self.fixes) && !self.link_lost && !self.fix_missed
     }
 
     /// Ends the run: stops the target, lets the monitor give its final

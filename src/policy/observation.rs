@@ -293,6 +293,17 @@ impl LegTracker {
         self.routes.get(self.current).is_some_and(|r| r.goal.is_some())
     }
 
+    /// The current leg's goal point and tolerance (m); `None` off a goal
+    /// leg and when done.
+    pub fn current_goal(&self) -> Option<(Vec2, f64)> {
+        self.routes.get(self.current).and_then(|r| r.goal)
+    }
+
+    /// A goal leg is done within this fraction of its tolerance.
+    pub fn aim(&self) -> f64 {
+        self.aim
+    }
+
     /// Advances progress to the estimate `p`; returns the legs completed by
     /// this update (in order). A goal leg completes when `p` is within its
     /// tolerance of the goal, a path leg when its progress reaches the end.
