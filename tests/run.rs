@@ -5,7 +5,8 @@
 //! goal's bonus paid when the estimate completes it, if the truth met it;
 //! legs done at the start earning nothing), and the objectives the monitor
 //! judges met counted once each in the step that met them, the last
-//! decision's "end at" included.
+//! decision's "end at" included, and the one fix the executor takes before
+//! reaching a goal its estimate cannot back.
 
 use guidec::exec::sim::SimTarget;
 use guidec::exec::{self, RunOptions};
@@ -402,6 +403,94 @@ fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it
     assert!(moved_on.is_some(), "the leg ended in belief");
     assert_eq!(truth_met, None, "the truth never came within the tolerance");
     assert!(paid.is_empty(), "no bonus for a goal met only in belief: {paid:?}");
+}
+
+/// One run of a blind policy (never asks for a fix) to the lake's (70, 80)
+/// on a water-speed sensor reading 1.5 × the truth, so the estimate runs
+/// ahead of the boat and its r95 grows past the goal's 1.5 m tolerance;
+/// `localization` is the mission's `localization:` block ("" for none).
+/// Returns the decisions at which the executor forced a fix to confirm the
+/// arrival (with u then), the decision at which the goal leg ended, and the
+/// run's fixes.
+fn arrival_run(name: &str, localization: &str) -> (Vec<(usize, f64)>, Option<usize>, u64) {
+    let dir = tmp(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("mission.yaml");
+    std::fs::write(
+        &file,
+        format!("mission: {name}\nmap: lake\ntask: Visit (70, 80).\n{localization}"),
+    )
+    .unwrap();
+    let (plan, map) = plan_of(file.to_str().unwrap());
+    let _ = std::fs::remove_dir_all(&dir);
+    let inner = SimTarget::new(&map, plan.start_pose(&map), 3, WorldConfig::calm(), false).unwrap();
+    let mut target = Tampered::new(inner, |_, s| {
+        for m in &mut s.samples {
+            m.water_speed *= 1.5;
+        }
+    });
+    let opts = RunOptions {
+        seed: 3,
+        max_time_s: Some(400.0),
+        ..RunOptions::default()
+    };
+    let mut s = exec::Session::start(&plan, &map, &mut target, &opts).unwrap();
+    let (mut forced, mut ended) = (Vec::new(), None);
+    let mut i = 0;
+    while let Some(o) = s.observe() {
+        let (a, u) = (Blind.act(o), o.u);
+        let Some(info) = s.step(a) else { break };
+        if info
+            .line
+            .events
+            .iter()
+            .any(|e| e.kind == EventKind::ForcedFix && e.message.starts_with("arrival unconfirmed"))
+        {
+            assert!(info.line.action.exact_fix, "the forced fix is in the command sent");
+            forced.push((i, u));
+        }
+        if ended.is_none() && s.observe().is_none_or(|o| o.leg > 0) {
+            ended = Some(i);
+        }
+        i += 1;
+    }
+    (forced, ended, s.fixes())
+}
+
+/// Reaching a goal on an estimate whose r95 is beyond the goal's tolerance
+/// leaves the truth up to u away (the evaluation's near misses): the
+/// executor takes one exact fix just before, whatever the policy chose,
+/// and only where the mission lets it (its budget, its no-GPS zones).
+#[test]
+fn a_goal_the_estimate_cannot_back_gets_one_fix_before_it_is_reached() {
+    let (forced, ended, fixes) = arrival_run("arrival-free", "");
+    let ended = ended.expect("the goal leg ended");
+    assert_eq!(forced.len(), 1, "one forced fix per goal leg: {forced:?}");
+    let (at, u) = forced[0];
+    assert!(u > 1.5, "forced only while u ({u:.2} m) is beyond the 1.5 m tolerance");
+    assert!(at <= ended, "before the leg ended: fix at {at}, end at {ended}");
+    assert_eq!(fixes, 1, "the blind policy asked for none; the executor took one");
+
+    // no fix the mission does not allow: a spent budget, a no-GPS zone
+    for (name, block) in [
+        ("arrival-budget", "localization:\n  max_fixes: 0\n"),
+        ("arrival-no-gps", "localization:\n  no_gps_in: [north half]\n"),
+    ] {
+        let (forced, ended, fixes) = arrival_run(name, block);
+        assert!(forced.is_empty(), "{name}: {forced:?}");
+        assert_eq!(fixes, 0, "{name}");
+        assert!(ended.is_some(), "{name}: the leg still ends on the estimate alone");
+    }
+
+    // an estimate fixed every step never needs one
+    let (steps, completed, _, _) = run_fixing_every_step("arrival-fixed", "Visit (70, 80).");
+    assert!(completed);
+    assert!(
+        steps
+            .iter()
+            .all(|i| i.line.events.iter().all(|e| e.kind != EventKind::ForcedFix)),
+        "no fix forced while every decision fixes"
+    );
 }
 
 /// Legs already done where a run starts (the estimate is on them) are done
