@@ -493,6 +493,73 @@ fn a_goal_the_estimate_cannot_back_gets_one_fix_before_it_is_reached() {
     );
 }
 
+/// Steers for the goal and asks for an exact fix at every decision.
+struct FixHungry;
+
+impl Policy for FixHungry {
+    fn name(&self) -> &str {
+        "fix-hungry"
+    }
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
+    fn act(&mut self, o: &Observation) -> Action {
+        Action::new(40.0, o.estimate.pose.heading + o.theta_goal, true)
+    }
+}
+
+/// A policy's fix where the mission forbids one is not taken, whatever the
+/// policy: the budget counts every fix of the run, a no-GPS zone is kept,
+/// and the refusal is logged once per run of refusals, citing the
+/// constraint's text.
+#[test]
+fn a_fix_the_mission_forbids_is_not_taken_for_a_policy() {
+    for (name, block, clause) in [
+        ("withheld-budget", "localization:\n  max_fixes: 3\n", "3"),
+        (
+            "withheld-no-gps",
+            "localization:\n  no_gps_in: [north half]\n",
+            "north half",
+        ),
+    ] {
+        let dir = tmp(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("mission.yaml");
+        std::fs::write(
+            &file,
+            format!("mission: {name}\nmap: lake\ntask: Visit (70, 80).\n{block}"),
+        )
+        .unwrap();
+        let (plan, map) = plan_of(file.to_str().unwrap());
+        let _ = std::fs::remove_dir_all(&dir);
+        let out = run_with(&plan, &map, &mut FixHungry, 5, 200.0);
+        let events: Vec<_> = out.lines.iter().flat_map(|l| l.events.iter()).collect();
+        let withheld: Vec<_> = events.iter().filter(|e| e.kind == EventKind::FixWithheld).collect();
+        assert!(!withheld.is_empty(), "{name}: the policy's fixes were refused");
+        for e in &withheld {
+            let span = e.span.expect("a refusal cites the constraint");
+            assert!(
+                plan.mission.text_of(span).contains(clause),
+                "{name}: {:?}",
+                plan.mission.text_of(span)
+            );
+        }
+        let shield_fixes = events
+            .iter()
+            .filter(|e| e.kind == EventKind::ForcedFix && e.message.starts_with("the shield's fix"))
+            .count();
+        let fixes = out.lines.iter().filter(|l| l.fix).count();
+        if name == "withheld-budget" {
+            assert_eq!(fixes - shield_fixes, 3, "{name}: the policy's fixes stop at the budget");
+            assert_eq!(withheld.len(), 1, "{name}: one refusal logged for the run of them");
+        } else {
+            // every fix taken came outside the zone (or was the shield's)
+            let north = |l: &&LogLine| l.estimate.y > 56.0;
+            let inside = out.lines.iter().filter(|l| l.fix && north(l)).count();
+            assert!(inside <= shield_fixes, "{name}: {inside} fixes in the zone");
+            assert!(fixes > 0, "{name}: fixes outside the zone go through");
+        }
+    }
+}
+
 /// Legs already done where a run starts (the estimate is on them) are done
 /// for the reward too: no bonus is paid for them, and progress is measured
 /// on the leg the policy steers for from the first step.

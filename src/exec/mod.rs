@@ -25,7 +25,6 @@ use crate::map::geometry::Vec2;
 use crate::mission::ir::{CORRIDOR_HALF_WIDTH_M, ConstraintKind};
 use crate::plan::Plan;
 use crate::plan::legs::LegKind;
-use crate::policy::learned::FixMask;
 use crate::policy::observation::PATH_END_SLACK_M;
 use crate::policy::reward::{RewardConfig, StepFacts};
 use crate::policy::{Observation, ObservationBuilder, Policy};
@@ -208,13 +207,13 @@ pub struct Session<'a> {
     legs_met: usize,
     shield: Shield<'a>,
     monitor: Monitor<'a>,
-    /// The mission's rules on fixes (budget, no-GPS zones), for the fixes
-    /// the executor itself takes to confirm an arrival.
-    gps_rules: FixMask,
     /// The last decision asked for a fix and none arrived.
     fix_missed: bool,
     /// The goal leg whose arrival the executor last took a fix for.
     arrival_fixed: Option<usize>,
+    /// Why the mission refused the policy's fix at the last decision, if
+    /// it did (a run of refusals for one reason is logged once).
+    withheld: Option<String>,
     gps_cost: f64,
     fixes: u64,
     /// Fixes the gate kept from the estimate.
@@ -332,9 +331,9 @@ impl<'a> Session<'a> {
             truth_tracker,
             shield: Shield::new(map, opts.shield, start.heading),
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
-            gps_rules: FixMask::new(plan),
             fix_missed: false,
             arrival_fixed: None,
+            withheld: None,
             corridor: CorridorWatch::default(),
             leg_met: false,
             legs_met: 0,
@@ -472,16 +471,52 @@ impl<'a> Session<'a> {
         self.observe()?;
         let obs = self.obs.take()?;
         let est = self.ekf.estimate();
+        let mut events: Vec<Event> = std::mem::take(&mut self.pending_events);
+        // no fix the mission forbids is taken because a policy asked for it
+        // (a learned policy's own mask counts only its own fixes); the
+        // first of a run of refusals for one reason is logged
+        let mut proposed = proposed;
+        let forbidden = self.fix_forbidden(est.pose.position);
+        if proposed.exact_fix
+            && let Some((why, span)) = &forbidden
+        {
+            proposed.exact_fix = false;
+            if self.withheld.as_ref() != Some(why) {
+                events.push(Event {
+                    kind: EventKind::FixWithheld,
+                    message: format!("exact fix not taken: {why}"),
+                    span: Some(*span),
+                    at: Some([est.pose.position.x, est.pose.position.y]),
+                });
+            }
+            self.withheld = Some(why.clone());
+        } else {
+            self.withheld = None;
+        }
         let shielded = self.shield.filter(&est, proposed, self.link_lost);
         let mut cmd = Command {
             action: shielded.action,
             hold: shielded.hold,
         };
-        let mut events: Vec<Event> = std::mem::take(&mut self.pending_events);
         events.extend(shielded.events);
+        // the shield's fix is for the fence and goes ahead even so: a boat
+        // kept from every fix in a no-GPS zone would see its fence close in
+        // as u grows until it can only hold; the judge reports the breach
+        if cmd.action.exact_fix
+            && !proposed.exact_fix
+            && let Some((why, span)) = forbidden
+        {
+            events.push(Event {
+                kind: EventKind::ForcedFix,
+                message: format!("the shield's fix is taken although {why}: the fence comes first"),
+                span: Some(span),
+                at: Some([est.pose.position.x, est.pose.position.y]),
+            });
+        }
         // about to reach a goal with an estimate that cannot back it (u
         // beyond the tolerance): the executor takes an exact fix first,
-        // whatever the policy chose, once per goal leg
+        // whatever the policy chose, once per goal leg, where the mission
+        // allows one
         if !cmd.action.exact_fix
             && let Some(tol) = self.arrival_unconfirmed(&est)
         {
@@ -715,11 +750,28 @@ impl<'a> Session<'a> {
             .then_some(tol)
     }
 
-    /// Whether a fix could be had at `p` now: the mission's budget not
-    /// spent, `p` outside its no-GPS zones, the link up, and the last fix
-    /// asked for not missing.
+    /// Whether a fix could be had at the estimate `p` now: the mission
+    /// allows one ([`Session::fix_forbidden`]), the link is up, and the
+    /// last fix asked for did not go missing.
     fn can_fix(&self, p: Vec2) -> bool {
-        self.gps_rules.allowed_after(p, self.fixes) && !self.link_lost && !self.fix_missed
+        self.fix_forbidden(p).is_none() && !self.link_lost && !self.fix_missed
+    }
+
+    /// Why the mission forbids a fix at the estimate `p` now, with the span
+    /// of the constraint that does: its GPS budget spent by the run's fixes
+    /// (the start fix, the policy's, the shield's and the executor's alike),
+    /// or `p` inside one of its no-GPS zones. `None` when a fix is allowed.
+    fn fix_forbidden(&self, p: Vec2) -> Option<(String, crate::source::Span)> {
+        self.plan.mission.constraints.iter().find_map(|c| match &c.kind {
+            ConstraintKind::GpsBudget { max_fixes } if self.fixes >= u64::from(*max_fixes) => {
+                Some((format!("the mission's budget of {max_fixes} fix(es) is spent"), c.span))
+            }
+            ConstraintKind::NoGpsIn { region } if region.shape.contains(p) => Some((
+                format!("the estimate is inside {}, where the mission takes no GPS", region.name),
+                c.span,
+            )),
+            _ => None,
+        })
     }
 
     /// Ends the run: stops the target, lets the monitor give its final

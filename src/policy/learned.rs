@@ -88,14 +88,7 @@ impl FixMask {
 
     /// Whether a fix may be asked for at the estimate `p`.
     pub fn allowed(&self, p: Vec2) -> bool {
-        self.allowed_after(p, u64::from(self.used))
-    }
-
-    /// Whether the mission lets a fix be taken at `p` once `used` fixes
-    /// have been: the budget not spent, `p` in no no-GPS zone. The
-    /// executor's own forced fixes ask this with the run's count.
-    pub fn allowed_after(&self, p: Vec2, used: u64) -> bool {
-        self.budget.is_none_or(|b| used < u64::from(b)) && !self.no_gps.iter().any(|s| s.contains(p))
+        self.budget.is_none_or(|b| self.used < b) && !self.no_gps.iter().any(|s| s.contains(p))
     }
 
     /// `want` masked at the observation `obs`; counts the fix when it

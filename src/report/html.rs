@@ -239,6 +239,7 @@ fn event_badge(kind: EventKind) -> (&'static str, &'static str) {
         EventKind::ForcedFix => ("forced fix", "event"),
         EventKind::FixLost => ("fix lost", "bad"),
         EventKind::FixGated => ("fix gated", "bad"),
+        EventKind::FixWithheld => ("fix withheld", "event"),
         EventKind::EstimateReset => ("estimate reset", "event"),
         EventKind::LinkLost => ("link lost", "bad"),
         EventKind::LinkRestored => ("link restored", "good"),

@@ -59,8 +59,14 @@ pub enum EventKind {
     Collision,
     /// The shield changed the policy's action (geofence, limits).
     Shield,
-    /// The shield forced an exact fix because u made the fence uncertain.
+    /// An exact fix was forced: by the shield, because u made the fence
+    /// uncertain, or by the executor, before reaching a goal the estimate
+    /// could not back.
     ForcedFix,
+    /// A fix was asked for (by the policy, the shield or the executor)
+    /// where the mission forbids one (its GPS budget spent, a no-GPS
+    /// zone): none was taken.
+    FixWithheld,
     /// A fix was requested but did not arrive.
     FixLost,
     /// A fix arrived but the innovation gate kept it from the estimate.
