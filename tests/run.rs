@@ -5,8 +5,9 @@
 //! goal's bonus paid when the estimate completes it, if the truth met it;
 //! legs done at the start earning nothing), and the objectives the monitor
 //! judges met counted once each in the step that met them, the last
-//! decision's "end at" included, and the one fix the executor takes before
-//! reaching a goal its estimate cannot back.
+//! decision's "end at" included, the one fix the executor takes before
+//! reaching a goal its estimate cannot back, and no policy fix the mission
+//! forbids.
 
 use guidec::exec::sim::SimTarget;
 use guidec::exec::{self, RunOptions};
@@ -131,10 +132,15 @@ fn plan_of(path: &str) -> (Plan, std::sync::Arc<guidec::map::Map>) {
 /// The plan of a lake mission whose task text is `task`, written to a
 /// fresh folder named `name`.
 fn plan_of_task(name: &str, task: &str) -> (Plan, std::sync::Arc<guidec::map::Map>) {
+    plan_of_mission(name, task, "")
+}
+
+/// [`plan_of_task`] with `rest` (further top-level blocks) after the task.
+fn plan_of_mission(name: &str, task: &str, rest: &str) -> (Plan, std::sync::Arc<guidec::map::Map>) {
     let dir = tmp(name);
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("mission.yaml");
-    std::fs::write(&file, format!("mission: {name}\nmap: lake\ntask: {task}\n")).unwrap();
+    std::fs::write(&file, format!("mission: {name}\nmap: lake\ntask: {task}\n{rest}")).unwrap();
     let plan = plan_of(file.to_str().unwrap());
     // the plan holds the mission in memory; the file is not read again
     let _ = std::fs::remove_dir_all(&dir);
@@ -328,16 +334,17 @@ impl<F: FnMut(usize, &mut exec::target::Sensed)> exec::target::Target for Tamper
     }
 }
 
-/// Steers straight for the observation's goal and never takes a fix.
-struct Blind;
+/// Steers straight for the observation's goal and asks for an exact fix
+/// at every decision (`Homing(true)`) or never (`Homing(false)`, blind).
+struct Homing(bool);
 
-impl Policy for Blind {
+impl Policy for Homing {
     fn name(&self) -> &str {
-        "blind"
+        if self.0 { "fix-hungry" } else { "blind" }
     }
     fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
     fn act(&mut self, o: &Observation) -> Action {
-        Action::new(40.0, o.estimate.pose.heading + o.theta_goal, false)
+        Action::new(40.0, o.estimate.pose.heading + o.theta_goal, self.0)
     }
 }
 
@@ -366,7 +373,7 @@ fn goal_bonus_run(scale: f64) -> (Option<usize>, Option<usize>, Vec<(usize, usiz
     let (mut truth_met, mut moved_on, mut paid) = (None, None, Vec::new());
     let mut i = 0;
     while let Some(o) = s.observe() {
-        let a = Blind.act(o);
+        let a = Homing(false).act(o);
         let Some(info) = s.step(a) else { break };
         let t = info.line.truth.unwrap();
         if truth_met.is_none() && (t.x - point.x).hypot(t.y - point.y) <= tolerance_m {
@@ -413,16 +420,7 @@ fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it
 /// arrival (with u then), the decision at which the goal leg ended, and the
 /// run's fixes.
 fn arrival_run(name: &str, localization: &str) -> (Vec<(usize, f64)>, Option<usize>, u64) {
-    let dir = tmp(name);
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("mission.yaml");
-    std::fs::write(
-        &file,
-        format!("mission: {name}\nmap: lake\ntask: Visit (70, 80).\n{localization}"),
-    )
-    .unwrap();
-    let (plan, map) = plan_of(file.to_str().unwrap());
-    let _ = std::fs::remove_dir_all(&dir);
+    let (plan, map) = plan_of_mission(name, "Visit (70, 80).", localization);
     let inner = SimTarget::new(&map, plan.start_pose(&map), 3, WorldConfig::calm(), false).unwrap();
     let mut target = Tampered::new(inner, |_, s| {
         for m in &mut s.samples {
@@ -438,7 +436,7 @@ fn arrival_run(name: &str, localization: &str) -> (Vec<(usize, f64)>, Option<usi
     let (mut forced, mut ended) = (Vec::new(), None);
     let mut i = 0;
     while let Some(o) = s.observe() {
-        let (a, u) = (Blind.act(o), o.u);
+        let (a, u) = (Homing(false).act(o), o.u);
         let Some(info) = s.step(a) else { break };
         if info
             .line
@@ -493,19 +491,6 @@ fn a_goal_the_estimate_cannot_back_gets_one_fix_before_it_is_reached() {
     );
 }
 
-/// Steers for the goal and asks for an exact fix at every decision.
-struct FixHungry;
-
-impl Policy for FixHungry {
-    fn name(&self) -> &str {
-        "fix-hungry"
-    }
-    fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
-    fn act(&mut self, o: &Observation) -> Action {
-        Action::new(40.0, o.estimate.pose.heading + o.theta_goal, true)
-    }
-}
-
 /// A policy's fix where the mission forbids one is not taken, whatever the
 /// policy: the budget counts every fix of the run, a no-GPS zone is kept,
 /// and the refusal is logged once per run of refusals, citing the
@@ -520,17 +505,8 @@ fn a_fix_the_mission_forbids_is_not_taken_for_a_policy() {
             "north half",
         ),
     ] {
-        let dir = tmp(name);
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("mission.yaml");
-        std::fs::write(
-            &file,
-            format!("mission: {name}\nmap: lake\ntask: Visit (70, 80).\n{block}"),
-        )
-        .unwrap();
-        let (plan, map) = plan_of(file.to_str().unwrap());
-        let _ = std::fs::remove_dir_all(&dir);
-        let out = run_with(&plan, &map, &mut FixHungry, 5, 200.0);
+        let (plan, map) = plan_of_mission(name, "Visit (70, 80).", block);
+        let out = run_with(&plan, &map, &mut Homing(true), 5, 200.0);
         let events: Vec<_> = out.lines.iter().flat_map(|l| l.events.iter()).collect();
         let withheld: Vec<_> = events.iter().filter(|e| e.kind == EventKind::FixWithheld).collect();
         assert!(!withheld.is_empty(), "{name}: the policy's fixes were refused");
@@ -583,7 +559,7 @@ fn legs_done_at_the_start_earn_nothing_and_progress_counts_on_the_next() {
     );
     let (mut paid, mut progress) = (0, 0.0);
     for _ in 0..5 {
-        let a = Blind.act(s.observe().unwrap());
+        let a = Homing(false).act(s.observe().unwrap());
         let info = s.step(a).unwrap();
         paid += info.facts.legs_completed;
         progress += info.facts.progress_m;
