@@ -438,13 +438,15 @@ fn arrival_run(name: &str, localization: &str) -> (Vec<(usize, f64)>, Option<usi
     while let Some(o) = s.observe() {
         let (a, u) = (Homing(false).act(o), o.u);
         let Some(info) = s.step(a) else { break };
-        if info
+        let arrival = info
             .line
             .events
             .iter()
-            .any(|e| e.kind == EventKind::ForcedFix && e.message.starts_with("arrival unconfirmed"))
-        {
+            .find(|e| e.kind == EventKind::ForcedFix && e.message.starts_with("arrival unconfirmed"));
+        if let Some(e) = arrival {
             assert!(info.line.action.exact_fix, "the forced fix is in the command sent");
+            let span = e.span.expect("the event cites the goal's objective");
+            assert_eq!(plan.mission.text_of(span).trim_end_matches('.'), "Visit (70, 80)");
             forced.push((i, u));
         }
         if ended.is_none() && s.observe().is_none_or(|o| o.leg > 0) {

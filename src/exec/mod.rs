@@ -521,7 +521,15 @@ impl<'a> Session<'a> {
             && let Some(tol) = self.arrival_unconfirmed(&est)
         {
             cmd.action.exact_fix = true;
-            self.arrival_fixed = Some(self.builder.tracker().current());
+            let leg = self.builder.tracker().current();
+            self.arrival_fixed = Some(leg);
+            // the event cites the objective whose goal it is
+            let span = self
+                .plan
+                .legs
+                .get(leg)
+                .and_then(|l| self.plan.mission.objectives.get(l.objective))
+                .map(|o| o.span);
             events.push(Event {
                 kind: EventKind::ForcedFix,
                 message: format!(
@@ -529,7 +537,7 @@ impl<'a> Session<'a> {
                      {tol:.1} m tolerance; exact fix forced",
                     est.r95
                 ),
-                span: None,
+                span,
                 at: Some([est.pose.position.x, est.pose.position.y]),
             });
         }
@@ -642,6 +650,9 @@ impl<'a> Session<'a> {
                 at: Some([c.point.x, c.point.y]),
             });
         }
+        // a fix asked for that did not come (refused, lost): the arrival
+        // check does not count on one at the next decision
+        self.fix_missed = cmd.action.exact_fix && !fix;
         let est_after = self.ekf.estimate();
         // the leg this step's action was chosen for (before the estimate
         // below may complete it)
@@ -670,7 +681,6 @@ impl<'a> Session<'a> {
         // policy then steers for the next one); its bonus is paid if the
         // truth met the leg, so a goal reached only in belief earns nothing
         // and one reached in truth earns its bonus once the estimate agrees
-        self.fix_missed = cmd.action.exact_fix && !fix;
         let (completed, next) = self.builder.observe(&est_after);
         let mut legs_completed = 0;
         for &k in &completed {

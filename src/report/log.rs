@@ -63,9 +63,9 @@ pub enum EventKind {
     /// uncertain, or by the executor, before reaching a goal the estimate
     /// could not back.
     ForcedFix,
-    /// A fix was asked for (by the policy, the shield or the executor)
-    /// where the mission forbids one (its GPS budget spent, a no-GPS
-    /// zone): none was taken.
+    /// The policy asked for a fix where the mission forbids one (its GPS
+    /// budget spent, a no-GPS zone): none was taken. (The shield's fence
+    /// fix is taken even there, with a `ForcedFix` event that says so.)
     FixWithheld,
     /// A fix was requested but did not arrive.
     FixLost,
