@@ -772,16 +772,16 @@ impl<'a> Session<'a> {
     /// (the start fix, the policy's, the shield's and the executor's alike),
     /// or `p` inside one of its no-GPS zones. `None` when a fix is allowed.
     fn fix_forbidden(&self, p: Vec2) -> Option<(String, crate::source::Span)> {
-        self.plan.mission.constraints.iter().find_map(|c| match &c.kind {
-            ConstraintKind::GpsBudget { max_fixes } if self.fixes >= u64::from(*max_fixes) => {
-                Some((format!("the mission's budget of {max_fixes} fix(es) is spent"), c.span))
+        let mission = &self.plan.mission;
+        let c = mission.constraints.iter().find(|c| c.forbids_fix(p, self.fixes))?;
+        let why = match &c.kind {
+            ConstraintKind::GpsBudget { max_fixes } => format!("the mission's budget of {max_fixes} fix(es) is spent"),
+            ConstraintKind::NoGpsIn { region } => {
+                format!("the estimate is inside {}, where the mission takes no GPS", region.name)
             }
-            ConstraintKind::NoGpsIn { region } if region.shape.contains(p) => Some((
-                format!("the estimate is inside {}, where the mission takes no GPS", region.name),
-                c.span,
-            )),
-            _ => None,
-        })
+            _ => format!("`{}` forbids it", mission.text_of(c.span)),
+        };
+        Some((why, c.span))
     }
 
     /// Ends the run: stops the target, lets the monitor give its final

@@ -175,6 +175,20 @@ pub struct Constraint {
     pub span: Span,
 }
 
+impl Constraint {
+    /// Whether this constraint forbids an exact fix at `p` once `used`
+    /// fixes have been taken: a GPS budget they have spent, a no-GPS zone
+    /// `p` is in. No other kind bears on fixes. The one statement of the
+    /// mission's GPS rules, for a policy's own mask and the executor alike.
+    pub fn forbids_fix(&self, p: Vec2, used: u64) -> bool {
+        match &self.kind {
+            ConstraintKind::GpsBudget { max_fixes } => used >= u64::from(*max_fixes),
+            ConstraintKind::NoGpsIn { region } => region.shape.contains(p),
+            _ => false,
+        }
+    }
+}
+
 impl Mission {
     /// The text a span of this mission covers.
     pub fn text_of(&self, span: Span) -> &str {

@@ -26,8 +26,8 @@ use super::observation::ObsVariant;
 use super::sac::{Algo, action_of, greedy, p_exact};
 use super::{Observation, Policy, PolicyError};
 use crate::map::Map;
-use crate::map::geometry::{Shape, Vec2};
-use crate::mission::ir::ConstraintKind;
+use crate::map::geometry::Vec2;
+use crate::mission::ir::{Constraint, ConstraintKind};
 use crate::plan::Plan;
 use crate::world::Action;
 use rand::{Rng, SeedableRng};
@@ -40,9 +40,9 @@ use std::path::{Path, PathBuf};
 /// GUIDEd methods' shipped actors, the TSUM floor.
 #[derive(Clone, Debug, Default)]
 pub struct FixMask {
-    budget: Option<u32>,
+    /// The mission's constraints on fixes (budgets, no-GPS zones).
+    gps: Vec<Constraint>,
     used: u32,
-    no_gps: Vec<Shape>,
     floor: Option<f64>,
     min_u: Option<f64>,
 }
@@ -50,17 +50,19 @@ pub struct FixMask {
 impl FixMask {
     pub fn new(plan: &Plan) -> FixMask {
         FixMask {
-            budget: plan.mission.max_fixes(),
-            used: 0,
-            no_gps: plan
+            gps: plan
                 .mission
                 .constraints
                 .iter()
-                .filter_map(|c| match &c.kind {
-                    ConstraintKind::NoGpsIn { region } => Some(region.shape.clone()),
-                    _ => None,
+                .filter(|c| {
+                    matches!(
+                        c.kind,
+                        ConstraintKind::GpsBudget { .. } | ConstraintKind::NoGpsIn { .. }
+                    )
                 })
+                .cloned()
                 .collect(),
+            used: 0,
             floor: None,
             min_u: None,
         }
@@ -88,7 +90,7 @@ impl FixMask {
 
     /// Whether a fix may be asked for at the estimate `p`.
     pub fn allowed(&self, p: Vec2) -> bool {
-        self.budget.is_none_or(|b| self.used < b) && !self.no_gps.iter().any(|s| s.contains(p))
+        !self.gps.iter().any(|c| c.forbids_fix(p, u64::from(self.used)))
     }
 
     /// `want` masked at the observation `obs`; counts the fix when it
@@ -379,7 +381,10 @@ mod tests {
         assert!(none.apply(true, &obs_with_u(0.1)));
         // the floor and the budget together: a refused fix spends nothing
         let mut b = FixMask {
-            budget: Some(1),
+            gps: vec![Constraint {
+                kind: ConstraintKind::GpsBudget { max_fixes: 1 },
+                span: crate::source::Span::default(),
+            }],
             ..FixMask::default()
         }
         .with_floor(Some(0.5));
