@@ -211,9 +211,9 @@ pub struct Session<'a> {
     fix_missed: bool,
     /// The goal leg whose arrival the executor last took a fix for.
     arrival_fixed: Option<usize>,
-    /// Why the mission refused the policy's fix at the last decision, if
-    /// it did (a run of refusals for one reason is logged once).
-    withheld: Option<String>,
+    /// The constraint that refused the policy's fix at the last decision,
+    /// if one did (a run of refusals by one constraint is logged once).
+    withheld: Option<crate::source::Span>,
     gps_cost: f64,
     fixes: u64,
     /// Fixes the gate kept from the estimate.
@@ -474,14 +474,14 @@ impl<'a> Session<'a> {
         let mut events: Vec<Event> = std::mem::take(&mut self.pending_events);
         // no fix the mission forbids is taken because a policy asked for it
         // (a learned policy's own mask counts only its own fixes); the
-        // first of a run of refusals for one reason is logged
+        // first of a run of refusals by one constraint is logged
         let mut proposed = proposed;
         let forbidden = self.fix_forbidden(est.pose.position);
         if proposed.exact_fix
             && let Some((why, span)) = &forbidden
         {
             proposed.exact_fix = false;
-            if self.withheld.as_ref() != Some(why) {
+            if self.withheld != Some(*span) {
                 events.push(Event {
                     kind: EventKind::FixWithheld,
                     message: format!("exact fix not taken: {why}"),
@@ -489,7 +489,7 @@ impl<'a> Session<'a> {
                     at: Some([est.pose.position.x, est.pose.position.y]),
                 });
             }
-            self.withheld = Some(why.clone());
+            self.withheld = Some(*span);
         } else {
             self.withheld = None;
         }
@@ -499,6 +499,9 @@ impl<'a> Session<'a> {
             hold: shielded.hold,
         };
         events.extend(shielded.events);
+        // a fix could be had now: the mission allows one, the link is up,
+        // and the last fix asked for did not go missing
+        let fix_available = forbidden.is_none() && !self.link_lost && !self.fix_missed;
         // the shield's fix is for the fence and goes ahead even so: a boat
         // kept from every fix in a no-GPS zone would see its fence close in
         // as u grows until it can only hold; the judge reports the breach
@@ -518,7 +521,7 @@ impl<'a> Session<'a> {
         // whatever the policy chose, once per goal leg, where the mission
         // allows one
         if !cmd.action.exact_fix
-            && let Some(tol) = self.arrival_unconfirmed(&est)
+            && let Some(tol) = self.arrival_unconfirmed(&est, fix_available)
         {
             cmd.action.exact_fix = true;
             let leg = self.builder.tracker().current();
@@ -746,25 +749,19 @@ impl<'a> Session<'a> {
 
     /// The goal's tolerance when the estimate `est` would reach the current
     /// goal's aim within one decision at its present speed while its r95 is
-    /// beyond that tolerance, a fix can be had, and the executor has not yet
-    /// taken one for this leg's arrival; `None` otherwise. Reached on such
+    /// beyond that tolerance, a fix can be had (`fix_available`), and the
+    /// executor has not yet taken one for this leg's arrival; `None`
+    /// otherwise. Reached on such
     /// an estimate, a goal is often met only in belief (the truth up to u
     /// away): G-SAC's avoid/1 on the evaluation ended the run with u =
     /// 3.65 m against 1.5 m, the truth 3.2 m from the goal.
-    fn arrival_unconfirmed(&self, est: &crate::estimate::Estimate) -> Option<f64> {
+    fn arrival_unconfirmed(&self, est: &crate::estimate::Estimate, fix_available: bool) -> Option<f64> {
         let tracker = self.builder.tracker();
         let (goal, tol) = tracker.current_goal()?;
         let p = est.pose.position;
         let reach = tol * tracker.aim() + est.speed.max(0.0) * DECISION_DT;
-        (self.arrival_fixed != Some(tracker.current()) && est.r95 > tol && p.dist(goal) <= reach && self.can_fix(p))
+        (fix_available && self.arrival_fixed != Some(tracker.current()) && est.r95 > tol && p.dist(goal) <= reach)
             .then_some(tol)
-    }
-
-    /// Whether a fix could be had at the estimate `p` now: the mission
-    /// allows one ([`Session::fix_forbidden`]), the link is up, and the
-    /// last fix asked for did not go missing.
-    fn can_fix(&self, p: Vec2) -> bool {
-        self.fix_forbidden(p).is_none() && !self.link_lost && !self.fix_missed
     }
 
     /// Why the mission forbids a fix at the estimate `p` now, with the span

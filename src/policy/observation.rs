@@ -290,7 +290,7 @@ impl LegTracker {
 
     /// Whether the current leg ends at a goal point.
     pub fn on_goal_leg(&self) -> bool {
-        self.routes.get(self.current).is_some_and(|r| r.goal.is_some())
+        self.current_goal().is_some()
     }
 
     /// The current leg's goal point and tolerance (m); `None` off a goal
