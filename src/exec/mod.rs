@@ -49,6 +49,14 @@ pub const EXIT_ABORTED: u8 = 3;
 /// 149 909 fixes) the largest was 24.5.
 pub const FIX_GATE_NIS: f64 = 27.63;
 
+/// The most exact fixes the executor forces for one goal leg's arrival
+/// (`Session::arrival_unconfirmed`). A fix that corrects the estimate by
+/// metres moves the arrival seconds away, and the estimate can be past the
+/// tolerance again by then (session 47, `docs/rules/s47-arrival-rearmed.md`);
+/// the cap bounds a boat held off its goal by the shield, an obstacle or a
+/// biased sensor.
+pub const ARRIVAL_FIXES: usize = 3;
+
 /// What the fix gate does with a fix.
 enum Gate {
     /// Apply it (within the gate, or no gate).
@@ -209,8 +217,9 @@ pub struct Session<'a> {
     monitor: Monitor<'a>,
     /// The last decision asked for a fix and none arrived.
     fix_missed: bool,
-    /// The goal leg whose arrival the executor last took a fix for.
-    arrival_fixed: Option<usize>,
+    /// The goal leg whose arrival the executor last took fixes for, and
+    /// how many it took (at most [`ARRIVAL_FIXES`]).
+    arrival_fixed: Option<(usize, usize)>,
     /// The constraint that refused the policy's fix at the last decision,
     /// if one did (a run of refusals by one constraint is logged once).
     withheld: Option<crate::source::Span>,
@@ -518,14 +527,14 @@ impl<'a> Session<'a> {
         }
         // about to reach a goal with an estimate that cannot back it (u
         // beyond the tolerance): the executor takes an exact fix first,
-        // whatever the policy chose, once per goal leg, where the mission
-        // allows one
+        // whatever the policy chose, up to ARRIVAL_FIXES times per goal
+        // leg, where the mission allows one
         if !cmd.action.exact_fix
             && let Some(tol) = self.arrival_unconfirmed(&est, fix_available)
         {
             cmd.action.exact_fix = true;
             let leg = self.builder.tracker().current();
-            self.arrival_fixed = Some(leg);
+            self.arrival_fixed = Some((leg, self.arrival_fixes_taken() + 1));
             // the event cites the objective whose goal it is
             let span = self
                 .plan
@@ -750,8 +759,8 @@ impl<'a> Session<'a> {
     /// The goal's tolerance when the estimate `est` would reach the current
     /// goal's aim within one decision at its present speed while its r95 is
     /// beyond that tolerance, a fix can be had (`fix_available`), and the
-    /// executor has not yet taken one for this leg's arrival; `None`
-    /// otherwise. Reached on such
+    /// executor has taken fewer than [`ARRIVAL_FIXES`] for this leg's
+    /// arrival; `None` otherwise. Reached on such
     /// an estimate, a goal is often met only in belief (the truth up to u
     /// away): G-SAC's avoid/1 on the evaluation ended the run with u =
     /// 3.65 m against 1.5 m, the truth 3.2 m from the goal.
@@ -760,8 +769,16 @@ impl<'a> Session<'a> {
         let (goal, tol) = tracker.current_goal()?;
         let p = est.pose.position;
         let reach = tol * tracker.aim() + est.speed.max(0.0) * DECISION_DT;
-        (fix_available && self.arrival_fixed != Some(tracker.current()) && est.r95 > tol && p.dist(goal) <= reach)
+        (fix_available && self.arrival_fixes_taken() < ARRIVAL_FIXES && est.r95 > tol && p.dist(goal) <= reach)
             .then_some(tol)
+    }
+
+    /// How many fixes the executor has forced for the current leg's arrival.
+    fn arrival_fixes_taken(&self) -> usize {
+        match self.arrival_fixed {
+            Some((leg, n)) if leg == self.builder.tracker().current() => n,
+            _ => 0,
+        }
     }
 
     /// Why the mission forbids a fix at the estimate `p` now, with the span
