@@ -5,9 +5,9 @@
 //! goal's bonus paid when the estimate completes it, if the truth met it;
 //! legs done at the start earning nothing), and the objectives the monitor
 //! judges met counted once each in the step that met them, the last
-//! decision's "end at" included, the one fix the executor takes before
-//! reaching a goal its estimate cannot back, and no policy fix the mission
-//! forbids.
+//! decision's "end at" included, the fixes (three at most per goal leg)
+//! the executor takes before reaching a goal its estimate cannot back, and
+//! no policy fix the mission forbids.
 
 use guidec::exec::sim::SimTarget;
 use guidec::exec::{self, RunOptions};
@@ -350,16 +350,18 @@ impl Policy for Homing {
 
 /// For one run on a biased sensor: the decision at which the truth first
 /// came within the goal's tolerance, the one at which the estimate's leg
-/// moved on, and the leg bonuses paid (decision, count).
-fn goal_bonus_run(scale: f64) -> (Option<usize>, Option<usize>, Vec<(usize, usize)>) {
-    let (plan, map) = plan_of("missions/paper/waypoint.yaml");
+/// moved on, and the leg bonuses paid (decision, count). The mission is
+/// Table I's waypoint one with the `localization:` block `localization`
+/// ("" for none).
+fn goal_bonus_run(name: &str, scale: f64, localization: &str) -> (Option<usize>, Option<usize>, Vec<(usize, usize)>) {
+    let (plan, map) = plan_of_mission(name, "Visit (70, 80).", localization);
     let guidec::plan::legs::LegKind::Goal { point, tolerance_m } = plan.legs[0].kind.clone() else {
         panic!("the waypoint mission's first leg is a goal");
     };
     let inner = SimTarget::new(&map, plan.start_pose(&map), 3, WorldConfig::calm(), false).unwrap();
     // the water-speed sensor reads `scale` × the truth, so the estimate
     // runs behind (< 1) or ahead (> 1) of the boat
-    let mut target = Tampered::new(inner, |_, s| {
+    let mut target = Tampered::new(inner, move |_, s| {
         for m in &mut s.samples {
             m.water_speed *= scale;
         }
@@ -397,7 +399,7 @@ fn goal_bonus_run(scale: f64) -> (Option<usize>, Option<usize>, Vec<(usize, usiz
 #[test]
 fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it() {
     // the estimate lags: the truth passes through the goal first
-    let (truth_met, moved_on, paid) = goal_bonus_run(0.8);
+    let (truth_met, moved_on, paid) = goal_bonus_run("bonus-lags", 0.8, "");
     let (truth_met, moved_on) = (
         truth_met.expect("the truth met the goal"),
         moved_on.expect("the leg ended"),
@@ -405,8 +407,9 @@ fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it
     assert!(truth_met < moved_on, "truth at {truth_met}, estimate at {moved_on}");
     assert_eq!(paid, vec![(moved_on, 1)], "paid once, when the estimate moved on");
 
-    // the estimate runs ahead: the leg ends in belief while the truth is short
-    let (truth_met, moved_on, paid) = goal_bonus_run(1.5);
+    // the estimate runs ahead, and with no fix to be had the executor
+    // cannot confirm the arrival: the leg ends in belief, the truth short
+    let (truth_met, moved_on, paid) = goal_bonus_run("bonus-ahead", 1.5, "localization:\n  max_fixes: 0\n");
     assert!(moved_on.is_some(), "the leg ended in belief");
     assert_eq!(truth_met, None, "the truth never came within the tolerance");
     assert!(paid.is_empty(), "no bonus for a goal met only in belief: {paid:?}");
@@ -419,12 +422,12 @@ fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it
 /// Returns the decisions at which the executor forced a fix to confirm the
 /// arrival (with u then), the decision at which the goal leg ended, and the
 /// run's fixes.
-fn arrival_run(name: &str, localization: &str) -> (Vec<(usize, f64)>, Option<usize>, u64) {
+fn arrival_run(name: &str, localization: &str, bias: f64) -> Arrival {
     let (plan, map) = plan_of_mission(name, "Visit (70, 80).", localization);
     let inner = SimTarget::new(&map, plan.start_pose(&map), 3, WorldConfig::calm(), false).unwrap();
-    let mut target = Tampered::new(inner, |_, s| {
+    let mut target = Tampered::new(inner, move |_, s| {
         for m in &mut s.samples {
-            m.water_speed *= 1.5;
+            m.water_speed *= bias;
         }
     });
     let opts = RunOptions {
@@ -454,29 +457,64 @@ fn arrival_run(name: &str, localization: &str) -> (Vec<(usize, f64)>, Option<usi
         }
         i += 1;
     }
-    (forced, ended, s.fixes())
+    Arrival {
+        forced,
+        ended,
+        fixes: s.fixes(),
+    }
+}
+
+/// What [`arrival_run`] saw: the forced arrival fixes (decision, u before
+/// it), the decision the goal leg ended at, and the run's fixes.
+struct Arrival {
+    forced: Vec<(usize, f64)>,
+    ended: Option<usize>,
+    fixes: u64,
 }
 
 /// Reaching a goal on an estimate whose r95 is beyond the goal's tolerance
 /// leaves the truth up to u away (the evaluation's near misses): the
-/// executor takes one exact fix just before, whatever the policy chose,
-/// and only where the mission lets it (its budget, its no-GPS zones).
+/// executor takes an exact fix just before, whatever the policy chose,
+/// again when the fix moved the arrival off and u is past the tolerance
+/// once more, at most `ARRIVAL_FIXES` times per leg, and only where the
+/// mission lets it (its budget, its no-GPS zones).
 #[test]
-fn a_goal_the_estimate_cannot_back_gets_one_fix_before_it_is_reached() {
-    let (forced, ended, fixes) = arrival_run("arrival-free", "");
+fn a_goal_the_estimate_cannot_back_gets_a_fix_before_it_is_reached() {
+    // the water-speed sensor reads 1.5 × the truth: the estimate runs ahead
+    let Arrival {
+        forced, ended, fixes, ..
+    } = arrival_run("arrival-free", "", 1.5);
     let ended = ended.expect("the goal leg ended");
-    assert_eq!(forced.len(), 1, "one forced fix per goal leg: {forced:?}");
-    let (at, u) = forced[0];
-    assert!(u > 1.5, "forced only while u ({u:.2} m) is beyond the 1.5 m tolerance");
-    assert!(at <= ended, "before the leg ended: fix at {at}, end at {ended}");
-    assert_eq!(fixes, 1, "the blind policy asked for none; the executor took one");
+    assert!(
+        (2..=exec::ARRIVAL_FIXES).contains(&forced.len()),
+        "the first fix moved the arrival off; re-armed, within the cap: {forced:?}"
+    );
+    for &(at, u) in &forced {
+        assert!(u > 1.5, "forced only while u ({u:.2} m) is beyond the 1.5 m tolerance");
+        assert!(at <= ended, "before the leg ended: fix at {at}, end at {ended}");
+    }
+    assert!(
+        forced.windows(2).all(|w| w[1].0 > w[0].0 + 1),
+        "a fix brings u under the tolerance; the next waits for it to grow: {forced:?}"
+    );
+    assert_eq!(
+        fixes,
+        forced.len() as u64,
+        "the blind policy asked for none; the executor took them"
+    );
+
+    // a sensor five times off keeps moving the arrival: the cap holds
+    let a = arrival_run("arrival-cap", "", 5.0);
+    assert_eq!(a.forced.len(), exec::ARRIVAL_FIXES, "{:?}", a.forced);
 
     // no fix the mission does not allow: a spent budget, a no-GPS zone
     for (name, block) in [
         ("arrival-budget", "localization:\n  max_fixes: 0\n"),
         ("arrival-no-gps", "localization:\n  no_gps_in: [north half]\n"),
     ] {
-        let (forced, ended, fixes) = arrival_run(name, block);
+        let Arrival {
+            forced, ended, fixes, ..
+        } = arrival_run(name, block, 1.5);
         assert!(forced.is_empty(), "{name}: {forced:?}");
         assert_eq!(fixes, 0, "{name}");
         assert!(ended.is_some(), "{name}: the leg still ends on the estimate alone");
