@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # The selection step of scripts/train-models.sh: for each method, scores the
-# candidates of runs/seeds/NAME-s{0,1,2} on 30 validation episodes per task
-# type (episode seed 1000, disjoint from the evaluation's seed 0) and copies
-# the best to models/NAME, its card extended with a `selection` record.
+# candidates of runs/seeds/NAME-s{0,1,2} on the pooled validation episodes
+# (episode seed 1000, 30 per task type, and seed 2000, 50 per task type;
+# disjoint from the evaluation's seed 0) and copies the best to models/NAME,
+# its card extended with a `selection` record.
+#
+#   VALIDATION="1000:30" scripts/select-seeds.sh ...  # seed 1000 alone, the rule before session 47
 #
 #   scripts/select-seeds.sh g-sac sac ...          # each run's 3 best-scored actors
 #   TOPK=1 scripts/select-seeds.sh g-sac sac ...   # its kept actor alone (the rule before session 22)
@@ -14,8 +17,9 @@
 # `guidec train`); G-PPO's is its final actor alone, as training keeps it
 # (its early actors, which still fix about half the time, score its highest
 # quick evaluations). The quick evaluation's 70 episodes keep lucky actors;
-# the 210 validation episodes tell them apart (docs/experiments.md, "Kept
-# actor re-scored on the validation episodes"). The chosen actor's card's
+# the 560 validation episodes tell them apart (docs/experiments.md, "Kept
+# actor re-scored on the validation episodes"; seed 1000's 210 alone picked
+# a lucky one in session 47, docs/rules/s47-pooled-selection.md). The chosen actor's card's
 # `evaluation` is made again for it as it ships (`guidec eval --trials 50
 # --seed 0`, the figures the card reports; they take no part in the
 # choice): the run's own was made for its kept actor when training ended,
@@ -24,6 +28,8 @@
 # --methods g-sac,sac --trials 40 --map generated --lakes 20 --seed 0`, on
 # the models in OUT), #5's figure on unseen lakes.
 #
+# VALIDATION is a list of SEED:TRIALS; a candidate's score is the
+# trial-weighted mean over them.
 # BY=tcr (the default, the rule of every shipped set) ranks a run's actors by
 # their quick-evaluation TCR and picks the best mean validation TCR.
 # BY=reward ranks them by quick-evaluation return (`eval_return`) and picks
@@ -36,20 +42,34 @@ topk=${TOPK:-3}
 seeds=(0 1 2)
 by=${BY:-tcr}
 out=${OUT:-models}
+read -r -a validation <<< "${VALIDATION:-1000:30 2000:50}"
+for v in "${validation[@]}"; do
+  [[ "$v" =~ ^[0-9]+:[1-9][0-9]*$ ]] || { echo "select-seeds.sh: VALIDATION holds SEED:TRIALS items, not '$v'" >&2; exit 2; }
+done
 case "$by" in
   tcr) rank=eval_tcr score=tcr measure=TCR ;;
   reward) rank=eval_return score=reward measure=reward ;;
   *) echo "select-seeds.sh: BY is tcr or reward, not '$by'" >&2; exit 2 ;;
 esac
 
-# validate DIR: DIR/validation/table.json for the model folder DIR (a score
-# already made, newer than the weights, is kept); prints the mean of the
-# rule's score (TCR or reward)
+# validate DIR: for each SEED:TRIALS of VALIDATION, DIR/validation/table.json
+# (seed 1000) or DIR/validation-SEED/table.json for the model folder DIR (a
+# score already made for as many trials, newer than the weights, is kept);
+# prints the trial-weighted mean of the rule's score (TCR or reward)
 validate() {
-  if [ ! "$1/validation/table.json" -nt "$1/actor.safetensors" ]; then
-    "$bin" eval --methods "$1" --seed 1000 --trials 30 --out "$1/validation" > /dev/null
-  fi
-  jq --arg k "$score" '[.rows[][$k]] | add / length' "$1/validation/table.json"
+  local sum=0 n=0 v seed trials dir
+  for v in "${validation[@]}"; do
+    seed=${v%:*} trials=${v#*:}
+    dir="$1/validation"
+    [ "$seed" = 1000 ] || dir="$1/validation-$seed"
+    if [ ! "$dir/table.json" -nt "$1/actor.safetensors" ] ||
+      [ "$(jq '.rows[0].trials' "$dir/table.json")" != "$trials" ]; then
+      "$bin" eval --methods "$1" --seed "$seed" --trials "$trials" --out "$dir" > /dev/null
+    fi
+    sum=$(jq --arg k "$score" --argjson s "$sum" '$s + ([.rows[] | .[$k] * .trials] | add)' "$dir/table.json")
+    n=$(jq --argjson n "$n" '$n + ([.rows[].trials] | add)' "$dir/table.json")
+  done
+  jq -n --argjson s "$sum" --argjson n "$n" '$s / $n'
 }
 
 for a in "$@"; do
@@ -109,7 +129,8 @@ for a in "$@"; do
   # by scripts/train-models.sh), null for a run made without the script
   src=null
   [ -f "$run/source" ] && src=$(jq -R . < "$run/source")
-  scored="with the best mean $measure on 30 validation episodes per task type, run as it ships (under the fix masks in its card: fix_floor, fix_min_u): guidec eval --seed 1000 --trials 30"
+  runs_of=$(for v in "${validation[@]}"; do printf '%s' "; guidec eval --seed ${v%:*} --trials ${v#*:}"; done)
+  scored="with the best mean $measure, weighted by trials, over the validation episodes, run as it ships (under the fix masks in its card: fix_floor, fix_min_u): ${runs_of#; }"
   if [ "$by" = reward ]; then
     rule="of seeds 0, 1 and 2, each run's $topk actors of its periodic evaluations with the best quick-evaluation return (G-PPO its final actor), the one $scored"
     selection='{"rule": $rule, "candidates": $scores, "kept_seed": $seed, "kept_step": $step}'
