@@ -554,10 +554,16 @@ pub fn train(
             };
             step += 1;
             let end = terminal || truncated || step >= cfg.steps;
+            // the replay holds the η the vehicle carried out, not the one
+            // the policy chose: the shield's and the executor's fixes are
+            // priced by the reward like the policy's own, and a withheld
+            // one is not (docs/rules/s47-learn-the-fix-taken.md); λ and α
+            // stay the policy's
+            let taken = info.line.action.exact_fix;
             for t in nstep.push(
                 &f,
                 a,
-                exact,
+                taken,
                 (r * cfg.sac.reward_scale) as f32,
                 mask,
                 &next_f,
