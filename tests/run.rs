@@ -572,6 +572,27 @@ fn a_fix_the_mission_forbids_is_not_taken_for_a_policy() {
             let inside = out.lines.iter().filter(|l| l.fix && north(l)).count();
             assert!(inside <= shield_fixes, "{name}: {inside} fixes in the zone");
             assert!(fixes > 0, "{name}: fixes outside the zone go through");
+            // kept where the vehicle truly is, as the judge counts: a fix is
+            // refused while the zone is within the estimate's reach (r95 and
+            // a decision's travel), so no fix of the policy's lands inside
+            let shield_fix = |l: &LogLine| {
+                l.events
+                    .iter()
+                    .any(|e| e.kind == EventKind::ForcedFix && e.message.starts_with("the shield's fix"))
+            };
+            let truly_inside = out
+                .lines
+                .iter()
+                .filter(|l| l.fix && !shield_fix(l) && l.truth.is_some_and(|t| t.y > 56.0))
+                .count();
+            assert_eq!(truly_inside, 0, "{name}: the policy's fixes with the truth in the zone");
+            assert!(
+                withheld
+                    .iter()
+                    .any(|e| e.message.contains("m from the estimate, within the")),
+                "{name}: refused before the estimate reaches the zone: {:?}",
+                withheld.iter().map(|e| &e.message).collect::<Vec<_>>()
+            );
         }
     }
 }

@@ -159,6 +159,16 @@ pub struct Estimate {
     pub r95: f64,
 }
 
+impl Estimate {
+    /// How far from the estimated position the vehicle may be, with 95 %
+    /// confidence, when a fix asked for now lands a decision later: r95
+    /// plus a decision's travel at the estimated speed. What a mission's
+    /// no-GPS zone is kept by (`mission::ir::Constraint::forbids_fix`).
+    pub fn fix_reach(&self) -> f64 {
+        self.r95.max(0.0) + self.speed.max(0.0) * crate::world::DECISION_DT
+    }
+}
+
 /// Largest eigenvalue of the symmetric 2×2 matrix `[[a, b], [b, c]]`.
 #[inline]
 pub fn lambda_max_2x2(a: f64, b: f64, c: f64) -> f64 {

@@ -312,3 +312,18 @@ fn a_fix_stating_its_accuracy_is_weighed_by_it_and_the_simulators_is_the_plain_u
     assert!(coarse.r95() > 1.3 * plain.r95(), "{} vs {}", coarse.r95(), plain.r95());
     assert!(coarse.drift() > plain.drift());
 }
+
+/// How far off the vehicle may be when a fix asked for now lands: r95 plus
+/// a decision's travel, never less than r95 (a reversing estimate) or 0.
+#[test]
+fn a_fix_reaches_r95_plus_a_decisions_travel() {
+    let at = |speed: f64, r95: f64| Estimate {
+        pose: Pose::new(10.0, 10.0, 0.0),
+        speed,
+        yaw_rate: 0.0,
+        r95,
+    };
+    assert!((at(1.5, 1.2).fix_reach() - 2.7).abs() < 1e-12);
+    assert!((at(-0.4, 1.2).fix_reach() - 1.2).abs() < 1e-12);
+    assert_eq!(at(0.0, -1.0).fix_reach(), 0.0);
+}

@@ -485,7 +485,7 @@ impl<'a> Session<'a> {
         // (a learned policy's own mask counts only its own fixes); the
         // first of a run of refusals by one constraint is logged
         let mut proposed = proposed;
-        let forbidden = self.fix_forbidden(est.pose.position);
+        let forbidden = self.fix_forbidden(&est);
         if proposed.exact_fix
             && let Some((why, span)) = &forbidden
         {
@@ -784,14 +784,29 @@ impl<'a> Session<'a> {
     /// Why the mission forbids a fix at the estimate `p` now, with the span
     /// of the constraint that does: its GPS budget spent by the run's fixes
     /// (the start fix, the policy's, the shield's and the executor's alike),
-    /// or `p` inside one of its no-GPS zones. `None` when a fix is allowed.
-    fn fix_forbidden(&self, p: Vec2) -> Option<(String, crate::source::Span)> {
+    /// or one of its no-GPS zones within the estimate's reach
+    /// ([`crate::estimate::Estimate::fix_reach`]: the vehicle may be inside
+    /// it when the fix lands). `None` when a fix is allowed.
+    fn fix_forbidden(&self, est: &crate::estimate::Estimate) -> Option<(String, crate::source::Span)> {
         let mission = &self.plan.mission;
-        let c = mission.constraints.iter().find(|c| c.forbids_fix(p, self.fixes))?;
+        let (p, reach) = (est.pose.position, est.fix_reach());
+        let c = mission
+            .constraints
+            .iter()
+            .find(|c| c.forbids_fix(p, reach, self.fixes))?;
         let why = match &c.kind {
             ConstraintKind::GpsBudget { max_fixes } => format!("the mission's budget of {max_fixes} fix(es) is spent"),
             ConstraintKind::NoGpsIn { region } => {
-                format!("the estimate is inside {}, where the mission takes no GPS", region.name)
+                let d = region.shape.signed_distance(p);
+                if d <= 0.0 {
+                    format!("the estimate is inside {}, where the mission takes no GPS", region.name)
+                } else {
+                    format!(
+                        "{} is {d:.1} m from the estimate, within the {reach:.1} m the vehicle may be off when the \
+                         fix lands, and the mission takes no GPS there",
+                        region.name
+                    )
+                }
             }
             _ => format!("`{}` forbids it", mission.text_of(c.span)),
         };

@@ -176,14 +176,19 @@ pub struct Constraint {
 }
 
 impl Constraint {
-    /// Whether this constraint forbids an exact fix at `p` once `used`
-    /// fixes have been taken: a GPS budget they have spent, a no-GPS zone
-    /// `p` is in. No other kind bears on fixes. The one statement of the
-    /// mission's GPS rules, for a policy's own mask and the executor alike.
-    pub fn forbids_fix(&self, p: Vec2, used: u64) -> bool {
+    /// Whether this constraint forbids an exact fix asked for at the
+    /// estimate `p` once `used` fixes have been taken: a GPS budget they
+    /// have spent, or a no-GPS zone within `reach` of `p` (how far from
+    /// `p` the vehicle may be when the fix lands,
+    /// [`crate::estimate::Estimate::fix_reach`]; 0 asks about `p` itself).
+    /// The judge counts a fix where the vehicle truly is, so a zone is kept
+    /// with the estimate's confidence, not only at the estimate. No other
+    /// kind bears on fixes. The one statement of the mission's GPS rules,
+    /// for a policy's own mask and the executor alike.
+    pub fn forbids_fix(&self, p: Vec2, reach: f64, used: u64) -> bool {
         match &self.kind {
             ConstraintKind::GpsBudget { max_fixes } => used >= u64::from(*max_fixes),
-            ConstraintKind::NoGpsIn { region } => region.shape.contains(p),
+            ConstraintKind::NoGpsIn { region } => region.shape.signed_distance(p) <= reach.max(0.0),
             _ => false,
         }
     }
@@ -218,5 +223,45 @@ impl Mission {
                 _ => None,
             })
             .min()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rule(kind: ConstraintKind) -> Constraint {
+        Constraint {
+            kind,
+            span: Span::default(),
+        }
+    }
+
+    /// A no-GPS zone is kept within the estimate's reach, a budget by the
+    /// fixes used; hand-checked on a 10 m disc at the origin.
+    #[test]
+    fn a_fix_is_forbidden_where_the_vehicle_may_be_inside_a_zone_or_past_the_budget() {
+        let zone = rule(ConstraintKind::NoGpsIn {
+            region: Region {
+                name: "the disc".into(),
+                shape: Shape::Circle {
+                    center: Vec2::new(0.0, 0.0),
+                    radius: 10.0,
+                },
+            },
+        });
+        let p = Vec2::new(12.0, 0.0); // 2 m outside
+        assert!(!zone.forbids_fix(p, 0.0, 0), "outside, no reach");
+        assert!(!zone.forbids_fix(p, 1.9, 0), "the zone beyond the reach");
+        assert!(zone.forbids_fix(p, 2.0, 0), "the zone at the reach's edge");
+        assert!(zone.forbids_fix(p, 2.5, 0), "the zone within reach");
+        assert!(zone.forbids_fix(Vec2::new(9.0, 0.0), 0.0, 0), "inside");
+        assert!(!zone.forbids_fix(p, -5.0, 0), "a negative reach is none");
+        assert!(!zone.forbids_fix(p, 0.0, 1_000), "a zone counts no fixes");
+
+        let budget = rule(ConstraintKind::GpsBudget { max_fixes: 3 });
+        assert!(!budget.forbids_fix(p, 0.0, 2));
+        assert!(budget.forbids_fix(p, 0.0, 3));
+        assert!(budget.forbids_fix(p, 100.0, 4));
     }
 }

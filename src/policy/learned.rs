@@ -26,7 +26,6 @@ use super::observation::ObsVariant;
 use super::sac::{Algo, action_of, greedy, p_exact};
 use super::{Observation, Policy, PolicyError};
 use crate::map::Map;
-use crate::map::geometry::Vec2;
 use crate::mission::ir::{Constraint, ConstraintKind};
 use crate::plan::Plan;
 use crate::world::Action;
@@ -88,16 +87,17 @@ impl FixMask {
         self
     }
 
-    /// Whether a fix may be asked for at the estimate `p`.
-    pub fn allowed(&self, p: Vec2) -> bool {
-        !self.gps.iter().any(|c| c.forbids_fix(p, u64::from(self.used)))
+    /// Whether a fix may be asked for at the estimate `est`.
+    pub fn allowed(&self, est: &crate::estimate::Estimate) -> bool {
+        let (p, reach) = (est.pose.position, est.fix_reach());
+        !self.gps.iter().any(|c| c.forbids_fix(p, reach, u64::from(self.used)))
     }
 
     /// `want` masked at the observation `obs`; counts the fix when it
     /// goes through.
     pub fn apply(&mut self, want: bool, obs: &Observation) -> bool {
         let ok = want
-            && self.allowed(obs.estimate.pose.position)
+            && self.allowed(&obs.estimate)
             && self.floor.is_none_or(|f| obs.u >= f * obs.nearby_tolerance(1))
             && self.min_u.is_none_or(|m| obs.u >= m);
         if ok {
@@ -361,6 +361,7 @@ impl Policy for LearnedPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::map::geometry::Vec2;
 
     /// An observation at (50, 50), steering east, with r95 `u`, U^τ 4 m
     /// at the estimate and 2 m one crop step (4 m) ahead.
