@@ -217,6 +217,10 @@ pub struct Session<'a> {
     monitor: Monitor<'a>,
     /// The last decision asked for a fix and none arrived.
     fix_missed: bool,
+    /// A fix reached the estimate at the last decision (applied or reset,
+    /// not one the gate kept out): the arrival check does not ask for a
+    /// second at once (`docs/rules/s48-arrival-backed-b.md`).
+    fix_landed: bool,
     /// The goal leg whose arrival the executor last took fixes for, and
     /// how many it took (at most [`ARRIVAL_FIXES`]).
     arrival_fixed: Option<(usize, usize)>,
@@ -341,6 +345,7 @@ impl<'a> Session<'a> {
             shield: Shield::new(map, opts.shield, start.heading),
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
             fix_missed: false,
+            fix_landed: false,
             arrival_fixed: None,
             withheld: None,
             corridor: CorridorWatch::default(),
@@ -530,7 +535,7 @@ impl<'a> Session<'a> {
         // whatever the policy chose, up to ARRIVAL_FIXES times per goal
         // leg, where the mission allows one
         if !cmd.action.exact_fix
-            && let Some(tol) = self.arrival_unconfirmed(&est, fix_available)
+            && let Some((tol, backed)) = self.arrival_unconfirmed(&est, fix_available)
         {
             cmd.action.exact_fix = true;
             let leg = self.builder.tracker().current();
@@ -545,8 +550,8 @@ impl<'a> Session<'a> {
             events.push(Event {
                 kind: EventKind::ForcedFix,
                 message: format!(
-                    "arrival unconfirmed: the estimate reaches the goal next but u = {:.1} m is beyond its \
-                     {tol:.1} m tolerance; exact fix forced",
+                    "arrival unconfirmed: the estimate reaches the goal next but u = {:.2} m is beyond the \
+                     {backed:.2} m its {tol:.1} m tolerance leaves past the aim disc; exact fix forced",
                     est.r95
                 ),
                 span,
@@ -578,14 +583,17 @@ impl<'a> Session<'a> {
             self.ekf.process_sample(s);
         }
         let fix = sensed.gps.is_some();
+        self.fix_landed = false;
         if let Some(g) = sensed.gps {
             self.fixes += 1;
             match self.gate(g.position, g.sigma) {
                 Gate::Apply => {
                     self.ekf.update_gps_fix(g.position, g.sigma);
+                    self.fix_landed = true;
                 }
                 Gate::Reset(message) => {
                     self.ekf.reset_position(g.position, g.sigma);
+                    self.fix_landed = true;
                     events.push(Event {
                         kind: EventKind::EstimateReset,
                         message,
@@ -756,21 +764,30 @@ impl<'a> Session<'a> {
         Some(StepInfo { reward: r, facts, line })
     }
 
-    /// The goal's tolerance when the estimate `est` would reach the current
+    /// The goal's tolerance and the u that backs an arrival, (1 − aim) ×
+    /// that tolerance, when the estimate `est` would reach the current
     /// goal's aim within one decision at its present speed while its r95 is
-    /// beyond that tolerance, a fix can be had (`fix_available`), and the
-    /// executor has taken fewer than [`ARRIVAL_FIXES`] for this leg's
-    /// arrival; `None` otherwise. Reached on such
+    /// beyond that u, a fix can be had (`fix_available`), none landed at the
+    /// last decision, and the executor has taken fewer than
+    /// [`ARRIVAL_FIXES`] for this leg's arrival; `None` otherwise. Reached on such
     /// an estimate, a goal is often met only in belief (the truth up to u
     /// away): G-SAC's avoid/1 on the evaluation ended the run with u =
     /// 3.65 m against 1.5 m, the truth 3.2 m from the goal.
-    fn arrival_unconfirmed(&self, est: &crate::estimate::Estimate, fix_available: bool) -> Option<f64> {
+    fn arrival_unconfirmed(&self, est: &crate::estimate::Estimate, fix_available: bool) -> Option<(f64, f64)> {
         let tracker = self.builder.tracker();
         let (goal, tol) = tracker.current_goal()?;
         let p = est.pose.position;
         let reach = tol * tracker.aim() + est.speed.max(0.0) * DECISION_DT;
-        (fix_available && self.arrival_fixes_taken() < ARRIVAL_FIXES && est.r95 > tol && p.dist(goal) <= reach)
-            .then_some(tol)
+        // the leg ends with the estimate anywhere on the aim disc, so the
+        // truth's 95 % disc reaches u + aim × tolerance from the goal
+        // (session 48, `docs/rules/s48-arrival-backed.md`)
+        let backed = (1.0 - tracker.aim()) * tol;
+        (fix_available
+            && !self.fix_landed
+            && self.arrival_fixes_taken() < ARRIVAL_FIXES
+            && est.r95 > backed
+            && p.dist(goal) <= reach)
+            .then_some((tol, backed))
     }
 
     /// How many fixes the executor has forced for the current leg's arrival.
