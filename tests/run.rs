@@ -423,6 +423,11 @@ fn a_goal_bonus_is_paid_when_the_estimate_completes_the_leg_and_the_truth_met_it
 /// arrival (with u then), the decision at which the goal leg ended, and the
 /// run's fixes.
 fn arrival_run(name: &str, localization: &str, bias: f64) -> Arrival {
+    arrival_run_with(name, localization, bias, &mut Homing(false))
+}
+
+/// [`arrival_run`] with another policy than the blind one.
+fn arrival_run_with(name: &str, localization: &str, bias: f64, policy: &mut dyn Policy) -> Arrival {
     let (plan, map) = plan_of_mission(name, "Visit (70, 80).", localization);
     let inner = SimTarget::new(&map, plan.start_pose(&map), 3, WorldConfig::calm(), false).unwrap();
     let mut target = Tampered::new(inner, move |_, s| {
@@ -436,10 +441,10 @@ fn arrival_run(name: &str, localization: &str, bias: f64) -> Arrival {
         ..RunOptions::default()
     };
     let mut s = exec::Session::start(&plan, &map, &mut target, &opts).unwrap();
-    let (mut forced, mut ended) = (Vec::new(), None);
+    let (mut forced, mut ended, mut truth_at_end) = (Vec::new(), None, f64::INFINITY);
     let mut i = 0;
     while let Some(o) = s.observe() {
-        let (a, u) = (Homing(false).act(o), o.u);
+        let (a, u) = (policy.act(o), o.u);
         let Some(info) = s.step(a) else { break };
         let arrival = info
             .line
@@ -454,6 +459,9 @@ fn arrival_run(name: &str, localization: &str, bias: f64) -> Arrival {
         }
         if ended.is_none() && s.observe().is_none_or(|o| o.leg > 0) {
             ended = Some(i);
+            if let Some(t) = &info.line.truth {
+                truth_at_end = (t.x - 70.0).hypot(t.y - 80.0);
+            }
         }
         i += 1;
     }
@@ -461,6 +469,7 @@ fn arrival_run(name: &str, localization: &str, bias: f64) -> Arrival {
         forced,
         ended,
         fixes: s.fixes(),
+        truth_at_end,
     }
 }
 
@@ -470,6 +479,22 @@ struct Arrival {
     forced: Vec<(usize, f64)>,
     ended: Option<usize>,
     fixes: u64,
+    /// The truth's distance from the goal when the goal leg ended
+    /// (infinite if it did not).
+    truth_at_end: f64,
+}
+
+/// The blind policy, but asking for a fix whenever u is past its bound.
+struct FixAbove(f64);
+
+impl Policy for FixAbove {
+    fn name(&self) -> &str {
+        "fix-above"
+    }
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
+    fn act(&mut self, o: &Observation) -> Action {
+        Action::new(40.0, o.estimate.pose.heading + o.theta_goal, o.u > self.0)
+    }
 }
 
 /// Reaching a goal on an estimate whose r95 is beyond the goal's tolerance
@@ -489,19 +514,35 @@ fn a_goal_the_estimate_cannot_back_gets_a_fix_before_it_is_reached() {
         (2..=exec::ARRIVAL_FIXES).contains(&forced.len()),
         "the first fix moved the arrival off; re-armed, within the cap: {forced:?}"
     );
+    // the leg ends anywhere on the aim disc: u must leave room for it
+    let backed = (1.0 - guidec::policy::observation::GOAL_AIM) * 1.5;
     for &(at, u) in &forced {
-        assert!(u > 1.5, "forced only while u ({u:.2} m) is beyond the 1.5 m tolerance");
+        assert!(
+            u > backed,
+            "forced only while u ({u:.2} m) is beyond the {backed:.2} m the tolerance backs"
+        );
         assert!(at <= ended, "before the leg ended: fix at {at}, end at {ended}");
     }
     assert!(
         forced.windows(2).all(|w| w[1].0 > w[0].0 + 1),
-        "a fix brings u under the tolerance; the next waits for it to grow: {forced:?}"
+        "never on the decision after a fix landed: {forced:?}"
     );
     assert_eq!(
         fixes,
         forced.len() as u64,
         "the blind policy asked for none; the executor took them"
     );
+
+    // a policy that keeps u under 1.4 m arrives with u under the
+    // tolerance but past what it backs from the aim disc's edge: a fix
+    // still comes first, one per approach (the decision after it is left
+    // alone), and the truth is then within the tolerance
+    let a = arrival_run_with("arrival-tight", "", 1.0, &mut FixAbove(1.4));
+    assert!(!a.forced.is_empty(), "u between {backed:.2} and 1.5 m at the arrival");
+    for &(_, u) in &a.forced {
+        assert!(u > backed && u < 1.6, "{:?}", a.forced);
+    }
+    assert!(a.truth_at_end < 1.5, "the truth {:.2} m from the goal", a.truth_at_end);
 
     // a sensor five times off keeps moving the arrival: the cap holds
     let a = arrival_run("arrival-cap", "", 5.0);
