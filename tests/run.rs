@@ -497,12 +497,13 @@ impl Policy for FixAbove {
     }
 }
 
-/// Reaching a goal on an estimate whose r95 is beyond the goal's tolerance
-/// leaves the truth up to u away (the evaluation's near misses): the
-/// executor takes an exact fix just before, whatever the policy chose,
-/// again when the fix moved the arrival off and u is past the tolerance
-/// once more, at most `ARRIVAL_FIXES` times per leg, and only where the
-/// mission lets it (its budget, its no-GPS zones).
+/// Reaching a goal's aim disc on an estimate whose r95 is beyond what the
+/// goal's tolerance leaves past that disc leaves the truth up to u + the
+/// aim's radius away (the evaluation's near misses): the executor takes an
+/// exact fix just before, whatever the policy chose, again when the fix
+/// moved the arrival off and u is past that bound once more (never on the
+/// decision right after a fix), at most `ARRIVAL_FIXES` times per leg, and
+/// only where the mission lets it (its budget, its no-GPS zones).
 #[test]
 fn a_goal_the_estimate_cannot_back_gets_a_fix_before_it_is_reached() {
     // the water-speed sensor reads 1.5 × the truth: the estimate runs ahead

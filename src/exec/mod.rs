@@ -531,7 +531,8 @@ impl<'a> Session<'a> {
             });
         }
         // about to reach a goal with an estimate that cannot back it (u
-        // beyond the tolerance): the executor takes an exact fix first,
+        // beyond what the tolerance leaves past the aim disc): the
+        // executor takes an exact fix first,
         // whatever the policy chose, up to ARRIVAL_FIXES times per goal
         // leg, where the mission allows one
         if !cmd.action.exact_fix
