@@ -31,7 +31,10 @@ pub struct RewardConfig {
     pub corridor_penalty: f64,
     pub corridor_slack_m: f64,
     /// Once per path leg (circle, perimeter) whose 3.5 m corridor the
-    /// truth leaves: the criterion of that objective is then failed.
+    /// truth leaves: the criterion of that objective is then failed, so it
+    /// costs what a met path earns at the end of a mission, the leg bonus
+    /// and the task bonus (60; 20 until session 48,
+    /// `docs/rules/s48-corridor-exit-priced.md`).
     pub corridor_exit_penalty: f64,
     /// Per objective the monitor judges met (the Table I criterion, on the
     /// truth: a goal within its tolerance, a path followed inside its
@@ -52,7 +55,7 @@ impl Default for RewardConfig {
             violation_penalty: 20.0,
             corridor_penalty: 1.0,
             corridor_slack_m: 2.5,
-            corridor_exit_penalty: 20.0,
+            corridor_exit_penalty: 60.0,
             objective_bonus: 0.0,
         }
     }
@@ -147,7 +150,12 @@ mod tests {
             },
             2.0,
         );
-        assert!((left - (b - 20.0)).abs() < 1e-12);
+        assert!((left - (b - 60.0)).abs() < 1e-12);
+        assert_eq!(
+            r.corridor_exit_penalty,
+            r.leg_bonus + r.task_bonus,
+            "priced as a met path's bonuses"
+        );
         let inside = StepFacts {
             cross_track_m: Some(2.0),
             ..base
