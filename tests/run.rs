@@ -12,6 +12,7 @@
 use guidec::exec::sim::SimTarget;
 use guidec::exec::{self, RunOptions};
 use guidec::mission::{self, CheckOptions, MapCache};
+use guidec::plan::legs::LegKind;
 use guidec::plan::{Plan, TsumSource};
 use guidec::policy::{Observation, Policy};
 use guidec::report::log::{EventKind, LogLine};
@@ -482,6 +483,73 @@ struct Arrival {
     /// The truth's distance from the goal when the goal leg ended
     /// (infinite if it did not).
     truth_at_end: f64,
+}
+
+/// A policy that creeps toward its goal at 1 N·m (0.07 m/s through still
+/// water) and never asks for a fix.
+struct Creep;
+
+impl Policy for Creep {
+    fn name(&self) -> &str {
+        "creep"
+    }
+    fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
+    fn act(&mut self, o: &Observation) -> Action {
+        Action::new(1.0, o.estimate.pose.heading + o.theta_goal, false)
+    }
+}
+
+/// One run of [`Creep`] on `task` in calm water: for each decision, the
+/// kind of leg it was taken on (true: a goal leg), the throttle sent and
+/// whether the shield changed the action; and the decision the run's
+/// last leg ended at.
+fn creep_run(name: &str, task: &str) -> (Vec<(bool, f64, bool)>, Option<usize>) {
+    let (plan, map) = plan_of_mission(name, task, "");
+    let mut target = SimTarget::new(&map, plan.start_pose(&map), 5, WorldConfig::calm(), false).unwrap();
+    let opts = RunOptions {
+        seed: 5,
+        max_time_s: Some(300.0),
+        ..RunOptions::default()
+    };
+    let mut s = exec::Session::start(&plan, &map, &mut target, &opts).unwrap();
+    let (mut steps, mut done, mut i) = (Vec::new(), None, 0);
+    while let Some(o) = s.observe() {
+        let goal_leg = matches!(plan.legs[o.leg].kind, LegKind::Goal { .. });
+        let a = Creep.act(o);
+        let Some(info) = s.step(a) else { break };
+        let shielded = info.line.events.iter().any(|e| e.kind == EventKind::Shield);
+        steps.push((goal_leg, info.line.action.throttle, shielded));
+        if done.is_none() && s.observe().is_none() {
+            done = Some(i);
+        }
+        i += 1;
+    }
+    (steps, done)
+}
+
+/// On a goal leg the executor lifts a creeping throttle to the headway of
+/// `GOAL_HEADWAY` (a hull at a few N·m near its goal is held off it by
+/// water the estimator does not know, while the estimate closes on it), so
+/// a creeping policy reaches its goal in the time headway takes; off a goal
+/// leg the policy's throttle is what is sent.
+#[test]
+fn a_goal_leg_keeps_headway() {
+    let floor = guidec::world::VesselParams::SURVEYOR.throttle_for(exec::GOAL_HEADWAY);
+    assert!((floor - 5.1).abs() < 1e-9, "0.3 m/s through still water: {floor}");
+    // 10.3 m from the dock's berth: 34 s at 0.3 m/s, 140 s at 1 N·m
+    let (steps, done) = creep_run("headway-goal", "Start at the dock, then go to (44, 30).");
+    let done = done.expect("the creeping policy reached its goal");
+    assert!(done < 60, "reached at decision {done}, not with headway");
+    let lifted = steps.iter().filter(|(goal, _, shielded)| *goal && !shielded);
+    assert!(lifted.clone().count() > 20);
+    for (_, throttle, _) in lifted {
+        assert!((throttle - floor).abs() < 1e-9, "the floor, not more: {throttle}");
+    }
+    // a path leg: the policy's 1 N·m stands wherever the shield let it be
+    let (steps, _) = creep_run("headway-path", "Start at the dock. Go around the left fountain.");
+    let path: Vec<f64> = steps.iter().filter(|(goal, _, shielded)| !goal && !shielded).map(|s| s.1).collect();
+    assert!(path.len() > 20, "{} decisions on the path", path.len());
+    assert!(path.iter().all(|&t| (t - 1.0).abs() < 1e-9), "{path:?}");
 }
 
 /// The blind policy, but asking for a fix whenever u is past its bound.

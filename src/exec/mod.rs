@@ -30,7 +30,7 @@ use crate::policy::reward::{RewardConfig, StepFacts};
 use crate::policy::{Observation, ObservationBuilder, Policy};
 use crate::report::log::{ActionRec, EstimateRec, Event, EventKind, LogLine, Summary, TruthRec};
 use crate::world::completion::{Completion, Sample};
-use crate::world::{Action, DECISION_DT, Pose, VesselState};
+use crate::world::{Action, DECISION_DT, Pose, VesselParams, VesselState};
 use monitor::Monitor;
 use shield::{Shield, ShieldConfig};
 use std::time::Instant;
@@ -56,6 +56,18 @@ pub const FIX_GATE_NIS: f64 = 27.63;
 /// the cap bounds a boat held off its goal by the shield, an obstacle or a
 /// biased sensor.
 pub const ARRIVAL_FIXES: usize = 3;
+
+/// Headway on a goal leg (m/s through still water): the executor lifts the
+/// throttle a policy proposes on a goal leg to at least the Surveyor hull's
+/// throttle for this steady speed (5.1 N·m), before the shield, which may
+/// still lower it. A hull creeping at a few N·m near its goal is held off
+/// it by the lake's water (0.15 m/s of current and a fountain's out-flow),
+/// which the estimator does not know, so the estimate closes on the goal
+/// while the truth does not: G-SAC's waypoint/32 on the evaluation crept
+/// 1.7–3.3 m from its goal for 140 s and 17 fixes (session 49,
+/// `docs/rules/s49-approach-headway.md`). It is no faster than the speed
+/// from which a collision counts as an impact.
+pub const GOAL_HEADWAY: f64 = 0.3;
 
 /// What the fix gate does with a fix.
 enum Gate {
@@ -506,6 +518,13 @@ impl<'a> Session<'a> {
             self.withheld = Some(*span);
         } else {
             self.withheld = None;
+        }
+        // headway on a goal leg: a creeping hull does not beat the water
+        if self.builder.tracker().on_goal_leg() {
+            let floor = VesselParams::SURVEYOR.throttle_for(GOAL_HEADWAY);
+            if proposed.throttle.is_finite() && proposed.throttle < floor {
+                proposed.throttle = floor;
+            }
         }
         let shielded = self.shield.filter(&est, proposed, self.link_lost);
         let mut cmd = Command {

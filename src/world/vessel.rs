@@ -199,6 +199,18 @@ impl VesselParams {
         }
         (-b + (b * b + 4.0 * a * t).sqrt()) / (2.0 * a)
     }
+
+    /// The throttle λ (N·m) whose steady surge speed through still water is
+    /// `speed` (m/s): the inverse of [`VesselParams::steady_speed`], clamped
+    /// to `[0, THROTTLE_MAX]`.
+    pub fn throttle_for(&self, speed: f64) -> f64 {
+        let v = speed.max(0.0);
+        let thrust = self.surge_drag_linear * v + self.surge_drag_quadratic * v * v;
+        if self.thrust_gain <= 0.0 {
+            return 0.0;
+        }
+        (thrust / self.thrust_gain).clamp(0.0, THROTTLE_MAX)
+    }
 }
 
 impl Default for VesselParams {
@@ -389,5 +401,17 @@ mod tests {
     #[test]
     fn calibrated_top_speed() {
         assert!((VesselParams::SURVEYOR.steady_speed(THROTTLE_MAX) - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn throttle_for_inverts_steady_speed() {
+        let hull = VesselParams::SURVEYOR;
+        // 12.5 · 0.3 + 15 · 0.3² = 5.1 N·m
+        assert!((hull.throttle_for(0.3) - 5.1).abs() < 1e-12);
+        for v in [0.0, 0.05, 0.3, 1.0, 1.7, 2.0] {
+            assert!((hull.steady_speed(hull.throttle_for(v)) - v).abs() < 1e-9, "{v}");
+        }
+        assert_eq!(hull.throttle_for(-1.0), 0.0);
+        assert_eq!(hull.throttle_for(3.0), THROTTLE_MAX);
     }
 }
