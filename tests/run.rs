@@ -547,7 +547,11 @@ fn a_goal_leg_keeps_headway() {
     }
     // a path leg: the policy's 1 N·m stands wherever the shield let it be
     let (steps, _) = creep_run("headway-path", "Start at the dock. Go around the left fountain.");
-    let path: Vec<f64> = steps.iter().filter(|(goal, _, shielded)| !goal && !shielded).map(|s| s.1).collect();
+    let path: Vec<f64> = steps
+        .iter()
+        .filter(|(goal, _, shielded)| !goal && !shielded)
+        .map(|s| s.1)
+        .collect();
     assert!(path.len() > 20, "{} decisions on the path", path.len());
     assert!(path.iter().all(|&t| (t - 1.0).abs() < 1e-9), "{path:?}");
 }
