@@ -82,7 +82,8 @@ impl Algo {
     /// see U^τ; none for the rest, which cannot.
     pub fn fix_floor(self) -> Option<f64> {
         match self {
-            Algo::GSac | Algo::GPpo => Some(GUIDED_FIX_FLOOR),
+            Algo::GSac => Some(G_SAC_FIX_FLOOR),
+            Algo::GPpo => Some(G_PPO_FIX_FLOOR),
             _ => None,
         }
     }
@@ -116,12 +117,19 @@ impl Algo {
     }
 }
 
-/// The GUIDEd methods' TSUM floor on fixes: no fix while u is below this
-/// fraction of the acceptable r95 at the estimate and one crop step ahead.
-/// Chosen on the validation episodes (`guidec eval --seed 1000 --trials
-/// 30`) among 0.2–0.8 for G-SAC and 0.3–0.7 for G-PPO: 0.5 scored best
-/// for both (figures: docs/experiments.md, "TSUM floor").
-pub const GUIDED_FIX_FLOOR: f64 = 0.5;
+/// G-SAC's TSUM floor on fixes: no fix while u is below this fraction of
+/// the acceptable r95 at the estimate and one crop step ahead. First
+/// chosen on the validation episodes (`guidec eval --seed 1000 --trials
+/// 30`) among 0.2–0.8: 0.5 scored best (figures: docs/experiments.md,
+/// "TSUM floor"); 0.75 since session 50, with the least r95 of 2.0 m, the
+/// pair of {0.5, 0.75, 1.0} × {1.6, 2.0, 2.4} m with the best pooled
+/// validation reward within 0.3 points of the old pair's TCR
+/// (`docs/rules/s50-masks-by-reward.md`).
+pub const G_SAC_FIX_FLOOR: f64 = 0.75;
+
+/// G-PPO's TSUM floor on fixes (as [`G_SAC_FIX_FLOOR`]): chosen among
+/// 0.3–0.7 on the validation episodes, 0.5, and kept in session 50.
+pub const G_PPO_FIX_FLOOR: f64 = 0.5;
 
 /// The GUIDEd methods' least r95 for a fix (m): no fix while u is below
 /// it, whatever U^τ asks. A fix alone leaves r95 ≈ 1.22 m (σ 0.5 m), so
@@ -129,9 +137,11 @@ pub const GUIDED_FIX_FLOOR: f64 = 0.5;
 /// 1 m (the outer metre of a corridor) the actors otherwise fixed every
 /// second, 297 fixes in one 1083 s multi-goal episode. Chosen on the
 /// validation episodes (`guidec eval --seed 1000 --trials 30`) among
-/// 1.0–3.0 m as the largest that costs no validation TCR (figures:
-/// docs/experiments.md, "Least r95 for a fix").
-pub const GUIDED_FIX_MIN_U_M: f64 = 1.6;
+/// 1.0–3.0 m as the largest that costs no validation TCR, 1.6 m (figures:
+/// docs/experiments.md, "Least r95 for a fix"); 2.0 m since session 50 for
+/// both, chosen by pooled validation reward with the TSUM floors
+/// (`docs/rules/s50-masks-by-reward.md`).
+pub const GUIDED_FIX_MIN_U_M: f64 = 2.0;
 
 /// Every hyperparameter of the SAC family, in one place.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -1287,11 +1287,11 @@ mod tests {
     fn the_kept_actor_is_chosen_under_the_training_floor_or_on_request_the_run_floor() {
         let g = TrainConfig::new(Algo::GSac, 10, 0);
         assert_eq!(g.fix_floor, None, "training itself has no floor by default");
-        assert_eq!(g.run_floor(), Some(crate::policy::sac::GUIDED_FIX_FLOOR));
+        assert_eq!(g.run_floor(), Some(crate::policy::sac::G_SAC_FIX_FLOOR));
         assert_eq!(g.select_floor(), None);
         let mut run = g.clone();
         run.select_under_run_floor = true;
-        assert_eq!(run.select_floor(), Some(crate::policy::sac::GUIDED_FIX_FLOOR));
+        assert_eq!(run.select_floor(), Some(crate::policy::sac::G_SAC_FIX_FLOOR));
         let mut own = g.clone();
         own.fix_floor = Some(0.8);
         assert_eq!((own.run_floor(), own.select_floor()), (Some(0.8), Some(0.8)));
