@@ -485,21 +485,9 @@ struct Arrival {
     truth_at_end: f64,
 }
 
-/// A policy that creeps toward its goal at 1 N·m (0.07 m/s through still
-/// water) and never asks for a fix.
-struct Creep;
-
-impl Policy for Creep {
-    fn name(&self) -> &str {
-        "creep"
-    }
-    fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
-    fn act(&mut self, o: &Observation) -> Action {
-        Action::new(1.0, o.estimate.pose.heading + o.theta_goal, false)
-    }
-}
-
-/// One run of [`Creep`] on `task` in calm water: for each decision, the
+/// One run on `task` in calm water of a creeping policy, steering for its
+/// goal at 1 N·m (0.07 m/s through still water) and never asking for a
+/// fix: for each decision, the
 /// kind of leg it was taken on (true: a goal leg), the throttle sent and
 /// whether the shield changed the action; and the decision the run's
 /// last leg ended at.
@@ -515,8 +503,8 @@ fn creep_run(name: &str, task: &str) -> (Vec<(bool, f64, bool)>, Option<usize>) 
     let (mut steps, mut done, mut i) = (Vec::new(), None, 0);
     while let Some(o) = s.observe() {
         let goal_leg = matches!(plan.legs[o.leg].kind, LegKind::Goal { .. });
-        let a = Creep.act(o);
-        let Some(info) = s.step(a) else { break };
+        let creep = Action::new(1.0, o.estimate.pose.heading + o.theta_goal, false);
+        let Some(info) = s.step(creep) else { break };
         let shielded = info.line.events.iter().any(|e| e.kind == EventKind::Shield);
         steps.push((goal_leg, info.line.action.throttle, shielded));
         if done.is_none() && s.observe().is_none() {
