@@ -354,7 +354,7 @@ impl<'a> Session<'a> {
             ekf,
             builder,
             truth_tracker,
-            shield: Shield::new(map, opts.shield, start.heading).with_keep_outs(&plan.mission),
+            shield: Shield::new(map, opts.shield, start.heading),
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
             fix_missed: false,
             fix_landed: false,

@@ -4,8 +4,7 @@
 //!
 //! - **Actuator limits:** throttle clamped to [0, 85] N·m, heading wrapped
 //!   to [0, 2π), non-finite values replaced (hold the last heading, stop).
-//! - **Geofence:** the map's open water (shore and obstacles), less the
-//!   mission's keep-outs ([`Shield::with_keep_outs`]), shrunk by the
+//! - **Geofence:** the map's open water (shore and obstacles) shrunk by the
 //!   uncertainty: the point the vessel could reach within the horizon must
 //!   keep a clearance of u + hull radius + margin. If the proposed heading
 //!   breaks it, the nearest heading that keeps it is taken; if none does,
@@ -21,9 +20,7 @@
 use crate::estimate::Estimate;
 use crate::map::Map;
 use crate::map::geometry::Vec2;
-use crate::mission::ir::{Area, ConstraintKind, Mission};
 use crate::report::log::{Event, EventKind};
-use crate::source::Span;
 use crate::world::{Action, THROTTLE_MAX, VesselParams, wrap_2pi};
 
 /// The shield's settings.
@@ -71,16 +68,6 @@ pub struct Shield<'m> {
     map: &'m Map,
     config: ShieldConfig,
     last_heading: f64,
-    keep_outs: Vec<KeepOut>,
-}
-
-/// A keep-out the fence keeps: the truth must stay `distance_m` from
-/// `area` (an `avoid` or `keep D m from` constraint, whose span it cites).
-#[derive(Clone, Debug)]
-struct KeepOut {
-    area: Area,
-    distance_m: f64,
-    span: Span,
 }
 
 impl<'m> Shield<'m> {
@@ -93,50 +80,7 @@ impl<'m> Shield<'m> {
             } else {
                 0.0
             }),
-            keep_outs: Vec::new(),
         }
-    }
-
-    /// The same shield fencing `mission`'s keep-outs too (`Avoid`,
-    /// `KeepDistance`): at a point p such a constraint's clearance is its
-    /// area's signed distance − its distance + the hull radius, so the
-    /// fence's u + hull + margin keeps the estimate u + margin beyond the
-    /// distance the judge requires of the truth (session 51,
-    /// `docs/rules/s51-keep-out-fence.md`).
-    pub fn with_keep_outs(mut self, mission: &Mission) -> Shield<'m> {
-        self.keep_outs = mission
-            .constraints
-            .iter()
-            .filter_map(|c| match &c.kind {
-                ConstraintKind::Avoid { area, distance_m }
-                | ConstraintKind::KeepDistance { from: area, distance_m } => Some(KeepOut {
-                    area: area.clone(),
-                    distance_m: *distance_m,
-                    span: c.span,
-                }),
-                _ => None,
-            })
-            .collect();
-        self
-    }
-
-    /// The fence's clearance at `p` (m): the map's, or a keep-out's where
-    /// that is smaller, with the index of that keep-out.
-    fn clearance(&self, p: Vec2) -> (f64, Option<usize>) {
-        let mut c = (self.map.clearance(p), None);
-        for (i, k) in self.keep_outs.iter().enumerate() {
-            let d = k.area.signed_distance(p) - k.distance_m + self.config.hull_radius;
-            if d < c.0 {
-                c = (d, Some(i));
-            }
-        }
-        c
-    }
-
-    /// The fence's clearance at `p` (m): the map's clearance, or a
-    /// keep-out's where that is smaller.
-    pub fn fence_clearance(&self, p: Vec2) -> f64 {
-        self.clearance(p).0
     }
 
     /// The clearance the fence requires at uncertainty `u`.
@@ -155,38 +99,12 @@ impl<'m> Shield<'m> {
     fn keeps_fence(&self, est: &Estimate, heading: f64, throttle: f64, need: f64) -> bool {
         let from = est.pose.position;
         let to = self.reach(est, heading, throttle);
-        let here = self.fence_clearance(from);
+        let here = self.map.clearance(from);
         (1..=4).all(|k| {
             let p = from + (to - from) * (k as f64 / 4.0);
-            let c = self.fence_clearance(p);
+            let c = self.map.clearance(p);
             c >= need || (here < need && c > here + 1e-6 * k as f64)
         })
-    }
-
-    /// The keep-out that binds along `heading`: the one whose clearance
-    /// is the fence's at the reach point nearest the fence, if that is a
-    /// keep-out and not the map.
-    fn binding(&self, est: &Estimate, heading: f64, throttle: f64) -> Option<usize> {
-        let from = est.pose.position;
-        let to = self.reach(est, heading, throttle);
-        (0..=4)
-            .map(|k| self.clearance(from + (to - from) * (k as f64 / 4.0)))
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-            .and_then(|c| c.1)
-    }
-
-    /// A fence event: `what` prefixed with the fence it keeps, the map's
-    /// ("geofence") or keep-out `binding`'s, whose constraint it cites.
-    fn fence_event(&self, kind: EventKind, what: String, at: Vec2, binding: Option<usize>) -> Event {
-        match binding.and_then(|i| self.keep_outs.get(i)) {
-            Some(k) => Event {
-                kind,
-                message: format!("keep-out fence ({} m from {}): {what}", k.distance_m, k.area.name),
-                span: Some(k.span),
-                at: Some([at.x, at.y]),
-            },
-            None => event(kind, format!("geofence: {what}"), at),
-        }
     }
 
     /// Filters a proposed action. `link_lost` holds the vessel.
@@ -214,7 +132,6 @@ impl<'m> Shield<'m> {
         let u = est.r95;
         let need = self.required_clearance(u);
         if !hold && a.throttle > 0.0 && !self.keeps_fence(est, a.heading, a.throttle, need) {
-            let binding = self.binding(est, a.heading, a.throttle);
             // nearest heading, alternating sides in 15° steps, that keeps it
             let step = std::f64::consts::PI / 12.0;
             let found = (1..=12)
@@ -223,27 +140,25 @@ impl<'m> Shield<'m> {
                 .find(|h| self.keeps_fence(est, *h, a.throttle, need));
             match found {
                 Some(h) => {
-                    events.push(self.fence_event(
+                    events.push(event(
                         EventKind::Shield,
                         format!(
-                            "heading {:.0}° → {:.0}° to keep {:.1} m clearance (u = {:.1} m)",
+                            "geofence: heading {:.0}° → {:.0}° to keep {:.1} m clearance (u = {:.1} m)",
                             a.heading.to_degrees(),
                             h.to_degrees(),
                             need,
                             u
                         ),
                         est.pose.position,
-                        binding,
                     ));
                     a.heading = h;
                 }
                 None => {
                     hold = true;
-                    events.push(self.fence_event(
+                    events.push(event(
                         EventKind::Shield,
-                        format!("no heading keeps {need:.1} m clearance (u = {u:.1} m); holding"),
+                        format!("geofence: no heading keeps {need:.1} m clearance (u = {u:.1} m); holding"),
                         est.pose.position,
-                        binding,
                     ));
                 }
             }
@@ -252,35 +167,32 @@ impl<'m> Shield<'m> {
         // autopilot turns: if that way breaks the fence, slow to steerage
         if !hold && a.throttle > self.config.steerage_throttle {
             let slow = self.config.steerage_throttle;
-            let binding = self.binding(est, est.pose.heading, a.throttle);
             if !self.keeps_fence(est, est.pose.heading, a.throttle, need)
                 && self.keeps_fence(est, est.pose.heading, slow, need)
             {
-                events.push(self.fence_event(
+                events.push(event(
                     EventKind::Shield,
-                    format!("slowing to {slow:.0} N·m while turning away (u = {u:.1} m)"),
+                    format!("geofence: slowing to {slow:.0} N·m while turning away (u = {u:.1} m)"),
                     est.pose.position,
-                    binding,
                 ));
                 a.throttle = slow;
             } else if !self.keeps_fence(est, est.pose.heading, slow, need) {
-                events.push(self.fence_event(
+                events.push(event(
                     EventKind::Shield,
-                    format!("present heading reaches the fence (u = {u:.1} m); stopping to turn"),
+                    format!("geofence: present heading reaches the fence (u = {u:.1} m); stopping to turn"),
                     est.pose.position,
-                    binding,
                 ));
                 a.throttle = 0.0;
             }
         }
-        let (clearance, binding) = self.clearance(est.pose.position);
+        let clearance = self.map.clearance(est.pose.position);
         if !a.exact_fix && u >= self.config.force_fix_min_u && u >= clearance - self.config.hull_radius {
             a.exact_fix = true;
-            let what = format!("fence uncertain: u = {u:.1} m against {clearance:.1} m clearance; exact fix forced");
-            events.push(match binding {
-                Some(_) => self.fence_event(EventKind::ForcedFix, what, est.pose.position, binding),
-                None => event(EventKind::ForcedFix, what, est.pose.position),
-            });
+            events.push(event(
+                EventKind::ForcedFix,
+                format!("fence uncertain: u = {u:.1} m against {clearance:.1} m clearance; exact fix forced"),
+                est.pose.position,
+            ));
         }
         if hold {
             a.throttle = 0.0;
