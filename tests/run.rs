@@ -1,6 +1,7 @@
 //! The executor on the simulator: every paper mission runs and writes its
-//! outputs, exit codes, determinism, the shield against a hostile policy,
-//! a log that survives SIGKILL, the reward charging a left path corridor
+//! outputs, exit codes, determinism, the shield keeping a hostile policy
+//! off the shore (and, with `fence_keep_outs`, out of a keep-out), a log
+//! that survives SIGKILL, the reward charging a left path corridor
 //! once per leg, and the reward's legs following the observation's (a
 //! goal's bonus paid when the estimate completes it, if the truth met it;
 //! legs done at the start earning nothing), and the objectives the monitor
@@ -188,9 +189,9 @@ fn a_run_is_deterministic_for_its_seed() {
     assert_ne!(a.lines, c.lines, "another seed, another run");
 }
 
-/// A policy that wants to drive full throttle into the north shore,
-/// never asking for a fix.
-struct Rammer;
+/// A hostile policy: full throttle on one heading (rad) whatever it
+/// sees, never asking for a fix.
+struct Rammer(f64);
 
 impl Policy for Rammer {
     fn name(&self) -> &str {
@@ -198,7 +199,7 @@ impl Policy for Rammer {
     }
     fn reset(&mut self, _: &Plan, _: &guidec::map::Map, _: u64) {}
     fn act(&mut self, _: &Observation) -> Action {
-        Action::new(85.0, std::f64::consts::FRAC_PI_2, false)
+        Action::new(85.0, self.0, false)
     }
 }
 
@@ -206,7 +207,8 @@ impl Policy for Rammer {
 fn the_shield_keeps_a_hostile_policy_off_the_shore() {
     let (plan, map) = plan_of("missions/paper/waypoint.yaml");
     for seed in 0..3 {
-        let out = run_with(&plan, &map, &mut Rammer, seed, 240.0);
+        // north, into the north shore
+        let out = run_with(&plan, &map, &mut Rammer(std::f64::consts::FRAC_PI_2), seed, 240.0);
         let shield_events = out
             .lines
             .iter()
@@ -220,6 +222,76 @@ fn the_shield_keeps_a_hostile_policy_off_the_shore() {
         );
         let forced = out.lines.iter().filter(|l| l.fix).count();
         assert!(forced > 0, "u grows while it presses on the fence: fixes are forced");
+    }
+}
+
+#[test]
+fn with_fence_keep_outs_the_shield_keeps_a_hostile_policy_out_of_a_keep_out() {
+    let (plan, map) = plan_of_task(
+        "trespass",
+        "Start at the dock, go to (30, 30) and avoid the top-right quadrant.",
+    );
+    let avoid = plan
+        .mission
+        .constraints
+        .iter()
+        .position(|c| matches!(c.kind, guidec::mission::ir::ConstraintKind::Avoid { .. }))
+        .expect("the mission avoids the quadrant");
+    // north-east from the dock, across the quadrant
+    let run = |seed: u64, fence_keep_outs: bool| {
+        let mut target = SimTarget::new(&map, plan.start_pose(&map), seed, WorldConfig::default(), false).unwrap();
+        let opts = RunOptions {
+            seed,
+            max_time_s: Some(240.0),
+            shield: guidec::exec::shield::ShieldConfig {
+                fence_keep_outs,
+                ..Default::default()
+            },
+            ..RunOptions::default()
+        };
+        exec::execute(
+            &plan,
+            &map,
+            &mut target,
+            &mut Rammer(std::f64::consts::FRAC_PI_4),
+            &opts,
+            &mut |_: &LogLine| Ok(()),
+        )
+        .unwrap()
+    };
+    let kept = |out: &exec::RunOutput| {
+        let v = out
+            .completion
+            .verdicts
+            .iter()
+            .find(|v| v.role == "constraint" && v.index == avoid)
+            .unwrap();
+        (v.met, v.detail.clone())
+    };
+    for seed in 0..3 {
+        // by default the fence is the shore's alone: the policy goes in
+        let (met, detail) = kept(&run(seed, false));
+        assert!(
+            !met,
+            "seed {seed}: without the keep-out fence the quadrant was kept: {detail}"
+        );
+        let out = run(seed, true);
+        let fenced: Vec<_> = out
+            .lines
+            .iter()
+            .flat_map(|l| &l.events)
+            .filter(|e| e.message.starts_with("keep-out fence (3 m from "))
+            .collect();
+        assert!(!fenced.is_empty(), "seed {seed}: the keep-out's fence had to act");
+        assert!(
+            fenced
+                .iter()
+                .all(|e| e.span == Some(plan.mission.constraints[avoid].span)),
+            "its events cite the constraint"
+        );
+        let (met, detail) = kept(&out);
+        assert!(met, "seed {seed}: {detail}");
+        assert_eq!(out.summary.collisions, 0, "seed {seed}");
     }
 }
 

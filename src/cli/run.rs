@@ -107,6 +107,13 @@ pub struct RunArgs {
     /// mission's start, else the most open water).
     #[arg(long)]
     pub start: Option<String>,
+    /// The shield keeps the mission's keep-outs (`avoid A`, `keep D m from
+    /// A`) as it keeps the shore: the estimate stays u + 0.5 m beyond the
+    /// distance, whatever the policy, and a fix is forced where the r95
+    /// disc reaches that band. Off by default: the shipped models were
+    /// trained and scored without it.
+    #[arg(long)]
+    pub fence_keep_outs: bool,
     /// No progress bar and no report on stdout.
     #[arg(long, short)]
     pub quiet: bool,
@@ -390,6 +397,10 @@ pub fn run(args: &RunArgs) -> ExitCode {
         ekf: EkfConfig {
             r_gps: args.gps_sigma_floor.unwrap_or(EkfConfig::DEFAULT.r_gps),
             ..EkfConfig::DEFAULT
+        },
+        shield: crate::exec::shield::ShieldConfig {
+            fence_keep_outs: args.fence_keep_outs,
+            ..Default::default()
         },
         ..RunOptions::default()
     };

@@ -354,7 +354,11 @@ impl<'a> Session<'a> {
             ekf,
             builder,
             truth_tracker,
-            shield: Shield::new(map, opts.shield, start.heading),
+            shield: if opts.shield.fence_keep_outs {
+                Shield::new(map, opts.shield, start.heading).with_keep_outs(&plan.mission)
+            } else {
+                Shield::new(map, opts.shield, start.heading)
+            },
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
             fix_missed: false,
             fix_landed: false,

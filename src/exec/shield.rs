@@ -4,9 +4,11 @@
 //!
 //! - **Actuator limits:** throttle clamped to [0, 85] N·m, heading wrapped
 //!   to [0, 2π), non-finite values replaced (hold the last heading, stop).
-//! - **Geofence:** the map's open water (shore and obstacles) shrunk by the
-//!   uncertainty: the point the vessel could reach within the horizon must
-//!   keep a clearance of u + hull radius + margin. If the proposed heading
+//! - **Geofence:** the map's open water (shore and obstacles), less the
+//!   mission's keep-outs where the run asks for it
+//!   ([`Shield::with_keep_outs`], [`ShieldConfig::fence_keep_outs`]),
+//!   shrunk by the uncertainty: the point the vessel could reach within
+//!   the horizon must keep a clearance of u + hull radius + margin. If the proposed heading
 //!   breaks it, the nearest heading that keeps it is taken; if none does,
 //!   the vessel holds (throttle 0). Because the hull keeps going along its
 //!   present heading while the autopilot turns, the present heading is
@@ -20,7 +22,9 @@
 use crate::estimate::Estimate;
 use crate::map::Map;
 use crate::map::geometry::Vec2;
+use crate::mission::ir::{Area, ConstraintKind, Mission};
 use crate::report::log::{Event, EventKind};
+use crate::source::Span;
 use crate::world::{Action, THROTTLE_MAX, VesselParams, wrap_2pi};
 
 /// The shield's settings.
@@ -37,6 +41,10 @@ pub struct ShieldConfig {
     pub force_fix_min_u: f64,
     /// Throttle that keeps steerage while turning away from the fence (N·m).
     pub steerage_throttle: f64,
+    /// Whether the session fences the mission's keep-outs too
+    /// ([`Shield::with_keep_outs`]; `--fence-keep-outs`). Off by default:
+    /// the shipped policies were trained and scored without it.
+    pub fence_keep_outs: bool,
 }
 
 impl Default for ShieldConfig {
@@ -47,6 +55,7 @@ impl Default for ShieldConfig {
             horizon_s: 3.0,
             force_fix_min_u: 2.0,
             steerage_throttle: 15.0,
+            fence_keep_outs: false,
         }
     }
 }
@@ -68,6 +77,16 @@ pub struct Shield<'m> {
     map: &'m Map,
     config: ShieldConfig,
     last_heading: f64,
+    keep_outs: Vec<KeepOut>,
+}
+
+/// A keep-out the fence keeps: the truth must stay `distance_m` from
+/// `area` (an `avoid` or `keep D m from` constraint, whose span it cites).
+#[derive(Clone, Debug)]
+struct KeepOut {
+    area: Area,
+    distance_m: f64,
+    span: Span,
 }
 
 impl<'m> Shield<'m> {
@@ -80,7 +99,51 @@ impl<'m> Shield<'m> {
             } else {
                 0.0
             }),
+            keep_outs: Vec::new(),
         }
+    }
+
+    /// The same shield fencing `mission`'s keep-outs too (`Avoid`,
+    /// `KeepDistance`): at a point p such a constraint's clearance is its
+    /// area's signed distance − its distance + the hull radius, so the
+    /// fence's u + hull + margin keeps the estimate u + margin beyond the
+    /// distance the judge requires of the truth (session 51,
+    /// `docs/rules/s51-keep-out-fence.md`: measured, and not made the
+    /// default, see ARCHITECTURE.md).
+    pub fn with_keep_outs(mut self, mission: &Mission) -> Shield<'m> {
+        self.keep_outs = mission
+            .constraints
+            .iter()
+            .filter_map(|c| match &c.kind {
+                ConstraintKind::Avoid { area, distance_m }
+                | ConstraintKind::KeepDistance { from: area, distance_m } => Some(KeepOut {
+                    area: area.clone(),
+                    distance_m: *distance_m,
+                    span: c.span,
+                }),
+                _ => None,
+            })
+            .collect();
+        self
+    }
+
+    /// The fence's clearance at `p` (m): the map's, or a keep-out's where
+    /// that is smaller, with the index of that keep-out.
+    fn clearance(&self, p: Vec2) -> (f64, Option<usize>) {
+        let mut c = (self.map.clearance(p), None);
+        for (i, k) in self.keep_outs.iter().enumerate() {
+            let d = k.area.signed_distance(p) - k.distance_m + self.config.hull_radius;
+            if d < c.0 {
+                c = (d, Some(i));
+            }
+        }
+        c
+    }
+
+    /// The fence's clearance at `p` (m): the map's clearance, or a
+    /// keep-out's where that is smaller.
+    pub fn fence_clearance(&self, p: Vec2) -> f64 {
+        self.clearance(p).0
     }
 
     /// The clearance the fence requires at uncertainty `u`.
@@ -99,12 +162,38 @@ impl<'m> Shield<'m> {
     fn keeps_fence(&self, est: &Estimate, heading: f64, throttle: f64, need: f64) -> bool {
         let from = est.pose.position;
         let to = self.reach(est, heading, throttle);
-        let here = self.map.clearance(from);
+        let here = self.fence_clearance(from);
         (1..=4).all(|k| {
             let p = from + (to - from) * (k as f64 / 4.0);
-            let c = self.map.clearance(p);
+            let c = self.fence_clearance(p);
             c >= need || (here < need && c > here + 1e-6 * k as f64)
         })
+    }
+
+    /// The keep-out that binds along `heading`: the one whose clearance
+    /// is the fence's at the reach point nearest the fence, if that is a
+    /// keep-out and not the map.
+    fn binding(&self, est: &Estimate, heading: f64, throttle: f64) -> Option<usize> {
+        let from = est.pose.position;
+        let to = self.reach(est, heading, throttle);
+        (0..=4)
+            .map(|k| self.clearance(from + (to - from) * (k as f64 / 4.0)))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .and_then(|c| c.1)
+    }
+
+    /// A fence event: `what` prefixed with the fence it keeps, the map's
+    /// ("geofence") or keep-out `binding`'s, whose constraint it cites.
+    fn fence_event(&self, kind: EventKind, what: String, at: Vec2, binding: Option<usize>) -> Event {
+        match binding.and_then(|i| self.keep_outs.get(i)) {
+            Some(k) => Event {
+                kind,
+                message: format!("keep-out fence ({} m from {}): {what}", k.distance_m, k.area.name),
+                span: Some(k.span),
+                at: Some([at.x, at.y]),
+            },
+            None => event(kind, format!("geofence: {what}"), at),
+        }
     }
 
     /// Filters a proposed action. `link_lost` holds the vessel.
@@ -132,6 +221,7 @@ impl<'m> Shield<'m> {
         let u = est.r95;
         let need = self.required_clearance(u);
         if !hold && a.throttle > 0.0 && !self.keeps_fence(est, a.heading, a.throttle, need) {
+            let binding = self.binding(est, a.heading, a.throttle);
             // nearest heading, alternating sides in 15° steps, that keeps it
             let step = std::f64::consts::PI / 12.0;
             let found = (1..=12)
@@ -140,25 +230,27 @@ impl<'m> Shield<'m> {
                 .find(|h| self.keeps_fence(est, *h, a.throttle, need));
             match found {
                 Some(h) => {
-                    events.push(event(
+                    events.push(self.fence_event(
                         EventKind::Shield,
                         format!(
-                            "geofence: heading {:.0}° → {:.0}° to keep {:.1} m clearance (u = {:.1} m)",
+                            "heading {:.0}° → {:.0}° to keep {:.1} m clearance (u = {:.1} m)",
                             a.heading.to_degrees(),
                             h.to_degrees(),
                             need,
                             u
                         ),
                         est.pose.position,
+                        binding,
                     ));
                     a.heading = h;
                 }
                 None => {
                     hold = true;
-                    events.push(event(
+                    events.push(self.fence_event(
                         EventKind::Shield,
-                        format!("geofence: no heading keeps {need:.1} m clearance (u = {u:.1} m); holding"),
+                        format!("no heading keeps {need:.1} m clearance (u = {u:.1} m); holding"),
                         est.pose.position,
+                        binding,
                     ));
                 }
             }
@@ -167,32 +259,35 @@ impl<'m> Shield<'m> {
         // autopilot turns: if that way breaks the fence, slow to steerage
         if !hold && a.throttle > self.config.steerage_throttle {
             let slow = self.config.steerage_throttle;
+            let binding = self.binding(est, est.pose.heading, a.throttle);
             if !self.keeps_fence(est, est.pose.heading, a.throttle, need)
                 && self.keeps_fence(est, est.pose.heading, slow, need)
             {
-                events.push(event(
+                events.push(self.fence_event(
                     EventKind::Shield,
-                    format!("geofence: slowing to {slow:.0} N·m while turning away (u = {u:.1} m)"),
+                    format!("slowing to {slow:.0} N·m while turning away (u = {u:.1} m)"),
                     est.pose.position,
+                    binding,
                 ));
                 a.throttle = slow;
             } else if !self.keeps_fence(est, est.pose.heading, slow, need) {
-                events.push(event(
+                events.push(self.fence_event(
                     EventKind::Shield,
-                    format!("geofence: present heading reaches the fence (u = {u:.1} m); stopping to turn"),
+                    format!("present heading reaches the fence (u = {u:.1} m); stopping to turn"),
                     est.pose.position,
+                    binding,
                 ));
                 a.throttle = 0.0;
             }
         }
-        let clearance = self.map.clearance(est.pose.position);
+        let (clearance, binding) = self.clearance(est.pose.position);
         if !a.exact_fix && u >= self.config.force_fix_min_u && u >= clearance - self.config.hull_radius {
             a.exact_fix = true;
-            events.push(event(
-                EventKind::ForcedFix,
-                format!("fence uncertain: u = {u:.1} m against {clearance:.1} m clearance; exact fix forced"),
-                est.pose.position,
-            ));
+            let what = format!("fence uncertain: u = {u:.1} m against {clearance:.1} m clearance; exact fix forced");
+            events.push(match binding {
+                Some(_) => self.fence_event(EventKind::ForcedFix, what, est.pose.position, binding),
+                None => event(EventKind::ForcedFix, what, est.pose.position),
+            });
         }
         if hold {
             a.throttle = 0.0;
@@ -278,6 +373,108 @@ mod tests {
         // far from everything, the same u forces nothing
         let out = s.filter(&est(56.0, 80.0, 0.0, 8.0), Action::new(30.0, 0.0, false), false);
         assert!(!out.action.exact_fix);
+    }
+
+    /// The lake and a mission on it that avoids the top-right quadrant.
+    fn restricted() -> (std::sync::Arc<Map>, Mission) {
+        let mut maps = crate::mission::MapCache::default();
+        let c = crate::mission::check_source(
+            "t.mission",
+            b"Go to (30, 30) and avoid the top-right quadrant.",
+            None,
+            &crate::mission::CheckOptions::default(),
+            &mut maps,
+        );
+        let m = c.mission.unwrap_or_else(|| panic!("{:#?}", c.report.diagnostics));
+        (c.map.expect("the lake"), m)
+    }
+
+    /// The quadrant, its distance and the constraint's span.
+    fn keep_out(m: &Mission) -> (Area, f64, Span) {
+        m.constraints
+            .iter()
+            .find_map(|c| match &c.kind {
+                ConstraintKind::Avoid { area, distance_m } => Some((area.clone(), *distance_m, c.span)),
+                _ => None,
+            })
+            .expect("the mission avoids the quadrant")
+    }
+
+    /// The westmost x on the line y = `y` whose quadrant distance is `sd`
+    /// (m), scanning east from x = 20.
+    fn west_of(area: &Area, y: f64, sd: f64) -> f64 {
+        (0..800)
+            .map(|k| 20.0 + k as f64 * 0.1)
+            .find(|x| area.signed_distance(Vec2::new(*x, y)) <= sd)
+            .expect("the quadrant lies east")
+    }
+
+    #[test]
+    fn the_fence_keeps_a_keep_out_only_when_told_and_cites_it() {
+        let (map, m) = restricted();
+        let (area, d, span) = keep_out(&m);
+        let y = 80.0;
+        // 5 m outside the quadrant (2 m beyond its 3 m), heading straight at it
+        let x = west_of(&area, y, 5.0);
+        let p = Vec2::new(x, y);
+        assert!(map.clearance(p) > 8.0, "open water: only the quadrant is near");
+        let e = est(x, y, 0.0, 1.0);
+        let toward = Action::new(60.0, 0.0, false);
+        // without the mission's keep-outs the fence is the shore alone
+        let out = Shield::new(&map, ShieldConfig::default(), 0.0).filter(&e, toward, false);
+        assert_eq!(out.action, toward);
+        let mut s = Shield::new(&map, ShieldConfig::default(), 0.0).with_keep_outs(&m);
+        let want = area.signed_distance(p) - d + s.config.hull_radius;
+        assert!((s.fence_clearance(p) - want).abs() < 1e-9);
+        let out = s.filter(&e, toward, false);
+        assert!(out.hold || out.action.throttle < toward.throttle || (out.action.heading - 0.0).abs() > 0.1);
+        let ev = out
+            .events
+            .iter()
+            .find(|ev| ev.kind == EventKind::Shield)
+            .expect("a fence event");
+        assert!(ev.message.starts_with("keep-out fence (3 m from "), "{}", ev.message);
+        assert_eq!(ev.span, Some(span));
+        // the turned heading's reach keeps u + margin beyond the distance
+        if !out.hold && out.action.throttle > 0.0 {
+            let to = s.reach(&e, out.action.heading, out.action.throttle);
+            assert!(area.signed_distance(to) >= d + 1.0 + s.config.margin_m - 1e-9);
+        }
+        // heading away passes unchanged
+        let away = Action::new(60.0, std::f64::consts::PI, false);
+        let e = est(x, y, std::f64::consts::PI, 1.0);
+        assert_eq!(s.filter(&e, away, false).action, away);
+    }
+
+    #[test]
+    fn inside_a_keep_out_band_the_way_out_is_open_and_a_fix_is_forced() {
+        let (map, m) = restricted();
+        let (area, d, span) = keep_out(&m);
+        let y = 80.0;
+        // 3.5 m from the quadrant: inside the band u + 0.5 beyond its 3 m
+        let x = west_of(&area, y, d + 0.5);
+        let mut s = Shield::new(&map, ShieldConfig::default(), std::f64::consts::PI).with_keep_outs(&m);
+        let e = est(x, y, std::f64::consts::PI, 2.5);
+        let out = s.filter(&e, Action::new(60.0, std::f64::consts::PI, false), false);
+        assert!(!out.hold);
+        assert!(
+            (out.action.heading - std::f64::consts::PI).abs() < 1e-9,
+            "the way out is kept"
+        );
+        assert!(out.action.throttle > 0.0);
+        // u = 2.5 m reaches past the band's 0.5 m: the fence's fix, citing it
+        assert!(out.action.exact_fix);
+        let ev = out
+            .events
+            .iter()
+            .find(|ev| ev.kind == EventKind::ForcedFix)
+            .expect("a forced fix");
+        assert!(ev.message.contains("fence uncertain"), "{}", ev.message);
+        assert_eq!(ev.span, Some(span));
+        // and deeper in is refused
+        let e = est(x, y, 0.0, 2.5);
+        let out = s.filter(&e, Action::new(60.0, 0.0, false), false);
+        assert!(out.hold || out.action.throttle <= s.config.steerage_throttle || out.action.heading.cos() < 0.9);
     }
 
     #[test]

@@ -38,6 +38,10 @@ pub struct EvalConfig {
     /// When a goal leg ends ([`super::observation::GOAL_AIM`] unless an
     /// experiment says otherwise).
     pub goal_aim: f64,
+    /// Whether the shield fences the missions' keep-outs
+    /// ([`crate::exec::shield::ShieldConfig::fence_keep_outs`]; off in
+    /// every figure the cards and the README report).
+    pub fence_keep_outs: bool,
 }
 
 /// One cell group of the table: a method on a task type.
@@ -190,6 +194,7 @@ pub fn run_episode(
     ep: &Episode,
     policy: &mut dyn Policy,
     goal_aim: f64,
+    fence_keep_outs: bool,
     sink: &mut dyn FnMut(&LogLine) -> std::io::Result<()>,
 ) -> Result<exec::RunOutput, String> {
     let mut target =
@@ -198,14 +203,18 @@ pub fn run_episode(
         seed: ep.world_seed,
         start: Some(ep.start),
         goal_aim,
+        shield: crate::exec::shield::ShieldConfig {
+            fence_keep_outs,
+            ..Default::default()
+        },
         ..RunOptions::default()
     };
     exec::execute(&ep.plan, &ep.map, &mut target, policy, &opts, sink).map_err(|e| e.to_string())
 }
 
-fn run_trial(ep: &Episode, policy: &mut dyn Policy, goal_aim: f64) -> Result<Trial, String> {
+fn run_trial(ep: &Episode, policy: &mut dyn Policy, cfg: &EvalConfig) -> Result<Trial, String> {
     let mut kept = TsumKept::default();
-    let out = run_episode(ep, policy, goal_aim, &mut |l: &LogLine| {
+    let out = run_episode(ep, policy, cfg.goal_aim, cfg.fence_keep_outs, &mut |l: &LogLine| {
         kept.add(l, &ep.plan.tsum);
         Ok(())
     })?;
@@ -339,7 +348,7 @@ fn evaluate_with(
                     for m in 0..n_methods {
                         let r = if let Some(Ok(ep)) = &ep {
                             make(&cfg.methods[m]).map_err(EvalError::from).and_then(|mut p| {
-                                run_trial(ep, p.as_mut(), cfg.goal_aim)
+                                run_trial(ep, p.as_mut(), cfg)
                                     .map(|t| Trial {
                                         method: cfg.methods[m].clone(),
                                         trial: k,
@@ -669,6 +678,7 @@ mod tests {
             maps: EvalMaps::Lake(Arc::new(Map::load(&p).unwrap())),
             threads: 2,
             goal_aim: crate::policy::observation::GOAL_AIM,
+            fence_keep_outs: false,
         };
         let (table, trials) = evaluate_trials(&cfg, &|m| crate::policy::by_name(m), &|_, _| {}).unwrap();
         assert_eq!(table.rows.len(), 2 * TaskType::ALL.len());
@@ -678,7 +688,7 @@ mod tests {
                 for k in 0..cfg.trials {
                     let ep = trial_episode(&cfg, t, k).unwrap();
                     let mut policy = crate::policy::by_name(m).unwrap();
-                    let r = run_trial(&ep, policy.as_mut(), cfg.goal_aim).unwrap();
+                    let r = run_trial(&ep, policy.as_mut(), &cfg).unwrap();
                     alone.push(Trial {
                         method: m.clone(),
                         trial: k,
@@ -702,6 +712,7 @@ mod tests {
             maps: EvalMaps::Lake(Arc::new(Map::load(&p).unwrap())),
             threads: 2,
             goal_aim: crate::policy::observation::GOAL_AIM,
+            fence_keep_outs: false,
         };
         let make = |m: &str| crate::policy::by_name(m);
         let built = episodes(&cfg).unwrap();
