@@ -182,6 +182,20 @@ impl<'m> Shield<'m> {
             .and_then(|c| c.1)
     }
 
+    /// A distance in the fence's units (`fence_m`, clearance as
+    /// [`Shield::fence_clearance`] counts it) in words: the map's
+    /// clearance, or for keep-out `binding` the distance from its area.
+    fn phrase(&self, fence_m: f64, binding: Option<usize>) -> String {
+        match binding.and_then(|i| self.keep_outs.get(i)) {
+            Some(k) => format!(
+                "{:.1} m from {}",
+                fence_m - self.config.hull_radius + k.distance_m,
+                k.area.name
+            ),
+            None => format!("{fence_m:.1} m clearance"),
+        }
+    }
+
     /// A fence event: `what` prefixed with the fence it keeps, the map's
     /// ("geofence") or keep-out `binding`'s, whose constraint it cites.
     fn fence_event(&self, kind: EventKind, what: String, at: Vec2, binding: Option<usize>) -> Event {
@@ -222,6 +236,7 @@ impl<'m> Shield<'m> {
         let need = self.required_clearance(u);
         if !hold && a.throttle > 0.0 && !self.keeps_fence(est, a.heading, a.throttle, need) {
             let binding = self.binding(est, a.heading, a.throttle);
+            let keep = self.phrase(need, binding);
             // nearest heading, alternating sides in 15° steps, that keeps it
             let step = std::f64::consts::PI / 12.0;
             let found = (1..=12)
@@ -233,10 +248,9 @@ impl<'m> Shield<'m> {
                     events.push(self.fence_event(
                         EventKind::Shield,
                         format!(
-                            "heading {:.0}° → {:.0}° to keep {:.1} m clearance (u = {:.1} m)",
+                            "heading {:.0}° → {:.0}° to keep {keep} (u = {:.1} m)",
                             a.heading.to_degrees(),
                             h.to_degrees(),
-                            need,
                             u
                         ),
                         est.pose.position,
@@ -248,7 +262,7 @@ impl<'m> Shield<'m> {
                     hold = true;
                     events.push(self.fence_event(
                         EventKind::Shield,
-                        format!("no heading keeps {need:.1} m clearance (u = {u:.1} m); holding"),
+                        format!("no heading keeps {keep} (u = {u:.1} m); holding"),
                         est.pose.position,
                         binding,
                     ));
@@ -259,7 +273,7 @@ impl<'m> Shield<'m> {
         // autopilot turns: if that way breaks the fence, slow to steerage
         if !hold && a.throttle > self.config.steerage_throttle {
             let slow = self.config.steerage_throttle;
-            let binding = self.binding(est, est.pose.heading, a.throttle);
+            let binding = || self.binding(est, est.pose.heading, a.throttle);
             if !self.keeps_fence(est, est.pose.heading, a.throttle, need)
                 && self.keeps_fence(est, est.pose.heading, slow, need)
             {
@@ -267,7 +281,7 @@ impl<'m> Shield<'m> {
                     EventKind::Shield,
                     format!("slowing to {slow:.0} N·m while turning away (u = {u:.1} m)"),
                     est.pose.position,
-                    binding,
+                    binding(),
                 ));
                 a.throttle = slow;
             } else if !self.keeps_fence(est, est.pose.heading, slow, need) {
@@ -275,7 +289,7 @@ impl<'m> Shield<'m> {
                     EventKind::Shield,
                     format!("present heading reaches the fence (u = {u:.1} m); stopping to turn"),
                     est.pose.position,
-                    binding,
+                    binding(),
                 ));
                 a.throttle = 0.0;
             }
@@ -283,7 +297,10 @@ impl<'m> Shield<'m> {
         let (clearance, binding) = self.clearance(est.pose.position);
         if !a.exact_fix && u >= self.config.force_fix_min_u && u >= clearance - self.config.hull_radius {
             a.exact_fix = true;
-            let what = format!("fence uncertain: u = {u:.1} m against {clearance:.1} m clearance; exact fix forced");
+            let what = format!(
+                "fence uncertain: u = {u:.1} m against {}; exact fix forced",
+                self.phrase(clearance, binding)
+            );
             events.push(match binding {
                 Some(_) => self.fence_event(EventKind::ForcedFix, what, est.pose.position, binding),
                 None => event(EventKind::ForcedFix, what, est.pose.position),
