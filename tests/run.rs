@@ -364,7 +364,10 @@ fn leaving_a_path_corridor_is_charged_once_per_leg() {
             .any(|l| matches!(l.kind, guidec::plan::legs::LegKind::Follow { .. })),
         "the mission has a path to follow"
     );
-    assert_eq!(corridors_charged(&plan, &map, &mut Rammer, 1), 1);
+    assert_eq!(
+        corridors_charged(&plan, &map, &mut Rammer(std::f64::consts::FRAC_PI_2), 1),
+        1
+    );
     assert_eq!(
         corridors_charged(&plan, &map, guidec::policy::by_name("tracker").unwrap().as_mut(), 1),
         0
