@@ -354,10 +354,9 @@ impl<'a> Session<'a> {
             ekf,
             builder,
             truth_tracker,
-            shield: if opts.shield.fence_keep_outs {
-                Shield::new(map, opts.shield, start.heading).with_keep_outs(&plan.mission)
-            } else {
-                Shield::new(map, opts.shield, start.heading)
+            shield: match Shield::new(map, opts.shield, start.heading) {
+                s if opts.shield.fence_keep_outs => s.with_keep_outs(&plan.mission),
+                s => s,
             },
             monitor: Monitor::new(&plan.mission, map, &plan.legs),
             fix_missed: false,

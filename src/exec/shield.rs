@@ -22,7 +22,7 @@
 use crate::estimate::Estimate;
 use crate::map::Map;
 use crate::map::geometry::Vec2;
-use crate::mission::ir::{Area, ConstraintKind, Mission};
+use crate::mission::ir::{Area, Mission};
 use crate::report::log::{Event, EventKind};
 use crate::source::Span;
 use crate::world::{Action, THROTTLE_MAX, VesselParams, wrap_2pi};
@@ -114,14 +114,12 @@ impl<'m> Shield<'m> {
         self.keep_outs = mission
             .constraints
             .iter()
-            .filter_map(|c| match &c.kind {
-                ConstraintKind::Avoid { area, distance_m }
-                | ConstraintKind::KeepDistance { from: area, distance_m } => Some(KeepOut {
+            .filter_map(|c| {
+                c.keep_away().map(|(area, distance_m)| KeepOut {
                     area: area.clone(),
-                    distance_m: *distance_m,
+                    distance_m,
                     span: c.span,
-                }),
-                _ => None,
+                })
             })
             .collect();
         self
@@ -411,7 +409,9 @@ mod tests {
         m.constraints
             .iter()
             .find_map(|c| match &c.kind {
-                ConstraintKind::Avoid { area, distance_m } => Some((area.clone(), *distance_m, c.span)),
+                crate::mission::ir::ConstraintKind::Avoid { area, distance_m } => {
+                    Some((area.clone(), *distance_m, c.span))
+                }
                 _ => None,
             })
             .expect("the mission avoids the quadrant")

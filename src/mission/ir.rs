@@ -176,6 +176,17 @@ pub struct Constraint {
 }
 
 impl Constraint {
+    /// The area this constraint keeps away from and its distance (m), if
+    /// it is one (`avoid`, `keep N m from`).
+    pub fn keep_away(&self) -> Option<(&Area, f64)> {
+        match &self.kind {
+            ConstraintKind::Avoid { area, distance_m } | ConstraintKind::KeepDistance { from: area, distance_m } => {
+                Some((area, *distance_m))
+            }
+            _ => None,
+        }
+    }
+
     /// Whether this constraint forbids an exact fix asked for at the
     /// estimate `p` once `used` fixes have been taken: a GPS budget they
     /// have spent, or a no-GPS zone within `reach` of `p` (how far from
@@ -204,14 +215,7 @@ impl Mission {
     /// Every area to keep away from (`avoid`, `keep N m from`) with its
     /// distance, in the mission's order.
     pub fn keep_aways(&self) -> Vec<(&Area, f64)> {
-        self.constraints
-            .iter()
-            .filter_map(|c| match &c.kind {
-                ConstraintKind::Avoid { area, distance_m }
-                | ConstraintKind::KeepDistance { from: area, distance_m } => Some((area, *distance_m)),
-                _ => None,
-            })
-            .collect()
+        self.constraints.iter().filter_map(Constraint::keep_away).collect()
     }
 
     /// The tightest GPS budget, if any.
