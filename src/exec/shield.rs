@@ -232,8 +232,12 @@ impl<'m> Shield<'m> {
         }
         let u = est.r95;
         let need = self.required_clearance(u);
+        // the keep-out whose fence turned, slowed, stopped or held the
+        // boat on this decision, if one did
+        let mut kept_out: Option<usize> = None;
         if !hold && a.throttle > 0.0 && !self.keeps_fence(est, a.heading, a.throttle, need) {
             let binding = self.binding(est, a.heading, a.throttle);
+            kept_out = kept_out.or(binding);
             let keep = self.phrase(need, binding);
             // nearest heading, alternating sides in 15° steps, that keeps it
             let step = std::f64::consts::PI / 12.0;
@@ -275,25 +279,42 @@ impl<'m> Shield<'m> {
             if !self.keeps_fence(est, est.pose.heading, a.throttle, need)
                 && self.keeps_fence(est, est.pose.heading, slow, need)
             {
+                let b = binding();
+                kept_out = kept_out.or(b);
                 events.push(self.fence_event(
                     EventKind::Shield,
                     format!("slowing to {slow:.0} N·m while turning away (u = {u:.1} m)"),
                     est.pose.position,
-                    binding(),
+                    b,
                 ));
                 a.throttle = slow;
             } else if !self.keeps_fence(est, est.pose.heading, slow, need) {
+                let b = binding();
+                kept_out = kept_out.or(b);
                 events.push(self.fence_event(
                     EventKind::Shield,
                     format!("present heading reaches the fence (u = {u:.1} m); stopping to turn"),
                     est.pose.position,
-                    binding(),
+                    b,
                 ));
                 a.throttle = 0.0;
             }
         }
         let (clearance, binding) = self.clearance(est.pose.position);
-        if !a.exact_fix && u >= self.config.force_fix_min_u && u >= clearance - self.config.hull_radius {
+        if !a.exact_fix && u >= self.config.force_fix_min_u && kept_out.is_some() {
+            // a keep-out's fence keeps the estimate u + margin beyond the
+            // distance, so while it binds the disc never reaches the band
+            // and the fix below would not come: u would grow and the fence
+            // push the boat ever further off a goal near the keep-out
+            // (session 52, docs/rules/s52-keep-out-fence-fixes.md)
+            a.exact_fix = true;
+            events.push(self.fence_event(
+                EventKind::ForcedFix,
+                format!("the fence turned the boat from its way at u = {u:.1} m; exact fix forced"),
+                est.pose.position,
+                kept_out,
+            ));
+        } else if !a.exact_fix && u >= self.config.force_fix_min_u && u >= clearance - self.config.hull_radius {
             a.exact_fix = true;
             let what = format!(
                 "fence uncertain: u = {u:.1} m against {}; exact fix forced",
@@ -492,6 +513,62 @@ mod tests {
         let e = est(x, y, 0.0, 2.5);
         let out = s.filter(&e, Action::new(60.0, 0.0, false), false);
         assert!(out.hold || out.action.throttle <= s.config.steerage_throttle || out.action.heading.cos() < 0.9);
+    }
+
+    #[test]
+    fn a_keep_out_fence_that_turns_the_boat_forces_the_fix_the_shore_does_not() {
+        let (map, m) = restricted();
+        let (area, d, span) = keep_out(&m);
+        let y = 80.0;
+        // 3 m beyond the quadrant's 3 m, heading at it: u = 2.5 m leaves the
+        // disc short of the band (the old rule's fix does not come) while
+        // the fence, asking u + 0.5 m, turns the boat
+        let x = west_of(&area, y, d + 3.0);
+        let mut s = Shield::new(&map, ShieldConfig::default(), 0.0).with_keep_outs(&m);
+        let here = Vec2::new(x, y);
+        assert!(
+            s.fence_clearance(here) - s.config.hull_radius > 2.5,
+            "the disc is short of the band"
+        );
+        let toward = Action::new(60.0, 0.0, false);
+        let out = s.filter(&est(x, y, 0.0, 2.5), toward, false);
+        assert!(out.hold || out.action.throttle < toward.throttle || out.action.heading.abs() > 0.1);
+        assert!(out.action.exact_fix, "the fence binds: a fix frees the way");
+        let ev = out
+            .events
+            .iter()
+            .find(|ev| ev.kind == EventKind::ForcedFix)
+            .expect("a forced fix");
+        assert!(ev.message.starts_with("keep-out fence (3 m from "), "{}", ev.message);
+        assert!(ev.message.contains("turned the boat from its way"), "{}", ev.message);
+        assert_eq!(ev.span, Some(span));
+        // below force_fix_min_u the fence still turns the boat, without a fix
+        let out = s.filter(&est(x, y, 0.0, 1.5), toward, false);
+        assert!(!out.action.exact_fix);
+        // a boat the fence lets through is not fixed
+        let away = Action::new(60.0, std::f64::consts::PI, false);
+        let out = s.filter(&est(x, y, std::f64::consts::PI, 2.5), away, false);
+        assert_eq!(out.action, away);
+        // and the shore's fence turning the boat at the same u forces nothing
+        let lake = lake();
+        let mut shore = Shield::new(&lake, ShieldConfig::default(), 0.0).with_keep_outs(&m);
+        // (on x = 30, west of the quadrant, 6.5 m below the north shore)
+        let ys = (0..400)
+            .map(|k| 111.0 - k as f64 * 0.25)
+            .find(|y| lake.clearance(Vec2::new(30.0, *y)) >= 6.5)
+            .expect("open water south of the north shore");
+        assert!(
+            area.signed_distance(Vec2::new(30.0, ys)) > 20.0,
+            "far from the quadrant"
+        );
+        let e = est(30.0, ys, std::f64::consts::FRAC_PI_2, 2.5);
+        let out = shore.filter(&e, Action::new(85.0, std::f64::consts::FRAC_PI_2, false), false);
+        assert!(
+            out.events.iter().any(|ev| ev.message.starts_with("geofence:")),
+            "the shore binds: {:?}",
+            out.events
+        );
+        assert!(!out.action.exact_fix);
     }
 
     #[test]
