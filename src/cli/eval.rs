@@ -52,12 +52,12 @@ pub struct EvalArgs {
     /// executor's).
     #[arg(long, default_value_t = crate::policy::observation::GOAL_AIM, value_parser = parse_goal_aim)]
     pub goal_aim: f64,
-    /// The shield fences the missions' keep-outs (`avoid A`, `keep D m
-    /// from A`) as well as the shore, as `guidec run --fence-keep-outs`
-    /// does. Off by default: the shipped models were trained, selected and
-    /// scored without it.
+    /// The shield does not fence the missions' keep-outs (`avoid A`, `keep
+    /// D m from A`), only the shore, as `guidec run --no-fence-keep-outs`.
+    /// An experiment's switch: the shipped models were trained, selected
+    /// and scored with the keep-outs fenced.
     #[arg(long)]
-    pub fence_keep_outs: bool,
+    pub no_fence_keep_outs: bool,
     /// Run one trial of the evaluation again, TASK/TRIAL (e.g.
     /// `explore/21`, as `trials.jsonl` numbers them), with one method, and
     /// write the run's outputs into --out: `log.jsonl`, `summary.json`, the
@@ -168,7 +168,7 @@ pub fn run(args: &EvalArgs) -> ExitCode {
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)),
         goal_aim: args.goal_aim,
-        fence_keep_outs: args.fence_keep_outs,
+        fence_keep_outs: !args.no_fence_keep_outs,
     };
     let bar = if std::io::stderr().is_terminal() {
         let b = ProgressBar::new(0);
@@ -240,7 +240,7 @@ fn replay(args: &EvalArgs, method: &str, maps: EvalMaps, r: &Replay) -> ExitCode
         maps,
         threads: 1,
         goal_aim: args.goal_aim,
-        fence_keep_outs: args.fence_keep_outs,
+        fence_keep_outs: !args.no_fence_keep_outs,
     };
     let ep = match trial_episode(&cfg, r.task, r.trial) {
         Ok(e) => e,
@@ -274,9 +274,13 @@ fn replay(args: &EvalArgs, method: &str, maps: EvalMaps, r: &Replay) -> ExitCode
         ep.start.position.y,
         ep.world_seed
     );
-    let out = match run_episode(&ep, policy.as_mut(), args.goal_aim, args.fence_keep_outs, &mut |l| {
-        log.write(l)
-    }) {
+    let out = match run_episode(
+        &ep,
+        policy.as_mut(),
+        args.goal_aim,
+        !args.no_fence_keep_outs,
+        &mut |l| log.write(l),
+    ) {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e}");

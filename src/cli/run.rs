@@ -107,13 +107,14 @@ pub struct RunArgs {
     /// mission's start, else the most open water).
     #[arg(long)]
     pub start: Option<String>,
-    /// The shield keeps the mission's keep-outs (`avoid A`, `keep D m from
-    /// A`) as it keeps the shore: the estimate stays u + 0.5 m beyond the
+    /// By default the shield keeps the mission's keep-outs (`avoid A`, `keep
+    /// D m from A`) as it keeps the shore: the estimate stays u + 0.5 m beyond the
     /// distance, whatever the policy, and a fix is forced where the r95
-    /// disc reaches that band. Off by default: the shipped models were
-    /// trained and scored without it.
+    /// disc reaches that band or the fence turns the boat from its way.
+    /// This flag turns that off (the shore is fenced still): the shipped
+    /// models were trained and scored with it on.
     #[arg(long)]
-    pub fence_keep_outs: bool,
+    pub no_fence_keep_outs: bool,
     /// No progress bar and no report on stdout.
     #[arg(long, short)]
     pub quiet: bool,
@@ -399,7 +400,7 @@ pub fn run(args: &RunArgs) -> ExitCode {
             ..EkfConfig::DEFAULT
         },
         shield: crate::exec::shield::ShieldConfig {
-            fence_keep_outs: args.fence_keep_outs,
+            fence_keep_outs: !args.no_fence_keep_outs,
             ..Default::default()
         },
         ..RunOptions::default()

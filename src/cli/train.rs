@@ -246,7 +246,7 @@ fn final_eval(algo: Algo, dir: &std::path::Path, trials: usize, lake: &Arc<Map>)
         maps: EvalMaps::Lake(lake.clone()),
         threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         goal_aim: crate::policy::observation::GOAL_AIM,
-        fence_keep_outs: false,
+        fence_keep_outs: crate::exec::shield::ShieldConfig::default().fence_keep_outs,
     };
     let make = |_: &str| -> Result<Box<dyn Policy>, PolicyError> { Ok(Box::new(policy.clone())) };
     let table = evaluate(&cfg, &make, &|_, _| {}).map_err(|e| e.to_string())?;

@@ -42,8 +42,10 @@ pub struct ShieldConfig {
     /// Throttle that keeps steerage while turning away from the fence (N·m).
     pub steerage_throttle: f64,
     /// Whether the session fences the mission's keep-outs too
-    /// ([`Shield::with_keep_outs`]; `--fence-keep-outs`). Off by default:
-    /// the shipped policies were trained and scored without it.
+    /// ([`Shield::with_keep_outs`]). On by default, in training,
+    /// evaluation and execution alike (session 52,
+    /// `docs/rules/s52-keep-out-fence-fixes.md`); `--no-fence-keep-outs`
+    /// turns it off for an experiment.
     pub fence_keep_outs: bool,
 }
 
@@ -55,7 +57,7 @@ impl Default for ShieldConfig {
             horizon_s: 3.0,
             force_fix_min_u: 2.0,
             steerage_throttle: 15.0,
-            fence_keep_outs: false,
+            fence_keep_outs: true,
         }
     }
 }

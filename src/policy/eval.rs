@@ -39,8 +39,8 @@ pub struct EvalConfig {
     /// experiment says otherwise).
     pub goal_aim: f64,
     /// Whether the shield fences the missions' keep-outs
-    /// ([`crate::exec::shield::ShieldConfig::fence_keep_outs`]; off in
-    /// every figure the cards and the README report).
+    /// ([`crate::exec::shield::ShieldConfig::fence_keep_outs`], on by
+    /// default; every figure the cards and the README report has it on).
     pub fence_keep_outs: bool,
 }
 
@@ -678,7 +678,7 @@ mod tests {
             maps: EvalMaps::Lake(Arc::new(Map::load(&p).unwrap())),
             threads: 2,
             goal_aim: crate::policy::observation::GOAL_AIM,
-            fence_keep_outs: false,
+            fence_keep_outs: crate::exec::shield::ShieldConfig::default().fence_keep_outs,
         };
         let (table, trials) = evaluate_trials(&cfg, &|m| crate::policy::by_name(m), &|_, _| {}).unwrap();
         assert_eq!(table.rows.len(), 2 * TaskType::ALL.len());
@@ -712,7 +712,7 @@ mod tests {
             maps: EvalMaps::Lake(Arc::new(Map::load(&p).unwrap())),
             threads: 2,
             goal_aim: crate::policy::observation::GOAL_AIM,
-            fence_keep_outs: false,
+            fence_keep_outs: crate::exec::shield::ShieldConfig::default().fence_keep_outs,
         };
         let make = |m: &str| crate::policy::by_name(m);
         let built = episodes(&cfg).unwrap();

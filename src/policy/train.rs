@@ -404,7 +404,7 @@ fn quick_config(algo: Algo, lake: &Arc<Map>, trials: usize, threads: usize, goal
         maps: EvalMaps::Lake(lake.clone()),
         threads,
         goal_aim,
-        fence_keep_outs: false,
+        fence_keep_outs: crate::exec::shield::ShieldConfig::default().fence_keep_outs,
     }
 }
 
