@@ -5,7 +5,7 @@
 //! - **Actuator limits:** throttle clamped to [0, 85] N·m, heading wrapped
 //!   to [0, 2π), non-finite values replaced (hold the last heading, stop).
 //! - **Geofence:** the map's open water (shore and obstacles), less the
-//!   mission's keep-outs where the run asks for it
+//!   mission's keep-outs unless the run turns that off
 //!   ([`Shield::with_keep_outs`], [`ShieldConfig::fence_keep_outs`]),
 //!   shrunk by the uncertainty: the point the vessel could reach within
 //!   the horizon must keep a clearance of u + hull radius + margin. If the proposed heading
@@ -16,7 +16,9 @@
 //!   is made.
 //! - **Forced fix:** when the r95 disc around the estimate reaches the fence
 //!   (u ≥ clearance − hull) and u is large enough for a fix to help, an
-//!   exact fix is taken whatever the policy chose.
+//!   exact fix is taken whatever the policy chose; and so it is when a
+//!   keep-out's fence turned, slowed, stopped or held the boat at such a
+//!   u (that fence keeps the disc from ever reaching its band).
 //! - **Link loss:** while the link is lost the vessel holds.
 
 use crate::estimate::Estimate;
@@ -110,8 +112,8 @@ impl<'m> Shield<'m> {
     /// area's signed distance − its distance + the hull radius, so the
     /// fence's u + hull + margin keeps the estimate u + margin beyond the
     /// distance the judge requires of the truth (session 51,
-    /// `docs/rules/s51-keep-out-fence.md`: measured, and not made the
-    /// default, see ARCHITECTURE.md).
+    /// `docs/rules/s51-keep-out-fence.md`; the default since session 52,
+    /// `docs/rules/s52-keep-out-fence-fixes.md`, see ARCHITECTURE.md).
     pub fn with_keep_outs(mut self, mission: &Mission) -> Shield<'m> {
         self.keep_outs = mission
             .constraints
