@@ -241,7 +241,7 @@ impl<'m> Shield<'m> {
         let mut kept_out: Option<usize> = None;
         if !hold && a.throttle > 0.0 && !self.keeps_fence(est, a.heading, a.throttle, need) {
             let binding = self.binding(est, a.heading, a.throttle);
-            kept_out = kept_out.or(binding);
+            kept_out = binding;
             let keep = self.phrase(need, binding);
             // nearest heading, alternating sides in 15° steps, that keeps it
             let step = std::f64::consts::PI / 12.0;
@@ -279,55 +279,53 @@ impl<'m> Shield<'m> {
         // autopilot turns: if that way breaks the fence, slow to steerage
         if !hold && a.throttle > self.config.steerage_throttle {
             let slow = self.config.steerage_throttle;
-            let binding = || self.binding(est, est.pose.heading, a.throttle);
-            if !self.keeps_fence(est, est.pose.heading, a.throttle, need)
-                && self.keeps_fence(est, est.pose.heading, slow, need)
-            {
-                let b = binding();
-                kept_out = kept_out.or(b);
-                events.push(self.fence_event(
-                    EventKind::Shield,
+            let keeps = |throttle| self.keeps_fence(est, est.pose.heading, throttle, need);
+            let cut = if !keeps(a.throttle) && keeps(slow) {
+                Some((
+                    slow,
                     format!("slowing to {slow:.0} N·m while turning away (u = {u:.1} m)"),
-                    est.pose.position,
-                    b,
-                ));
-                a.throttle = slow;
-            } else if !self.keeps_fence(est, est.pose.heading, slow, need) {
-                let b = binding();
-                kept_out = kept_out.or(b);
-                events.push(self.fence_event(
-                    EventKind::Shield,
+                ))
+            } else if !keeps(slow) {
+                Some((
+                    0.0,
                     format!("present heading reaches the fence (u = {u:.1} m); stopping to turn"),
-                    est.pose.position,
-                    b,
-                ));
-                a.throttle = 0.0;
+                ))
+            } else {
+                None
+            };
+            if let Some((throttle, what)) = cut {
+                let b = self.binding(est, est.pose.heading, a.throttle);
+                kept_out = kept_out.or(b);
+                events.push(self.fence_event(EventKind::Shield, what, est.pose.position, b));
+                a.throttle = throttle;
             }
         }
-        let (clearance, binding) = self.clearance(est.pose.position);
-        if !a.exact_fix && u >= self.config.force_fix_min_u && kept_out.is_some() {
-            // a keep-out's fence keeps the estimate u + margin beyond the
-            // distance, so while it binds the disc never reaches the band
-            // and the fix below would not come: u would grow and the fence
-            // push the boat ever further off a goal near the keep-out
-            // (session 52, docs/rules/s52-keep-out-fence-fixes.md)
-            a.exact_fix = true;
-            events.push(self.fence_event(
-                EventKind::ForcedFix,
-                format!("the fence turned the boat from its way at u = {u:.1} m; exact fix forced"),
-                est.pose.position,
-                kept_out,
-            ));
-        } else if !a.exact_fix && u >= self.config.force_fix_min_u && u >= clearance - self.config.hull_radius {
-            a.exact_fix = true;
-            let what = format!(
-                "fence uncertain: u = {u:.1} m against {}; exact fix forced",
-                self.phrase(clearance, binding)
-            );
-            events.push(match binding {
-                Some(_) => self.fence_event(EventKind::ForcedFix, what, est.pose.position, binding),
-                None => event(EventKind::ForcedFix, what, est.pose.position),
-            });
+        if !a.exact_fix && u >= self.config.force_fix_min_u {
+            let (clearance, binding) = self.clearance(est.pose.position);
+            if kept_out.is_some() {
+                // a keep-out's fence keeps the estimate u + margin beyond
+                // the distance, so while it binds the disc never reaches
+                // the band and the fix below would not come: u would grow
+                // and the fence push the boat ever further off a goal near
+                // the keep-out (session 52, docs/rules/s52-keep-out-fence-fixes.md)
+                a.exact_fix = true;
+                events.push(self.fence_event(
+                    EventKind::ForcedFix,
+                    format!("the fence turned the boat from its way at u = {u:.1} m; exact fix forced"),
+                    est.pose.position,
+                    kept_out,
+                ));
+            } else if u >= clearance - self.config.hull_radius {
+                a.exact_fix = true;
+                let what = format!(
+                    "fence uncertain: u = {u:.1} m against {}; exact fix forced",
+                    self.phrase(clearance, binding)
+                );
+                events.push(match binding {
+                    Some(_) => self.fence_event(EventKind::ForcedFix, what, est.pose.position, binding),
+                    None => event(EventKind::ForcedFix, what, est.pose.position),
+                });
+            }
         }
         if hold {
             a.throttle = 0.0;
@@ -415,6 +413,14 @@ mod tests {
         assert!(!out.action.exact_fix);
     }
 
+    /// The first event of `kind` the shield logged (`what`: what it is).
+    fn first<'a>(out: &'a Shielded, kind: EventKind, what: &str) -> &'a Event {
+        out.events
+            .iter()
+            .find(|ev| ev.kind == kind)
+            .unwrap_or_else(|| panic!("{what}: {:?}", out.events))
+    }
+
     /// The lake and a mission on it that avoids the top-right quadrant.
     fn restricted() -> (std::sync::Arc<Map>, Mission) {
         let mut maps = crate::mission::MapCache::default();
@@ -470,11 +476,7 @@ mod tests {
         assert!((s.fence_clearance(p) - want).abs() < 1e-9);
         let out = s.filter(&e, toward, false);
         assert!(out.hold || out.action.throttle < toward.throttle || (out.action.heading - 0.0).abs() > 0.1);
-        let ev = out
-            .events
-            .iter()
-            .find(|ev| ev.kind == EventKind::Shield)
-            .expect("a fence event");
+        let ev = first(&out, EventKind::Shield, "a fence event");
         assert!(ev.message.starts_with("keep-out fence (3 m from "), "{}", ev.message);
         assert_eq!(ev.span, Some(span));
         // the turned heading's reach keeps u + margin beyond the distance
@@ -506,11 +508,7 @@ mod tests {
         assert!(out.action.throttle > 0.0);
         // u = 2.5 m reaches past the band's 0.5 m: the fence's fix, citing it
         assert!(out.action.exact_fix);
-        let ev = out
-            .events
-            .iter()
-            .find(|ev| ev.kind == EventKind::ForcedFix)
-            .expect("a forced fix");
+        let ev = first(&out, EventKind::ForcedFix, "a forced fix");
         assert!(ev.message.contains("fence uncertain"), "{}", ev.message);
         assert_eq!(ev.span, Some(span));
         // and deeper in is refused
@@ -538,11 +536,7 @@ mod tests {
         let out = s.filter(&est(x, y, 0.0, 2.5), toward, false);
         assert!(out.hold || out.action.throttle < toward.throttle || out.action.heading.abs() > 0.1);
         assert!(out.action.exact_fix, "the fence binds: a fix frees the way");
-        let ev = out
-            .events
-            .iter()
-            .find(|ev| ev.kind == EventKind::ForcedFix)
-            .expect("a forced fix");
+        let ev = first(&out, EventKind::ForcedFix, "a forced fix");
         assert!(ev.message.starts_with("keep-out fence (3 m from "), "{}", ev.message);
         assert!(ev.message.contains("turned the boat from its way"), "{}", ev.message);
         assert_eq!(ev.span, Some(span));
