@@ -93,7 +93,8 @@ impl Algo {
     /// none for the rest.
     pub fn fix_min_u(self) -> Option<f64> {
         match self {
-            Algo::GSac | Algo::GPpo => Some(GUIDED_FIX_MIN_U_M),
+            Algo::GSac => Some(G_SAC_FIX_MIN_U_M),
+            Algo::GPpo => Some(G_PPO_FIX_MIN_U_M),
             _ => None,
         }
     }
@@ -121,35 +122,39 @@ impl Algo {
 /// the acceptable r95 at the estimate and one crop step ahead. First
 /// chosen on the validation episodes (`guidec eval --seed 1000 --trials
 /// 30`) among 0.2–0.8: 0.5 scored best (figures: docs/experiments.md,
-/// "TSUM floor"); 0.75 in sessions 50–52, with the least r95 of 2.0 m, the
+/// "TSUM floor"); 0.75 since session 50, with the least r95 of 2.0 m, the
 /// pair of {0.5, 0.75, 1.0} × {1.6, 2.0, 2.4} m with the best pooled
 /// validation reward within 0.3 points of the old pair's TCR
-/// (`docs/rules/s50-masks-by-reward.md`); 1.0 since session 53, with the
-/// least r95 of 1.6 m, the pair of the same grid with the best pooled
-/// validation TCR among those taking fewer fixes than SAC, on session 52's
-/// set: 98.98 % with 18.6 fixes per episode against 98.34 % with 18.7
-/// (`docs/rules/s53-masks-by-tcr.md`).
-pub const G_SAC_FIX_FLOOR: f64 = 1.0;
+/// (`docs/rules/s50-masks-by-reward.md`). Session 53's check by TCR on
+/// session 52's set picked 1.0 and 1.6 m (`docs/rules/s53-masks-by-tcr.md`),
+/// which fresh episodes did not confirm (seed 3000: 98.37 % against 98.87 %
+/// for 0.75 and 2.0 m, `docs/rules/s53-masks-confirmed.md`), so the pair stays.
+pub const G_SAC_FIX_FLOOR: f64 = 0.75;
 
 /// G-PPO's TSUM floor on fixes (as [`G_SAC_FIX_FLOOR`]): chosen among
 /// 0.3–0.7 on the validation episodes, 0.5, and kept in session 50; 0.75
-/// since session 53, by the rule and on the grid of G-SAC's (98.54 % with
-/// 13.9 fixes per episode against 97.61 % with 13.4).
+/// since session 53, with its least r95 of 1.6 m ([`G_PPO_FIX_MIN_U_M`]),
+/// by the rule and on the grid of G-SAC's (pooled validation 98.54 % with
+/// 13.9 fixes per episode against 97.61 % with 13.4), confirmed on fresh
+/// episodes (seed 3000: 98.55 % against 97.93 %).
 pub const G_PPO_FIX_FLOOR: f64 = 0.75;
 
-/// The GUIDEd methods' least r95 for a fix (m): no fix while u is below
+/// G-SAC's least r95 for a fix (m): no fix while u is below
 /// it, whatever U^τ asks. A fix alone leaves r95 ≈ 1.22 m (σ 0.5 m), so
 /// below 1.6 m a fix shrinks the disc by at most about 0.6 m; where U^τ is
 /// 1 m (the outer metre of a corridor) the actors otherwise fixed every
 /// second, 297 fixes in one 1083 s multi-goal episode. Chosen on the
 /// validation episodes (`guidec eval --seed 1000 --trials 30`) among
 /// 1.0–3.0 m as the largest that costs no validation TCR, 1.6 m (figures:
-/// docs/experiments.md, "Least r95 for a fix"); 2.0 m in sessions 50–52
-/// for both, chosen by pooled validation reward with the TSUM floors
-/// (`docs/rules/s50-masks-by-reward.md`); 1.6 m again since session 53 for
-/// both, chosen by pooled validation TCR under SAC's fixes with the floors
-/// (`docs/rules/s53-masks-by-tcr.md`).
-pub const GUIDED_FIX_MIN_U_M: f64 = 1.6;
+/// docs/experiments.md, "Least r95 for a fix"); 2.0 m since session 50,
+/// chosen by pooled validation reward with the TSUM floors
+/// (`docs/rules/s50-masks-by-reward.md`), and kept in session 53 (see
+/// [`G_SAC_FIX_FLOOR`]).
+pub const G_SAC_FIX_MIN_U_M: f64 = 2.0;
+
+/// G-PPO's least r95 for a fix (m), as [`G_SAC_FIX_MIN_U_M`]: one constant
+/// with G-SAC's until session 53, 1.6 m since (see [`G_PPO_FIX_FLOOR`]).
+pub const G_PPO_FIX_MIN_U_M: f64 = 1.6;
 
 /// Every hyperparameter of the SAC family, in one place.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
