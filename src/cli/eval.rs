@@ -53,7 +53,8 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = crate::policy::observation::GOAL_AIM, value_parser = parse_goal_aim)]
     pub goal_aim: f64,
     /// The shield does not fence the missions' keep-outs (`avoid A`, `keep
-    /// D m from A`), only the shore, as `guidec run --no-fence-keep-outs`.
+    /// D m from A`) or keep-ins (`stay within R`), only the shore, as `guidec
+    /// run --no-fence-keep-outs`.
     /// An experiment's switch: the shipped models were trained, selected
     /// and scored with the keep-outs fenced.
     #[arg(long)]

@@ -110,8 +110,9 @@ pub struct RunArgs {
     /// By default the shield keeps the mission's keep-outs (`avoid A`, `keep
     /// D m from A`) as it keeps the shore: the estimate stays u + 0.5 m beyond the
     /// distance, whatever the policy, and a fix is forced where the r95
-    /// disc reaches that band or the fence turns the boat from its way.
-    /// This flag turns that off (the shore is fenced still): the shipped
+    /// disc reaches that band or the fence turns the boat from its way;
+    /// and it keeps a `stay within R` region from inside the same way.
+    /// This flag turns both off (the shore is fenced still): the shipped
     /// models were trained and scored with it on.
     #[arg(long)]
     pub no_fence_keep_outs: bool,

@@ -5,8 +5,8 @@
 //! - **Actuator limits:** throttle clamped to [0, 85] N·m, heading wrapped
 //!   to [0, 2π), non-finite values replaced (hold the last heading, stop).
 //! - **Geofence:** the map's open water (shore and obstacles), less the
-//!   mission's keep-outs unless the run turns that off
-//!   ([`Shield::with_keep_outs`], [`ShieldConfig::fence_keep_outs`]),
+//!   mission's keep-outs and outside its keep-ins unless the run turns
+//!   that off ([`Shield::with_keep_outs`], [`ShieldConfig::fence_keep_outs`]),
 //!   shrunk by the uncertainty: the point the vessel could reach within
 //!   the horizon must keep a clearance of u + hull radius + margin. If the proposed heading
 //!   breaks it, the nearest heading that keeps it is taken; if none does,
@@ -17,14 +17,15 @@
 //! - **Forced fix:** when the r95 disc around the estimate reaches the fence
 //!   (u ≥ clearance − hull) and u is large enough for a fix to help, an
 //!   exact fix is taken whatever the policy chose; and so it is when a
-//!   keep-out's fence turned, slowed, stopped or held the boat at such a
-//!   u (that fence keeps the disc from ever reaching its band).
+//!   keep-out's or keep-in's fence turned, slowed, stopped or held the
+//!   boat at such a u (that fence keeps the disc from ever reaching its
+//!   band).
 //! - **Link loss:** while the link is lost the vessel holds.
 
 use crate::estimate::Estimate;
 use crate::map::Map;
 use crate::map::geometry::Vec2;
-use crate::mission::ir::{Area, Mission};
+use crate::mission::ir::{Area, ConstraintKind, Mission, Region};
 use crate::report::log::{Event, EventKind};
 use crate::source::Span;
 use crate::world::{Action, THROTTLE_MAX, VesselParams, wrap_2pi};
@@ -43,7 +44,7 @@ pub struct ShieldConfig {
     pub force_fix_min_u: f64,
     /// Throttle that keeps steerage while turning away from the fence (N·m).
     pub steerage_throttle: f64,
-    /// Whether the session fences the mission's keep-outs too
+    /// Whether the session fences the mission's keep-outs and keep-ins too
     /// ([`Shield::with_keep_outs`]). On by default, in training,
     /// evaluation and execution alike (session 52,
     /// `docs/rules/s52-keep-out-fence-fixes.md`); `--no-fence-keep-outs`
@@ -84,13 +85,47 @@ pub struct Shield<'m> {
     keep_outs: Vec<KeepOut>,
 }
 
-/// A keep-out the fence keeps: the truth must stay `distance_m` from
-/// `area` (an `avoid` or `keep D m from` constraint, whose span it cites).
+/// A mission constraint the fence keeps, citing its span.
 #[derive(Clone, Debug)]
 struct KeepOut {
-    area: Area,
-    distance_m: f64,
+    bound: Bound,
     span: Span,
+}
+
+/// What a [`KeepOut`] asks of the truth.
+#[derive(Clone, Debug)]
+enum Bound {
+    /// Stay `distance_m` from `area` (`avoid`, `keep D m from`).
+    Away { area: Area, distance_m: f64 },
+    /// Stay inside `region` (`stay within`).
+    Within { region: Region },
+}
+
+impl KeepOut {
+    /// How far the truth at `p` is from breaking the constraint (m):
+    /// negative once broken.
+    fn slack(&self, p: Vec2) -> f64 {
+        match &self.bound {
+            Bound::Away { area, distance_m } => area.signed_distance(p) - distance_m,
+            Bound::Within { region } => -region.shape.signed_distance(p),
+        }
+    }
+
+    /// The fence's name for it, as its events say it.
+    fn title(&self) -> String {
+        match &self.bound {
+            Bound::Away { area, distance_m } => format!("keep-out fence ({distance_m} m from {})", area.name),
+            Bound::Within { region } => format!("keep-in fence (within {})", region.name),
+        }
+    }
+
+    /// A slack (m) in words.
+    fn phrase(&self, slack: f64) -> String {
+        match &self.bound {
+            Bound::Away { area, distance_m } => format!("{:.1} m from {}", slack + distance_m, area.name),
+            Bound::Within { region } => format!("{slack:.1} m inside {}", region.name),
+        }
+    }
 }
 
 impl<'m> Shield<'m> {
@@ -107,34 +142,43 @@ impl<'m> Shield<'m> {
         }
     }
 
-    /// The same shield fencing `mission`'s keep-outs too (`Avoid`,
-    /// `KeepDistance`): at a point p such a constraint's clearance is its
-    /// area's signed distance − its distance + the hull radius, so the
-    /// fence's u + hull + margin keeps the estimate u + margin beyond the
-    /// distance the judge requires of the truth (session 51,
-    /// `docs/rules/s51-keep-out-fence.md`; the default since session 52,
-    /// `docs/rules/s52-keep-out-fence-fixes.md`, see ARCHITECTURE.md).
+    /// The same shield fencing `mission`'s keep-outs (`Avoid`,
+    /// `KeepDistance`) and keep-ins (`StayWithin`) too: at a point p such a
+    /// constraint's clearance is its slack (the area's signed distance −
+    /// its distance; the depth inside the region) + the hull radius, so
+    /// the fence's u + hull + margin keeps the estimate u + margin short of
+    /// where the judge counts the truth's breach (keep-outs: session 51,
+    /// `docs/rules/s51-keep-out-fence.md`, the default since session 52,
+    /// `docs/rules/s52-keep-out-fence-fixes.md`; keep-ins since session 53,
+    /// which no generated task states, so training and the evaluation are
+    /// unchanged; see ARCHITECTURE.md).
     pub fn with_keep_outs(mut self, mission: &Mission) -> Shield<'m> {
         self.keep_outs = mission
             .constraints
             .iter()
             .filter_map(|c| {
-                c.keep_away().map(|(area, distance_m)| KeepOut {
-                    area: area.clone(),
-                    distance_m,
-                    span: c.span,
-                })
+                let bound = match &c.kind {
+                    ConstraintKind::StayWithin { region } => Bound::Within { region: region.clone() },
+                    _ => {
+                        let (area, distance_m) = c.keep_away()?;
+                        Bound::Away {
+                            area: area.clone(),
+                            distance_m,
+                        }
+                    }
+                };
+                Some(KeepOut { bound, span: c.span })
             })
             .collect();
         self
     }
 
-    /// The fence's clearance at `p` (m): the map's, or a keep-out's where
-    /// that is smaller, with the index of that keep-out.
+    /// The fence's clearance at `p` (m): the map's, or a keep-out's or
+    /// keep-in's where that is smaller, with the index of that constraint.
     fn clearance(&self, p: Vec2) -> (f64, Option<usize>) {
         let mut c = (self.map.clearance(p), None);
         for (i, k) in self.keep_outs.iter().enumerate() {
-            let d = k.area.signed_distance(p) - k.distance_m + self.config.hull_radius;
+            let d = k.slack(p) + self.config.hull_radius;
             if d < c.0 {
                 c = (d, Some(i));
             }
@@ -143,7 +187,7 @@ impl<'m> Shield<'m> {
     }
 
     /// The fence's clearance at `p` (m): the map's clearance, or a
-    /// keep-out's where that is smaller.
+    /// keep-out's or keep-in's where that is smaller.
     pub fn fence_clearance(&self, p: Vec2) -> f64 {
         self.clearance(p).0
     }
@@ -186,14 +230,11 @@ impl<'m> Shield<'m> {
 
     /// A distance in the fence's units (`fence_m`, clearance as
     /// [`Shield::fence_clearance`] counts it) in words: the map's
-    /// clearance, or for keep-out `binding` the distance from its area.
+    /// clearance, or for keep-out `binding` the distance from its area
+    /// (for a keep-in, the depth inside its region).
     fn phrase(&self, fence_m: f64, binding: Option<usize>) -> String {
         match binding.and_then(|i| self.keep_outs.get(i)) {
-            Some(k) => format!(
-                "{:.1} m from {}",
-                fence_m - self.config.hull_radius + k.distance_m,
-                k.area.name
-            ),
+            Some(k) => k.phrase(fence_m - self.config.hull_radius),
             None => format!("{fence_m:.1} m clearance"),
         }
     }
@@ -204,7 +245,7 @@ impl<'m> Shield<'m> {
         match binding.and_then(|i| self.keep_outs.get(i)) {
             Some(k) => Event {
                 kind,
-                message: format!("keep-out fence ({} m from {}): {what}", k.distance_m, k.area.name),
+                message: format!("{}: {what}", k.title()),
                 span: Some(k.span),
                 at: Some([at.x, at.y]),
             },
@@ -236,8 +277,8 @@ impl<'m> Shield<'m> {
         }
         let u = est.r95;
         let need = self.required_clearance(u);
-        // the keep-out whose fence turned, slowed, stopped or held the
-        // boat on this decision, if one did
+        // the keep-out (or keep-in) whose fence turned, slowed, stopped or
+        // held the boat on this decision, if one did
         let mut kept_out: Option<usize> = None;
         if !hold && a.throttle > 0.0 && !self.keeps_fence(est, a.heading, a.throttle, need) {
             let binding = self.binding(est, a.heading, a.throttle);
@@ -307,7 +348,8 @@ impl<'m> Shield<'m> {
                 // the distance, so while it binds the disc never reaches
                 // the band and the fix below would not come: u would grow
                 // and the fence push the boat ever further off a goal near
-                // the keep-out (session 52, docs/rules/s52-keep-out-fence-fixes.md)
+                // the keep-out (session 52, docs/rules/s52-keep-out-fence-fixes.md);
+                // a keep-in's likewise, inside its region's edge
                 a.exact_fix = true;
                 events.push(self.fence_event(
                     EventKind::ForcedFix,
@@ -433,6 +475,91 @@ mod tests {
         );
         let m = c.mission.unwrap_or_else(|| panic!("{:#?}", c.report.diagnostics));
         (c.map.expect("the lake"), m)
+    }
+
+    /// The lake and a mission on it that stays within the west half, with
+    /// the half and the constraint's span.
+    fn kept_in() -> (std::sync::Arc<Map>, Mission, Region, Span) {
+        let mut maps = crate::mission::MapCache::default();
+        let c = crate::mission::check_source(
+            "t.mission",
+            b"Go to (30, 30) and stay within the west half.",
+            None,
+            &crate::mission::CheckOptions::default(),
+            &mut maps,
+        );
+        let m = c.mission.unwrap_or_else(|| panic!("{:#?}", c.report.diagnostics));
+        let (region, span) = m
+            .constraints
+            .iter()
+            .find_map(|c| match &c.kind {
+                ConstraintKind::StayWithin { region } => Some((region.clone(), c.span)),
+                _ => None,
+            })
+            .expect("the mission stays within the half");
+        (c.map.expect("the lake"), m, region, span)
+    }
+
+    #[test]
+    fn the_fence_keeps_a_keep_in_region_and_cites_it() {
+        let (map, m, region, span) = kept_in();
+        let y = 80.0;
+        // 3 m inside the half's east edge, heading east, out of it
+        // (scanning west from x = 110, the first point 3 m inside)
+        let x = (0..1000)
+            .map(|k| 110.0 - k as f64 * 0.1)
+            .find(|x| region.shape.signed_distance(Vec2::new(*x, y)) <= -3.0)
+            .expect("the half lies west of x = 110");
+        let p = Vec2::new(x, y);
+        assert!(map.clearance(p) > 8.0, "open water: only the half's edge is near");
+        let east = Action::new(60.0, 0.0, false);
+        // without the mission's constraints the fence is the shore alone
+        let out = Shield::new(&map, ShieldConfig::default(), 0.0).filter(&est(x, y, 0.0, 1.0), east, false);
+        assert_eq!(out.action, east);
+        let mut s = Shield::new(&map, ShieldConfig::default(), 0.0).with_keep_outs(&m);
+        let want = -region.shape.signed_distance(p) + s.config.hull_radius;
+        assert!((s.fence_clearance(p) - want).abs() < 1e-9);
+        // u = 1 m: the boat is turned, slowed or held, and the event cites the constraint
+        let e = est(x, y, 0.0, 1.0);
+        let out = s.filter(&e, east, false);
+        assert!(out.hold || out.action.throttle < east.throttle || out.action.heading.abs() > 0.1);
+        let ev = first(&out, EventKind::Shield, "a fence event");
+        assert!(
+            ev.message.starts_with("keep-in fence (within west half): "),
+            "{}",
+            ev.message
+        );
+        assert!(ev.message.contains(" m inside west half"), "{}", ev.message);
+        assert_eq!(ev.span, Some(span));
+        assert!(!out.action.exact_fix, "below force_fix_min_u no fix");
+        // a turned heading's reach keeps the estimate u + margin inside
+        if !out.hold && out.action.throttle > 0.0 {
+            let to = s.reach(&e, out.action.heading, out.action.throttle);
+            assert!(-region.shape.signed_distance(to) >= 1.0 + s.config.margin_m - 1e-9);
+        }
+        // u = 2.5 m: the binding fence forces the fix, citing the constraint
+        let out = s.filter(&est(x, y, 0.0, 2.5), east, false);
+        assert!(out.action.exact_fix);
+        let ev = first(&out, EventKind::ForcedFix, "a forced fix");
+        assert!(
+            ev.message.starts_with("keep-in fence (within west half): "),
+            "{}",
+            ev.message
+        );
+        assert_eq!(ev.span, Some(span));
+        // heading back into the half passes unchanged
+        let west = Action::new(60.0, std::f64::consts::PI, false);
+        assert_eq!(
+            s.filter(&est(x, y, std::f64::consts::PI, 2.5), west, false).action,
+            west
+        );
+        // outside the half, only the way back in is open
+        let xo = x + 6.0;
+        assert!(region.shape.signed_distance(Vec2::new(xo, y)) > 0.0);
+        let out = s.filter(&est(xo, y, 0.0, 1.0), east, false);
+        assert!(out.hold || out.action.heading.cos() < 0.0, "{:?}", out.action);
+        let out = s.filter(&est(xo, y, std::f64::consts::PI, 1.0), west, false);
+        assert_eq!(out.action, west);
     }
 
     /// The quadrant, its distance and the constraint's span.
