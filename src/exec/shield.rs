@@ -463,12 +463,12 @@ mod tests {
             .unwrap_or_else(|| panic!("{what}: {:?}", out.events))
     }
 
-    /// The lake and a mission on it that avoids the top-right quadrant.
-    fn restricted() -> (std::sync::Arc<Map>, Mission) {
+    /// The lake and the mission `text` checked on it.
+    fn on_the_lake(text: &[u8]) -> (std::sync::Arc<Map>, Mission) {
         let mut maps = crate::mission::MapCache::default();
         let c = crate::mission::check_source(
             "t.mission",
-            b"Go to (30, 30) and avoid the top-right quadrant.",
+            text,
             None,
             &crate::mission::CheckOptions::default(),
             &mut maps,
@@ -477,18 +477,15 @@ mod tests {
         (c.map.expect("the lake"), m)
     }
 
+    /// The lake and a mission on it that avoids the top-right quadrant.
+    fn restricted() -> (std::sync::Arc<Map>, Mission) {
+        on_the_lake(b"Go to (30, 30) and avoid the top-right quadrant.")
+    }
+
     /// The lake and a mission on it that stays within the west half, with
     /// the half and the constraint's span.
     fn kept_in() -> (std::sync::Arc<Map>, Mission, Region, Span) {
-        let mut maps = crate::mission::MapCache::default();
-        let c = crate::mission::check_source(
-            "t.mission",
-            b"Go to (30, 30) and stay within the west half.",
-            None,
-            &crate::mission::CheckOptions::default(),
-            &mut maps,
-        );
-        let m = c.mission.unwrap_or_else(|| panic!("{:#?}", c.report.diagnostics));
+        let (map, m) = on_the_lake(b"Go to (30, 30) and stay within the west half.");
         let (region, span) = m
             .constraints
             .iter()
@@ -497,7 +494,7 @@ mod tests {
                 _ => None,
             })
             .expect("the mission stays within the half");
-        (c.map.expect("the lake"), m, region, span)
+        (map, m, region, span)
     }
 
     #[test]
