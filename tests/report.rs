@@ -150,6 +150,7 @@ fn summary(plan: &Plan, lines: &[LogLine]) -> Summary {
     }));
     let met = criteria.iter().filter(|v| v.met).count();
     Summary {
+        options: serde_json::Value::Null,
         mission: m.name.clone(),
         target: "sim".into(),
         policy: "scripted".into(),

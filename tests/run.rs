@@ -87,6 +87,38 @@ fn every_paper_mission_runs_in_sim_and_writes_its_outputs() {
 }
 
 #[test]
+fn the_summary_records_the_options_the_run_was_made_with() {
+    let dir = tmp("options");
+    let (code, out, err) = guidec(&[
+        "run",
+        "missions/paper/waypoint.yaml",
+        "--seed",
+        "7",
+        "--max-time",
+        "20",
+        "--no-fence-keep-outs",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(code == 0 || code == 1, "exit {code}\n{out}\n{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let o = &summary["options"];
+    assert_eq!(o["seed"], 7, "{o}");
+    assert_eq!(summary["seed"], 7);
+    assert_eq!(o["max_time_s"], 20.0);
+    assert_eq!(o["time_budget_s"], 20.0);
+    assert_eq!(o["shield"]["fence_keep_outs"], false);
+    assert_eq!(o["shield"]["margin_m"], 0.5);
+    assert_eq!(o["goal_aim"], guidec::policy::observation::GOAL_AIM);
+    assert_eq!(o["ekf"]["r_gps"], 0.5);
+    assert!(o["fix_gate"].is_null(), "the simulator gates no fix: {o}");
+    assert!(o["reward"]["collision_penalty"].as_f64().unwrap() > 0.0);
+    assert!(summary["duration_s"].as_f64().unwrap() <= 20.0 + 1e-9);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn exit_codes() {
     // unreadable input, unknown policy: 2
     let (code, _, err) = guidec(&["run", "missions/paper/nope.yaml"]);

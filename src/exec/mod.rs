@@ -80,8 +80,8 @@ enum Gate {
     Keep(String),
 }
 
-/// Settings of one run.
-#[derive(Clone, Debug)]
+/// Settings of one run, recorded in its `summary.json` (`options`).
+#[derive(Clone, Debug, serde::Serialize)]
 pub struct RunOptions {
     /// Seed of the run (the simulator's; recorded in the summary).
     pub seed: u64,
@@ -813,6 +813,16 @@ impl<'a> Session<'a> {
             .then_some((tol, backed))
     }
 
+    /// The run's settings as `summary.json` records them: the options it
+    /// was started with and the time budget they came to.
+    fn record(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(&self.opts).unwrap_or_default();
+        if let Some(o) = v.as_object_mut() {
+            o.insert("time_budget_s".into(), self.max_time.into());
+        }
+        v
+    }
+
     /// How many fixes the executor has forced for the current leg's arrival.
     fn arrival_fixes_taken(&self) -> usize {
         match self.arrival_fixed {
@@ -881,6 +891,7 @@ impl<'a> Session<'a> {
         } else {
             EXIT_UNMET
         };
+        let options = self.record();
         let summary = Summary {
             mission: self.plan.mission.name.clone(),
             target: self.target.name().to_string(),
@@ -899,6 +910,7 @@ impl<'a> Session<'a> {
             ended: self.ended.unwrap_or_else(|| "time_limit".into()),
             exit_code,
             criteria: completion.verdicts.clone(),
+            options,
         };
         (summary, completion)
     }

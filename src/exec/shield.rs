@@ -31,7 +31,7 @@ use crate::source::Span;
 use crate::world::{Action, THROTTLE_MAX, VesselParams, wrap_2pi};
 
 /// The shield's settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct ShieldConfig {
     /// The hull's radius (m).
     pub hull_radius: f64,

@@ -206,6 +206,12 @@ pub struct Summary {
     pub exit_code: u8,
     /// One verdict per objective and constraint, objectives first.
     pub criteria: Vec<crate::world::completion::Verdict>,
+    /// The settings the run was made with (`exec::RunOptions`: seed,
+    /// start, time limit, reward, shield and estimator configurations,
+    /// goal aim, fix gate) and its time budget (`time_budget_s`), so a run
+    /// folder says what made it. Null where a summary was not made by a
+    /// run.
+    pub options: serde_json::Value,
 }
 
 fn is_zero(n: &u64) -> bool {
