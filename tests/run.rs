@@ -40,6 +40,10 @@ fn tmp(name: &str) -> std::path::PathBuf {
     d
 }
 
+fn read_summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
 fn read_lines(path: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(path).unwrap();
     text.lines()
@@ -61,8 +65,7 @@ fn every_paper_mission_runs_in_sim_and_writes_its_outputs() {
         ]);
         assert!(code == 0 || code == 1, "{}: exit {code}\n{out}\n{err}", f.display());
         let lines = read_lines(&dir.join("log.jsonl"));
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+        let summary = read_summary(&dir);
         assert_eq!(summary["decisions"].as_u64().unwrap() as usize, lines.len());
         assert_eq!(summary["exit_code"].as_i64().unwrap() as i32, code, "{}", f.display());
         let fixes = lines.iter().filter(|l| l["fix"].as_bool().unwrap()).count();
@@ -101,8 +104,7 @@ fn the_summary_records_the_options_the_run_was_made_with() {
         dir.to_str().unwrap(),
     ]);
     assert!(code == 0 || code == 1, "exit {code}\n{out}\n{err}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary = read_summary(&dir);
     let o = &summary["options"];
     assert_eq!(o["seed"], 7, "{o}");
     assert_eq!(summary["seed"], 7);
@@ -926,8 +928,7 @@ fn a_sweep_around_the_dock_covers_its_area_in_calm_water() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary = read_summary(&out);
     let explore = summary["criteria"]
         .as_array()
         .unwrap()
