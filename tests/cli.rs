@@ -130,6 +130,45 @@ fn map_flag_is_used_when_the_file_names_none() {
 /// reward as the evaluation's `trials.jsonl` records for it. Bad forms of
 /// the flag are usage errors that say what was expected.
 #[test]
+fn the_evaluation_records_its_settings_and_models() {
+    let dir = std::env::temp_dir().join(format!("guidec-eval-record-{}", std::process::id()));
+    let d = dir.to_string_lossy();
+    let (code, _, err) = guidec(&[
+        "eval",
+        "--methods",
+        "g-sac,tracker",
+        "--trials",
+        "1",
+        "--seed",
+        "3",
+        "--out",
+        &d,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(rec["seed"], 3);
+    assert_eq!(rec["trials"], 1);
+    assert_eq!(rec["methods"], serde_json::json!(["g-sac", "tracker"]));
+    assert_eq!(rec["map"]["kind"], "lake");
+    assert_eq!(rec["fence_keep_outs"], true);
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/g-sac");
+    let m = &rec["models"]["g-sac"];
+    assert_eq!(
+        m["actor_sha256"],
+        guidec::plan::sha256(&std::fs::read(shipped.join("actor.safetensors")).unwrap()),
+        "{m}"
+    );
+    assert_eq!(
+        m["card_sha256"],
+        guidec::plan::sha256(&std::fs::read(shipped.join("card.json")).unwrap())
+    );
+    assert_eq!(m["algorithm"], "g-sac");
+    assert!(rec["models"]["tracker"].is_null(), "{rec}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn an_evaluation_trial_replays_with_a_runs_outputs() {
     let dir = std::env::temp_dir().join(format!("guidec-replay-{}", std::process::id()));
     let (eval_dir, replay_dir) = (dir.join("eval"), dir.join("replay"));

@@ -151,6 +151,7 @@ fn summary(plan: &Plan, lines: &[LogLine]) -> Summary {
     let met = criteria.iter().filter(|v| v.met).count();
     Summary {
         options: serde_json::Value::Null,
+        model: None,
         mission: m.name.clone(),
         target: "sim".into(),
         policy: "scripted".into(),

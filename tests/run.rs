@@ -121,6 +121,65 @@ fn the_summary_records_the_options_the_run_was_made_with() {
 }
 
 #[test]
+fn the_summary_names_the_model_that_drove() {
+    // a copy of the shipped G-SAC with another least r95 on its card: the
+    // summary must name the copy, its two files' hashes and the card's mask
+    let models = tmp("identity-models");
+    let copy = models.join("g-sac-copy");
+    std::fs::create_dir_all(&copy).unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/g-sac");
+    let actor = std::fs::read(shipped.join("actor.safetensors")).unwrap();
+    std::fs::write(copy.join("actor.safetensors"), &actor).unwrap();
+    let mut card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(shipped.join("card.json")).unwrap()).unwrap();
+    card["fix_min_u"] = serde_json::json!(2.4);
+    let card_text = serde_json::to_string_pretty(&card).unwrap();
+    std::fs::write(copy.join("card.json"), &card_text).unwrap();
+    let dir = tmp("identity");
+    let (code, out, err) = guidec(&[
+        "run",
+        "missions/paper/waypoint.yaml",
+        "--policy",
+        copy.to_str().unwrap(),
+        "--max-time",
+        "10",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(code == 0 || code == 1, "exit {code}\n{out}\n{err}");
+    let m = &read_summary(&dir)["model"];
+    assert_eq!(m["folder"], copy.canonicalize().unwrap().display().to_string(), "{m}");
+    assert_eq!(m["algorithm"], "g-sac");
+    assert_eq!(m["actor_sha256"], guidec::plan::sha256(&actor));
+    assert_eq!(m["card_sha256"], guidec::plan::sha256(card_text.as_bytes()));
+    assert_eq!(m["fix_min_u"], 2.4);
+    assert_eq!(m["fix_floor"], card["fix_floor"]);
+    assert_eq!(m["training_seed"], card["training"]["seed"]);
+    assert_eq!(m["kept_actor_step"], card["training"]["kept_actor_step"]);
+    assert_eq!(m["source"], card["training"]["source"]);
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    let sha = guidec::plan::sha256(&actor);
+    assert!(html.contains(&format!("{}…", &sha[..12])), "the report names the actor");
+    // a policy without weights has no model to name
+    let (code, out, err) = guidec(&[
+        "run",
+        "missions/paper/waypoint.yaml",
+        "--policy",
+        "tracker",
+        "--max-time",
+        "10",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(code == 0 || code == 1, "exit {code}\n{out}\n{err}");
+    let summary = read_summary(&dir);
+    assert_eq!(summary["policy"], "tracker");
+    assert!(summary.get("model").is_none(), "{summary}");
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&models);
+}
+
+#[test]
 fn exit_codes() {
     // unreadable input, unknown policy: 2
     let (code, _, err) = guidec(&["run", "missions/paper/nope.yaml"]);
@@ -861,7 +920,7 @@ fn run_fixing_every_step(name: &str, task: &str) -> (Vec<exec::StepInfo>, bool, 
     }
     let completed = s.completed();
     let mut lines: Vec<LogLine> = steps.iter().map(|i| i.line.clone()).collect();
-    let (_, completion) = s.finish("test", &mut lines);
+    let (_, completion) = s.finish("test", None, &mut lines);
     (steps, completed, completion, lines)
 }
 

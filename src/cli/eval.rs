@@ -216,10 +216,11 @@ pub fn run(args: &EvalArgs) -> ExitCode {
         md.push_str(&pairs);
     }
     println!("{md}");
-    match write(&args.out, &table, &md, &trials) {
+    let record = record(&cfg);
+    match write(&args.out, &table, &md, &trials, &record) {
         Ok(()) => {
             println!(
-                "wrote {0}/table.md, {0}/table.json, {0}/chart.png, {0}/fixes.png, {0}/trials.jsonl",
+                "wrote {0}/table.md, {0}/table.json, {0}/chart.png, {0}/fixes.png, {0}/trials.jsonl, {0}/eval.json",
                 args.out.display()
             );
             ExitCode::SUCCESS
@@ -292,8 +293,53 @@ fn replay(args: &EvalArgs, method: &str, maps: EvalMaps, r: &Replay) -> ExitCode
     super::run::finish(dir, &ep.plan, &ep.map, &report, &out, false)
 }
 
-fn write(dir: &Path, table: &crate::policy::eval::Table, md: &str, trials: &[Trial]) -> Result<(), String> {
+/// `eval.json`: what the table was made with, the episodes' settings and
+/// each method's model (folder, SHA-256 of card and actor, training facts,
+/// masks; null for a method without weights), so an evaluation folder
+/// says which weights its columns are.
+fn record(cfg: &EvalConfig) -> serde_json::Value {
+    let models: serde_json::Map<String, serde_json::Value> = cfg
+        .methods
+        .iter()
+        .map(|m| {
+            let model = crate::policy::by_name(m)
+                .ok()
+                .and_then(|p| p.model().cloned())
+                .map_or(serde_json::Value::Null, |id| {
+                    serde_json::to_value(id).unwrap_or_default()
+                });
+            (m.clone(), model)
+        })
+        .collect();
+    let map = match &cfg.maps {
+        EvalMaps::Lake(_) => serde_json::json!({"kind": "lake"}),
+        EvalMaps::Generated { count, first_seed } => {
+            serde_json::json!({"kind": "generated", "lakes": count, "first_lake_seed": first_seed})
+        }
+    };
+    serde_json::json!({
+        "methods": cfg.methods,
+        "trials": cfg.trials,
+        "seed": cfg.seed,
+        "map": map,
+        "goal_aim": cfg.goal_aim,
+        "fence_keep_outs": cfg.fence_keep_outs,
+        "guidec_version": env!("CARGO_PKG_VERSION"),
+        "models": models,
+        "command": std::env::args().collect::<Vec<_>>(),
+    })
+}
+
+fn write(
+    dir: &Path,
+    table: &crate::policy::eval::Table,
+    md: &str,
+    trials: &[Trial],
+    record: &serde_json::Value,
+) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let json = serde_json::to_vec_pretty(record).map_err(|e| e.to_string())?;
+    std::fs::write(dir.join("eval.json"), json).map_err(|e| format!("cannot write eval.json: {e}"))?;
     let mut lines = String::new();
     for t in trials {
         lines.push_str(&serde_json::to_string(t).map_err(|e| e.to_string())?);

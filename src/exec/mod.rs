@@ -864,8 +864,14 @@ impl<'a> Session<'a> {
     }
 
     /// Ends the run: stops the target, lets the monitor give its final
-    /// verdicts (appended to the last of `lines`) and sums up.
-    pub fn finish(mut self, policy: &str, lines: &mut [LogLine]) -> (Summary, Completion) {
+    /// verdicts (appended to the last of `lines`) and sums up; `policy`
+    /// and `model` name what drove ([`Policy::name`], [`Policy::model`]).
+    pub fn finish(
+        mut self,
+        policy: &str,
+        model: Option<&crate::policy::learned::ModelIdentity>,
+        lines: &mut [LogLine],
+    ) -> (Summary, Completion) {
         // `step` already moved the legs on from the last estimate; a caller
         // that stopped before the next `observe` still ends "completed"
         if !self.aborted && !self.completed() && self.builder.tracker().done() {
@@ -911,6 +917,7 @@ impl<'a> Session<'a> {
             exit_code,
             criteria: completion.verdicts.clone(),
             options,
+            model: model.cloned(),
         };
         (summary, completion)
     }
@@ -937,7 +944,7 @@ pub fn execute(
         sink(&info.line).map_err(|e| ExecError::Log(e.to_string()))?;
         lines.push(info.line);
     }
-    let (summary, completion) = session.finish(policy.name(), &mut lines);
+    let (summary, completion) = session.finish(policy.name(), policy.model(), &mut lines);
     Ok(RunOutput {
         summary,
         lines,

@@ -183,6 +183,59 @@ pub struct ModelCard {
     pub rest: HashMap<String, serde_json::Value>,
 }
 
+/// Which weights a loaded model is: its folder, the SHA-256 of the two
+/// files it was loaded from, and the card's training facts and run-time
+/// masks, so a run folder's `summary.json` says what drove it (two runs
+/// with one policy name but other weights differ here).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ModelIdentity {
+    /// The model folder, made absolute where it exists.
+    pub folder: String,
+    /// The card's algorithm (`g-sac`, `sac`, …).
+    pub algorithm: String,
+    /// Hex SHA-256 of `card.json` as read.
+    pub card_sha256: String,
+    /// Hex SHA-256 of `actor.safetensors` as read.
+    pub actor_sha256: String,
+    /// `training.seed`, `training.steps` and `training.kept_actor_step`
+    /// from the card, where it has them.
+    pub training_seed: Option<u64>,
+    pub training_steps: Option<u64>,
+    pub kept_actor_step: Option<u64>,
+    /// `training.source`: the commit the model was trained on.
+    pub source: Option<String>,
+    /// The η mode and masks the run used, as the card sets them.
+    pub eta: EtaMode,
+    pub fix_floor: Option<f64>,
+    pub fix_min_u: Option<f64>,
+}
+
+impl ModelIdentity {
+    fn of(dir: &Path, card_text: &str, actor_bytes: &[u8], card: &ModelCard) -> ModelIdentity {
+        let training = card.rest.get("training");
+        let num = |k: &str| training.and_then(|t| t.get(k)).and_then(|v| v.as_u64());
+        ModelIdentity {
+            folder: std::fs::canonicalize(dir)
+                .unwrap_or_else(|_| dir.to_path_buf())
+                .display()
+                .to_string(),
+            algorithm: card.algorithm.clone(),
+            card_sha256: crate::plan::sha256(card_text.as_bytes()),
+            actor_sha256: crate::plan::sha256(actor_bytes),
+            training_seed: num("seed"),
+            training_steps: num("steps"),
+            kept_actor_step: num("kept_actor_step"),
+            source: training
+                .and_then(|t| t.get("source"))
+                .and_then(|v| v.as_str())
+                .map(str::to_string),
+            eta: card.eta,
+            fix_floor: card.fix_floor,
+            fix_min_u: card.fix_min_u,
+        }
+    }
+}
+
 /// The observation a model was trained on.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ObservationCard {
@@ -207,6 +260,8 @@ pub struct LearnedPolicy {
     heu: Option<HeuRules>,
     mask: FixMask,
     map: Option<std::sync::Arc<Map>>,
+    /// Set by [`LearnedPolicy::load`]; `None` for an actor built in memory.
+    identity: Option<ModelIdentity>,
 }
 
 impl LearnedPolicy {
@@ -231,6 +286,7 @@ impl LearnedPolicy {
             heu: None,
             mask: FixMask::default(),
             map: None,
+            identity: None,
         }
     }
 
@@ -254,7 +310,9 @@ impl LearnedPolicy {
             )));
         }
         let weights = dir.join("actor.safetensors");
-        let tensors = candle_core::safetensors::load(&weights, &candle_core::Device::Cpu)
+        // read once: the bytes hashed are the bytes loaded
+        let bytes = std::fs::read(&weights).map_err(|e| err(format!("{}: {e}", weights.display())))?;
+        let tensors = candle_core::safetensors::load_buffer(&bytes, &candle_core::Device::Cpu)
             .map_err(|e| err(format!("{}: {e}", weights.display())))?;
         let actor = Mlp::from_named("actor", &tensors).map_err(|e| err(format!("{}: {e}", weights.display())))?;
         if actor.inputs() != card.observation.length || actor.outputs() != super::sac::ACTOR_OUT {
@@ -271,7 +329,7 @@ impl LearnedPolicy {
         if Algo::parse(&card.algorithm).is_none() {
             return Err(err(format!("unknown algorithm `{}` in the card", card.algorithm)));
         }
-        p.name = card.name;
+        p.name = card.name.clone();
         p.eta = card.eta;
         if let Some(f) = card.fix_floor
             && !(0.0..=1.0).contains(&f)
@@ -290,7 +348,13 @@ impl LearnedPolicy {
             )));
         }
         p.fix_min_u = card.fix_min_u;
+        p.identity = Some(ModelIdentity::of(dir, &text, &bytes, &card));
         Ok(p)
+    }
+
+    /// Which model folder and weights this policy was loaded from.
+    pub fn identity(&self) -> Option<&ModelIdentity> {
+        self.identity.as_ref()
     }
 
     /// The same policy deciding η by `mode`.
@@ -332,6 +396,10 @@ impl LearnedPolicy {
 impl Policy for LearnedPolicy {
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn model(&self) -> Option<&ModelIdentity> {
+        self.identity()
     }
 
     fn reset(&mut self, plan: &Plan, map: &Map, seed: u64) {

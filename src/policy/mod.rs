@@ -44,6 +44,11 @@ pub trait Policy {
     fn reset(&mut self, plan: &Plan, map: &Map, seed: u64);
     /// The action for this decision.
     fn act(&mut self, obs: &Observation) -> Action;
+    /// The model folder and weights it acts from; `None` for a policy
+    /// without weights (the tracker, RAA) or with weights made in memory.
+    fn model(&self) -> Option<&learned::ModelIdentity> {
+        None
+    }
 }
 
 /// The policies `guidec run` and `guidec eval` know by name: the shipped

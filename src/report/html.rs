@@ -307,7 +307,7 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
         h,
         r#"<header>
 <h1>Mission <code>{}</code> on map <code>{}</code></h1>
-<p class="sub">target <code>{}</code> · policy <code>{}</code> · seed {} · mission file <code>{}</code></p>
+<p class="sub">target <code>{}</code> · policy <code>{}</code>{} · seed {} · mission file <code>{}</code></p>
 <p><span class="verdict {class}">{}</span></p>
 </header>
 "#,
@@ -315,6 +315,12 @@ pub fn report(plan: &Plan, map: &Map, summary: &Summary, lines: &[LogLine], traj
         escape(&map.name),
         escape(&summary.target),
         escape(&summary.policy),
+        summary.model.as_ref().map_or(String::new(), |m| format!(
+            " from <code>{}</code> (actor SHA-256 <code title=\"{}\">{}…</code>)",
+            escape(&m.folder),
+            escape(&m.actor_sha256),
+            escape(m.actor_sha256.get(..12).unwrap_or(&m.actor_sha256))
+        )),
         summary.seed,
         escape(&plan.mission.source.path),
         escape(&verdict),

@@ -212,6 +212,11 @@ pub struct Summary {
     /// folder says what made it. Null where a summary was not made by a
     /// run.
     pub options: serde_json::Value,
+    /// The model the policy acted from (folder, SHA-256 of its card and
+    /// actor, training seed, steps and source commit, masks); omitted
+    /// for a policy without weights.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<crate::policy::learned::ModelIdentity>,
 }
 
 fn is_zero(n: &u64) -> bool {
