@@ -204,7 +204,9 @@ pub struct ModelIdentity {
     pub kept_actor_step: Option<u64>,
     /// `training.source`: the commit the model was trained on.
     pub source: Option<String>,
-    /// The η mode and masks the run used, as the card sets them.
+    /// The η mode and masks the policy acts with: the card's, or what
+    /// [`LearnedPolicy::with_eta`] and [`LearnedPolicy::with_fix_floor`]
+    /// set since.
     pub eta: EtaMode,
     pub fix_floor: Option<f64>,
     pub fix_min_u: Option<f64>,
@@ -360,6 +362,9 @@ impl LearnedPolicy {
     /// The same policy deciding η by `mode`.
     pub fn with_eta(mut self, mode: EtaMode) -> LearnedPolicy {
         self.eta = mode;
+        if let Some(id) = &mut self.identity {
+            id.eta = mode;
+        }
         self
     }
 
@@ -372,6 +377,9 @@ impl LearnedPolicy {
     /// ([`FixMask::with_floor`]).
     pub fn with_fix_floor(mut self, floor: Option<f64>) -> LearnedPolicy {
         self.fix_floor = floor;
+        if let Some(id) = &mut self.identity {
+            id.fix_floor = floor;
+        }
         self
     }
 
@@ -517,7 +525,15 @@ mod tests {
         }
         card.as_object_mut().unwrap().remove("fix_min_u");
         std::fs::write(dir.join("card.json"), card.to_string()).unwrap();
-        assert_eq!(LearnedPolicy::load(&dir).unwrap().fix_min_u(), None);
+        let p = LearnedPolicy::load(&dir).unwrap();
+        assert_eq!(p.fix_min_u(), None);
+        // its identity names the masks it acts with, also once changed
+        let id = p.identity().unwrap();
+        assert_eq!((id.fix_floor, id.fix_min_u, id.eta), (Some(0.5), None, EtaMode::Greedy));
+        assert_eq!(id.card_sha256, crate::plan::sha256(card.to_string().as_bytes()));
+        let p = p.with_fix_floor(Some(0.25)).with_eta(EtaMode::Sampled);
+        let id = p.model().unwrap();
+        assert_eq!((id.fix_floor, id.eta), (Some(0.25), EtaMode::Sampled));
         std::fs::remove_dir_all(&dir).ok();
     }
 
