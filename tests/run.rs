@@ -136,17 +136,20 @@ fn the_summary_names_the_model_that_drove() {
     let card_text = serde_json::to_string_pretty(&card).unwrap();
     std::fs::write(copy.join("card.json"), &card_text).unwrap();
     let dir = tmp("identity");
-    let (code, out, err) = guidec(&[
-        "run",
-        "missions/paper/waypoint.yaml",
-        "--policy",
-        copy.to_str().unwrap(),
-        "--max-time",
-        "10",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert!(code == 0 || code == 1, "exit {code}\n{out}\n{err}");
+    let run = |policy: &str| {
+        let (code, out, err) = guidec(&[
+            "run",
+            "missions/paper/waypoint.yaml",
+            "--policy",
+            policy,
+            "--max-time",
+            "10",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(code == 0 || code == 1, "exit {code}\n{out}\n{err}");
+    };
+    run(copy.to_str().unwrap());
     let m = &read_summary(&dir)["model"];
     assert_eq!(m["folder"], copy.canonicalize().unwrap().display().to_string(), "{m}");
     assert_eq!(m["algorithm"], "g-sac");
@@ -161,17 +164,7 @@ fn the_summary_names_the_model_that_drove() {
     let sha = guidec::plan::sha256(&actor);
     assert!(html.contains(&format!("{}…", &sha[..12])), "the report names the actor");
     // a policy without weights has no model to name
-    let (code, out, err) = guidec(&[
-        "run",
-        "missions/paper/waypoint.yaml",
-        "--policy",
-        "tracker",
-        "--max-time",
-        "10",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert!(code == 0 || code == 1, "exit {code}\n{out}\n{err}");
+    run("tracker");
     let summary = read_summary(&dir);
     assert_eq!(summary["policy"], "tracker");
     assert!(summary.get("model").is_none(), "{summary}");
