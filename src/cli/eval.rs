@@ -304,7 +304,7 @@ fn record(cfg: &EvalConfig) -> serde_json::Value {
         .map(|m| {
             let model = crate::policy::by_name(m)
                 .ok()
-                .and_then(|p| p.model().cloned())
+                .and_then(|p| p.model())
                 .map_or(serde_json::Value::Null, |id| {
                     serde_json::to_value(id).unwrap_or_default()
                 });

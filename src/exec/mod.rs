@@ -944,7 +944,7 @@ pub fn execute(
         sink(&info.line).map_err(|e| ExecError::Log(e.to_string()))?;
         lines.push(info.line);
     }
-    let (summary, completion) = session.finish(policy.name(), policy.model(), &mut lines);
+    let (summary, completion) = session.finish(policy.name(), policy.model().as_ref(), &mut lines);
     Ok(RunOutput {
         summary,
         lines,

@@ -204,9 +204,10 @@ pub struct ModelIdentity {
     pub kept_actor_step: Option<u64>,
     /// `training.source`: the commit the model was trained on.
     pub source: Option<String>,
-    /// The η mode and masks the policy acts with: the card's, or what
-    /// [`LearnedPolicy::with_eta`] and [`LearnedPolicy::with_fix_floor`]
-    /// set since.
+    /// The η mode and masks: the card's as loaded
+    /// ([`LearnedPolicy::identity`]), the ones it acts with
+    /// ([`Policy::model`], after [`LearnedPolicy::with_eta`] and
+    /// [`LearnedPolicy::with_fix_floor`]).
     pub eta: EtaMode,
     pub fix_floor: Option<f64>,
     pub fix_min_u: Option<f64>,
@@ -354,7 +355,8 @@ impl LearnedPolicy {
         Ok(p)
     }
 
-    /// Which model folder and weights this policy was loaded from.
+    /// Which model folder and weights this policy was loaded from, as
+    /// loaded.
     pub fn identity(&self) -> Option<&ModelIdentity> {
         self.identity.as_ref()
     }
@@ -362,9 +364,6 @@ impl LearnedPolicy {
     /// The same policy deciding η by `mode`.
     pub fn with_eta(mut self, mode: EtaMode) -> LearnedPolicy {
         self.eta = mode;
-        if let Some(id) = &mut self.identity {
-            id.eta = mode;
-        }
         self
     }
 
@@ -377,9 +376,6 @@ impl LearnedPolicy {
     /// ([`FixMask::with_floor`]).
     pub fn with_fix_floor(mut self, floor: Option<f64>) -> LearnedPolicy {
         self.fix_floor = floor;
-        if let Some(id) = &mut self.identity {
-            id.fix_floor = floor;
-        }
         self
     }
 
@@ -406,8 +402,13 @@ impl Policy for LearnedPolicy {
         &self.name
     }
 
-    fn model(&self) -> Option<&ModelIdentity> {
-        self.identity()
+    fn model(&self) -> Option<ModelIdentity> {
+        self.identity.as_ref().map(|id| ModelIdentity {
+            eta: self.eta,
+            fix_floor: self.fix_floor,
+            fix_min_u: self.fix_min_u,
+            ..id.clone()
+        })
     }
 
     fn reset(&mut self, plan: &Plan, map: &Map, seed: u64) {

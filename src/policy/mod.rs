@@ -46,7 +46,7 @@ pub trait Policy {
     fn act(&mut self, obs: &Observation) -> Action;
     /// The model folder and weights it acts from; `None` for a policy
     /// without weights (the tracker, RAA) or with weights made in memory.
-    fn model(&self) -> Option<&learned::ModelIdentity> {
+    fn model(&self) -> Option<learned::ModelIdentity> {
         None
     }
 }
